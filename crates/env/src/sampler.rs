@@ -1,0 +1,171 @@
+//! Initial states by rejection sampling: the tool's handle within the gripper's reach (and
+//! graspable from behind, along the tool's axis), the object beyond the gripper's reach by a
+//! clear margin but within the reach of the tool held at its handle and within a set distance of
+//! the tool, nothing overlapping anything or a wall.
+
+use crate::kinematics;
+use crate::params::*;
+use crate::rng::Rng;
+use crate::tool::ToolShape;
+use crate::world::{Placement, P2};
+
+/// Rejection sampling gives up after this many tries (a shape that never fits is an error).
+const MAX_TRIES: usize = 20_000;
+
+/// Radius of a circle (m), centred between palm and claw tips, that covers the open gripper.
+pub const GRIPPER_COVER_RADIUS_M: f32 = 0.065;
+
+/// Centre of the circle covering the gripper for joint angles `q`.
+pub fn gripper_cover_centre(q: [f32; 3]) -> P2 {
+    let (pinch, a) = kinematics::forward(q);
+    let back = HALF_CLAW_LENGTH_M + PALM_DEPTH_M / 2.0;
+    let c = (back - CLAW_LENGTH_M / 2.0) / 2.0;
+    [pinch[0] - c * a.cos(), pinch[1] - c * a.sin()]
+}
+
+/// Distance from the base (m).
+pub fn radius_from_base(p: P2) -> f32 {
+    ((p[0] - BASE_X_M).powi(2) + (p[1] - BASE_Y_M).powi(2)).sqrt()
+}
+
+/// Tool frame pose from a handle position and tool angle.
+pub fn tool_origin(shape: &ToolShape, handle: P2, angle: f32) -> P2 {
+    let (c, s) = (angle.cos(), angle.sin());
+    let [hx, hy] = shape.handle;
+    [handle[0] - (c * hx - s * hy), handle[1] - (s * hx + c * hy)]
+}
+
+/// A tool-frame point in the world.
+pub fn tool_to_world(origin: P2, angle: f32, local: P2) -> P2 {
+    let (c, s) = (angle.cos(), angle.sin());
+    [
+        origin[0] + c * local[0] - s * local[1],
+        origin[1] + s * local[0] + c * local[1],
+    ]
+}
+
+/// Distance from a world point to the tool's surface (0 inside).
+pub fn distance_to_tool(shape: &ToolShape, origin: P2, angle: f32, p: P2) -> f32 {
+    let (c, s) = (angle.cos(), angle.sin());
+    let (dx, dy) = (p[0] - origin[0], p[1] - origin[1]);
+    let (lx, ly) = (c * dx + s * dy, -s * dx + c * dy);
+    shape
+        .rects
+        .iter()
+        .map(|r| {
+            let ex = ((lx - r.cx).abs() - r.hx).max(0.0);
+            let ey = ((ly - r.cy).abs() - r.hy).max(0.0);
+            (ex * ex + ey * ey).sqrt()
+        })
+        .fold(f32::MAX, f32::min)
+}
+
+fn inside_arena(p: P2, margin: f32) -> bool {
+    p[0].abs() <= ARENA_WIDTH_M / 2.0 - margin && p[1] >= margin && p[1] <= ARENA_HEIGHT_M - margin
+}
+
+/// Draws an initial placement for `shape`, consuming random numbers from `rng`.
+/// `None` only if no placement was found in [`MAX_TRIES`] tries (a tool too big for the arena).
+pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
+    let joints = INITIAL_JOINTS_RAD;
+    let gripper = gripper_cover_centre(joints);
+    for _ in 0..MAX_TRIES {
+        // The handle: uniform over the part of the annulus inside the arena.
+        let handle = [
+            rng.uniform(-ARENA_WIDTH_M / 2.0, ARENA_WIDTH_M / 2.0),
+            rng.uniform(0.0, BASE_Y_M + HANDLE_MAX_RADIUS_M),
+        ];
+        let angle = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
+        let rho = radius_from_base(handle);
+        if !(HANDLE_MIN_RADIUS_M..=HANDLE_MAX_RADIUS_M).contains(&rho) {
+            continue;
+        }
+        let origin = tool_origin(shape, handle, angle);
+        if !shape
+            .corners()
+            .all(|c| inside_arena(tool_to_world(origin, angle, c), RESET_CLEARANCE_M))
+        {
+            continue;
+        }
+        // Graspable from behind: the pinch at the handle and a pre-grasp point behind it, both
+        // with the gripper along the tool's axis, are reachable and clear of the walls.
+        let behind = [
+            handle[0] - PREGRASP_DISTANCE_M * angle.cos(),
+            handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
+        ];
+        if !inside_arena(behind, GRIPPER_COVER_RADIUS_M)
+            || kinematics::inverse(handle, angle, joints).is_none()
+            || kinematics::inverse(behind, angle, joints).is_none()
+        {
+            continue;
+        }
+        if distance_to_tool(shape, origin, angle, gripper)
+            < GRIPPER_COVER_RADIUS_M + RESET_CLEARANCE_M
+        {
+            continue;
+        }
+        let tool_end = tool_to_world(origin, angle, shape.end_effector);
+        let reach_min = ARM_REACH_M + OBJECT_OUT_OF_REACH_MARGIN_M;
+        let reach_max = ARM_REACH_M + OBJECT_MAX_BEYOND_REACH_M;
+        let y_min = TARGET_STRIP_THICKNESS_M + OBJECT_MIN_HEIGHT_ABOVE_STRIP_M;
+        for _ in 0..64 {
+            let object = [
+                rng.uniform(-ARENA_WIDTH_M / 2.0, ARENA_WIDTH_M / 2.0),
+                rng.uniform(y_min, BASE_Y_M + reach_max),
+            ];
+            let r = radius_from_base(object);
+            let to_tool =
+                ((object[0] - tool_end[0]).powi(2) + (object[1] - tool_end[1]).powi(2)).sqrt();
+            if (reach_min..=reach_max).contains(&r)
+                && object[1] >= y_min
+                && to_tool <= OBJECT_MAX_DISTANCE_TO_TOOL_M
+                && inside_arena(object, OBJECT_RADIUS_M + RESET_CLEARANCE_M)
+                && distance_to_tool(shape, origin, angle, object)
+                    > OBJECT_RADIUS_M + RESET_CLEARANCE_M
+            {
+                return Some(Placement {
+                    joints,
+                    tool_position: origin,
+                    tool_angle: angle,
+                    object_position: object,
+                });
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tool::ToolKind;
+
+    #[test]
+    fn placements_meet_every_constraint() {
+        let mut rng = Rng::new(3);
+        let mut upper = 0;
+        for k in ToolKind::ALL {
+            let shape = k.shape();
+            for _ in 0..200 {
+                let p = sample(&mut rng, &shape).expect("built-in tools fit");
+                let handle = tool_to_world(p.tool_position, p.tool_angle, shape.handle);
+                let r_h = radius_from_base(handle);
+                assert!(r_h <= ARM_REACH_M - 0.04, "handle within reach");
+                let r_o = radius_from_base(p.object_position);
+                // Tool necessity: out of the gripper's reach by a clear margin...
+                assert!(r_o >= ARM_REACH_M + OBJECT_OUT_OF_REACH_MARGIN_M - 1e-5);
+                // ...but within the reach of the tool held at its handle.
+                assert!(r_o + OBJECT_RADIUS_M < ARM_REACH_M + shape.reach_beyond_handle());
+                let gap =
+                    distance_to_tool(&shape, p.tool_position, p.tool_angle, p.object_position);
+                assert!(gap > OBJECT_RADIUS_M, "object clear of tool");
+                upper += (p.object_position[1] > ARENA_MID_Y_M) as usize;
+            }
+        }
+        // Both halves of the arena occur.
+        assert!(
+            upper > 80 && upper < 720,
+            "upper-half starts: {upper} of 800"
+        );
+    }
+}

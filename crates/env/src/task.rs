@@ -1,0 +1,229 @@
+//! The task of the paper: the sub-task predicates req1…req4 and the staged reward, as pure
+//! functions of the task's points, so each branch is testable on constructed states.
+//!
+//! r = 300 + k_s·(s_max − s)   if req4 (the episode ends: success)
+//!   = 1.5 + 1.5·r_c3          if req3
+//!   = 0.25 + 1.25·r_c2        if req2
+//!   = 0.125                   if req1
+//!   = 0.125·r_c1              otherwise,
+//! with r_c1 = 1 − tanh²(‖p_G − p_H‖/k_w), r_c2 = 1 − tanh²(‖p_E − p_O‖/k_w),
+//! r_c3 = 1 − tanh²(‖p_O − p_T‖/k_w), k_s = 3, s_max = 500 and k_w the arena width.
+
+use serde::{Deserialize, Serialize};
+
+use crate::params::*;
+use crate::world::{Contacts, P2};
+
+/// k_s: reward per step left when the object reaches the target.
+pub const K_S: f32 = 3.0;
+/// Base reward of success (req4).
+pub const SUCCESS_REWARD: f32 = 300.0;
+/// k_w: distance scale of the shaping terms (m) — the arena's width.
+pub const K_W_M: f32 = ARENA_WIDTH_M;
+
+/// The points the reward is defined on (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TaskPoints {
+    /// p_G: the gripper's pinch point.
+    pub gripper: P2,
+    /// p_L: the left claw's tip.
+    pub left_claw: P2,
+    /// p_R: the right claw's tip.
+    pub right_claw: P2,
+    /// p_H: the tool's handle.
+    pub handle: P2,
+    /// p_E: the tool's end-effector.
+    pub tool_end: P2,
+    /// p_O: the object.
+    pub object: P2,
+    /// p_T: the target, the object's projection onto the target strip's centre line.
+    pub target: P2,
+}
+
+/// Which sub-tasks hold.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Requirements {
+    /// req1 reach-tool: ‖p_G − p_H‖ < ½ claw length.
+    pub reach_tool: bool,
+    /// req2 grasp-tool: req1 ∧ close threshold < ‖p_L − p_R‖ < open threshold.
+    pub grasp_tool: bool,
+    /// req3 tool-reach-object: req2 ∧ ‖p_E − p_O‖ < ½ tool-tip length.
+    pub tool_reach_object: bool,
+    /// req4 object-reach-target: ‖p_O − p_T‖ < ½ boundary thickness.
+    pub object_reach_target: bool,
+}
+
+/// The terms of one step's reward.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RewardTerms {
+    /// r_c1 = 1 − tanh²(‖p_G − p_H‖/k_w).
+    pub r_c1: f32,
+    /// r_c2 = 1 − tanh²(‖p_E − p_O‖/k_w).
+    pub r_c2: f32,
+    /// r_c3 = 1 − tanh²(‖p_O − p_T‖/k_w).
+    pub r_c3: f32,
+    /// The reward given.
+    pub reward: f32,
+    /// The stage that gave it: 0 none, 1…4 the highest req that holds in the reward's order.
+    pub stage: u8,
+}
+
+fn dist(a: P2, b: P2) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+fn closeness(d: f32) -> f32 {
+    let t = (d / K_W_M).tanh();
+    1.0 - t * t
+}
+
+/// p_T for an object at `object`: its projection onto the target strip's centre line.
+pub fn target_point(object: P2) -> P2 {
+    [object[0], TARGET_LINE_Y_M]
+}
+
+/// Evaluates req1…req4 for a tool whose tip is `tip_length` long (m).
+pub fn requirements(pts: &TaskPoints, tip_length: f32) -> Requirements {
+    let reach_tool = dist(pts.gripper, pts.handle) < HALF_CLAW_LENGTH_M;
+    let claw_gap = dist(pts.left_claw, pts.right_claw);
+    let grasp_tool = reach_tool && CLOSE_THRESHOLD_M < claw_gap && claw_gap < OPEN_THRESHOLD_M;
+    let tool_reach_object = grasp_tool && dist(pts.tool_end, pts.object) < tip_length / 2.0;
+    let object_reach_target = dist(pts.object, pts.target) < HALF_BOUNDARY_THICKNESS_M;
+    Requirements {
+        reach_tool,
+        grasp_tool,
+        tool_reach_object,
+        object_reach_target,
+    }
+}
+
+/// The staged reward at step `step` (1-based: the number of steps taken including this one).
+pub fn reward(pts: &TaskPoints, req: &Requirements, step: u32) -> RewardTerms {
+    let r_c1 = closeness(dist(pts.gripper, pts.handle));
+    let r_c2 = closeness(dist(pts.tool_end, pts.object));
+    let r_c3 = closeness(dist(pts.object, pts.target));
+    let steps_left = MAX_EPISODE_STEPS.saturating_sub(step) as f32;
+    let (reward, stage) = if req.object_reach_target {
+        (SUCCESS_REWARD + K_S * steps_left, 4)
+    } else if req.tool_reach_object {
+        (1.5 + 1.5 * r_c3, 3)
+    } else if req.grasp_tool {
+        (0.25 + 1.25 * r_c2, 2)
+    } else if req.reach_tool {
+        (0.125, 1)
+    } else {
+        (0.125 * r_c1, 0)
+    };
+    RewardTerms {
+        r_c1,
+        r_c2,
+        r_c3,
+        reward,
+        stage,
+    }
+}
+
+/// Whether the gripper holds the tool: both claws touch it and req2 holds.
+pub fn is_grasping(req: &Requirements, contacts: &Contacts) -> bool {
+    req.grasp_tool && contacts.claws_tool()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A state where nothing holds: the gripper far from the handle, claws open.
+    fn far() -> TaskPoints {
+        TaskPoints {
+            gripper: [0.0, 0.6],
+            left_claw: [-0.04, 0.65],
+            right_claw: [0.04, 0.65],
+            handle: [0.3, 0.6],
+            tool_end: [0.5, 0.6],
+            object: [0.4, 0.9],
+            target: target_point([0.4, 0.9]),
+        }
+    }
+
+    /// The same with the gripper at the handle and the claws closed on it.
+    fn grasped() -> TaskPoints {
+        let mut p = far();
+        p.gripper = [0.3, 0.6];
+        p.left_claw = [0.3, 0.618];
+        p.right_claw = [0.3, 0.582]; // gap 0.036
+        p
+    }
+
+    #[test]
+    fn branch_none() {
+        let p = far();
+        let req = requirements(&p, 0.12);
+        assert_eq!(req, Requirements::default());
+        let r = reward(&p, &req, 1);
+        assert_eq!(r.stage, 0);
+        let expect = 0.125 * (1.0 - (0.3f32 / K_W_M).tanh().powi(2));
+        assert!((r.reward - expect).abs() < 1e-6);
+    }
+
+    #[test]
+    fn branch_reach_tool_only_with_open_claws() {
+        let mut p = grasped();
+        p.left_claw = [0.3, 0.64];
+        p.right_claw = [0.3, 0.56]; // gap 0.08: open
+        let req = requirements(&p, 0.12);
+        assert!(req.reach_tool && !req.grasp_tool);
+        assert_eq!(reward(&p, &req, 10).reward, 0.125);
+        // Claws shut on nothing: gap below the close threshold, still only req1.
+        p.left_claw = [0.3, 0.61];
+        p.right_claw = [0.3, 0.59];
+        assert!(!requirements(&p, 0.12).grasp_tool);
+        // Just outside half a claw length: req1 fails.
+        p.gripper = [0.3 + HALF_CLAW_LENGTH_M + 1e-3, 0.6];
+        assert!(!requirements(&p, 0.12).reach_tool);
+    }
+
+    #[test]
+    fn branch_grasp() {
+        let p = grasped();
+        let req = requirements(&p, 0.12);
+        assert!(req.grasp_tool && !req.tool_reach_object);
+        let r = reward(&p, &req, 10);
+        let d = ((0.1f32).powi(2) + (0.3f32).powi(2)).sqrt();
+        assert_eq!(r.stage, 2);
+        assert!((r.reward - (0.25 + 1.25 * closeness(d))).abs() < 1e-6);
+    }
+
+    #[test]
+    fn branch_tool_reaches_object_needs_grasp() {
+        let mut p = grasped();
+        p.object = [0.52, 0.64];
+        p.target = target_point(p.object);
+        let req = requirements(&p, 0.12);
+        assert!(req.tool_reach_object);
+        let r = reward(&p, &req, 10);
+        assert_eq!(r.stage, 3);
+        assert!((r.reward - (1.5 + 1.5 * closeness(0.64 - TARGET_LINE_Y_M))).abs() < 1e-6);
+        // Without the grasp, the tip touching the object is not req3.
+        let mut q = p;
+        q.gripper = [0.0, 0.0];
+        assert!(!requirements(&q, 0.12).tool_reach_object);
+        // A shorter tip threshold fails: ‖p_E − p_O‖ ≈ 0.045 ≥ 0.08 / 2.
+        assert!(!requirements(&p, 0.08).tool_reach_object);
+    }
+
+    #[test]
+    fn branch_success_pays_remaining_steps_without_a_grasp() {
+        let mut p = far();
+        p.object = [0.3, TARGET_LINE_Y_M + HALF_BOUNDARY_THICKNESS_M - 1e-3];
+        p.target = target_point(p.object);
+        let req = requirements(&p, 0.12);
+        assert!(req.object_reach_target && !req.grasp_tool);
+        let r = reward(&p, &req, 200);
+        assert_eq!(r.stage, 4);
+        assert_eq!(r.reward, 300.0 + 3.0 * 300.0);
+        assert_eq!(reward(&p, &req, 500).reward, 300.0);
+        p.object[1] = TARGET_LINE_Y_M + HALF_BOUNDARY_THICKNESS_M + 1e-3;
+        p.target = target_point(p.object);
+        assert!(!requirements(&p, 0.12).object_reach_target);
+    }
+}
