@@ -1,42 +1,31 @@
-use corvid_env::{kinematics, params::*, tool::ToolKind, world::*};
+use corvid_env::{expert::Expert, Env, ToolChoice, ToolKind};
 fn main() {
-    let shape = ToolKind::T.shape();
-    // Tool placed so the handle sits at the pinch point of the initial arm, axis along the gripper.
-    let (pinch, ang) = kinematics::forward(INITIAL_JOINTS_RAD);
-    let (c, s) = (ang.cos(), ang.sin());
-    let tp = [
-        pinch[0] - c * shape.handle[0],
-        pinch[1] - s * shape.handle[0],
-    ];
-    let pl = Placement {
-        joints: INITIAL_JOINTS_RAD,
-        tool_position: tp,
-        tool_angle: ang,
-        object_position: [0.4, 0.9],
-    };
-    let mut w = World::new(&shape, &pl);
-    println!(
-        "pinch {:?} fk {:?}  handle {:?}",
-        w.gripper_pinch(),
-        pinch,
-        w.tool_handle()
-    );
-    println!("joints {:?} open {:?}", w.joint_angles(), w.claw_opening());
-    for i in 0..400 {
-        let close = i > 20;
-        let tq = if i > 80 { [0.6, -0.3, 0.0] } else { [0.0; 3] };
-        w.step(tq, close);
-        if i % 20 == 0 {
-            let (l, r) = w.claw_tips();
-            println!(
-                "{i} joints {:?} open {:?} tips_d {:.4} pinch {:?} handle {:?} contacts {:?}",
-                w.joint_angles(),
-                w.claw_opening(),
-                ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2)).sqrt(),
-                w.gripper_pinch(),
-                w.tool_handle(),
-                w.contacts()
-            );
+    let n: u64 = std::env::args().nth(1).map(|a| a.parse().unwrap()).unwrap_or(20);
+    let verbose = std::env::args().nth(2).is_some();
+    for k in ToolKind::ALL {
+        let mut env = Env::new(ToolChoice::Fixed(k));
+        let mut steps = vec![]; let mut succ = 0;
+        let mut hist = std::collections::BTreeMap::new();
+        for s in 0..n {
+            let (_, mut info) = env.reset(Some(s), None).unwrap();
+            let shape = env.tool_shape().unwrap().clone();
+            let mut ex = Expert::new();
+            let mut lost = false; let mut ever = false;
+            loop {
+                let a = ex.act(&info, &shape);
+                let st = env.step(&a).unwrap();
+                info = st.info;
+                if info.grasping { ever = true; } lost = ever && !info.grasping;
+                if st.terminated || st.truncated { break; }
+            }
+            if info.success { succ += 1; steps.push(info.step); } else {
+                let key = format!("{:?}{}", ex.phase(), if lost {"-lost"} else {""});
+                *hist.entry(key.clone()).or_insert(0) += 1;
+                if verbose { println!("  seed {s} {key} obj {:?}", info.points.object); }
+            }
         }
+        steps.sort();
+        let med = steps.get(steps.len()/2).copied().unwrap_or(0);
+        println!("{:?}: success {}/{} median {} fails {:?}", k, succ, n, med, hist);
     }
 }

@@ -25,6 +25,13 @@ fn wrap(x: f32) -> f32 {
 /// (rad), within the joint limits; of the two elbow solutions, the one nearest `near` (rad).
 /// `None` if the pose is out of reach or outside the limits.
 pub fn inverse(pinch: [f32; 2], angle: f32, near: [f32; 3]) -> Option<[f32; 3]> {
+    inverse_with_margin(pinch, angle, near, 0.0)
+}
+
+/// As [`inverse`], with every joint kept `margin` (rad) inside its limits.
+pub fn inverse_with_margin(pinch: [f32; 2], angle: f32, near: [f32; 3], margin: f32) -> Option<[f32; 3]> {
+    let j1 = [J1_LIMITS_RAD[0] + margin, J1_LIMITS_RAD[1] - margin];
+    let j23 = [J23_LIMITS_RAD[0] + margin, J23_LIMITS_RAD[1] - margin];
     let wx = pinch[0] - J3_TO_PINCH_M * angle.cos() - BASE_X_M;
     let wy = pinch[1] - J3_TO_PINCH_M * angle.sin() - BASE_Y_M;
     let (l1, l2) = (LINK1_LENGTH_M, LINK2_LENGTH_M);
@@ -49,10 +56,7 @@ pub fn inverse(pinch: [f32; 2], angle: f32, near: [f32; 3]) -> Option<[f32; 3]> 
         }
         let q3 = wrap(angle - q1 - q2);
         let q = [q1, q2, q3];
-        let ok = (J1_LIMITS_RAD[0]..=J1_LIMITS_RAD[1]).contains(&q1)
-            && q[1..]
-                .iter()
-                .all(|a| (J23_LIMITS_RAD[0]..=J23_LIMITS_RAD[1]).contains(a));
+        let ok = (j1[0]..=j1[1]).contains(&q1) && q[1..].iter().all(|a| (j23[0]..=j23[1]).contains(a));
         if !ok {
             continue;
         }

@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod env;
+pub mod expert;
 pub mod frame_stack;
 pub mod kinematics;
 pub mod params;
@@ -19,6 +20,7 @@ pub mod sampler;
 pub mod task;
 pub mod tool;
 pub mod trace;
+pub mod video;
 pub mod vec_env;
 pub mod world;
 

@@ -100,7 +100,7 @@ pub const CLAW_MAX_OPENING_M: f32 = 0.035;
 /// Force limit of each claw's motor (N): the grasp is only as strong as this and friction.
 pub const CLAW_FORCE_N: f32 = 5.0;
 /// Stiffness of the claws' position motors (N/m) and their damping (N·s/m).
-pub const CLAW_MOTOR_STIFFNESS: f32 = 400.0;
+pub const CLAW_MOTOR_STIFFNESS: f32 = 2000.0;
 /// Damping of the claws' position motors (N·s/m).
 pub const CLAW_MOTOR_DAMPING: f32 = 20.0;
 /// Half the claw length (m): req1 holds when ‖p_G − p_H‖ is below it.
@@ -125,7 +125,7 @@ pub const OBJECT_RADIUS_M: f32 = 0.03;
 /// Object mass (kg).
 pub const OBJECT_MASS_KG: f32 = 0.05;
 /// Coulomb friction coefficient of the table under the tool (dimensionless).
-pub const TABLE_FRICTION_TOOL: f32 = 0.4;
+pub const TABLE_FRICTION_TOOL: f32 = 0.3;
 /// Coulomb friction coefficient of the table under the object (dimensionless).
 pub const TABLE_FRICTION_OBJECT: f32 = 0.3;
 /// Contact friction between the claws and the tool (rubber pads).
@@ -144,12 +144,15 @@ pub const HANDLE_MAX_RADIUS_M: f32 = ARM_REACH_M - 0.05;
 /// The object's centre is at least this much beyond the arm's reach (m): tool use is necessary.
 pub const OBJECT_OUT_OF_REACH_MARGIN_M: f32 = 0.08;
 /// ... and at most this much beyond it (m), so the tool held at its handle reaches it.
-pub const OBJECT_MAX_BEYOND_REACH_M: f32 = 0.14;
+pub const OBJECT_MAX_BEYOND_REACH_M: f32 = 0.12;
 /// Largest distance between the object and the tool's end-effector at reset (m): the paper's
 /// "within a certain distance of the tool".
 pub const OBJECT_MAX_DISTANCE_TO_TOOL_M: f32 = 0.45;
 /// Minimum clearance between any two bodies, or a body and a wall, at reset (m).
 pub const RESET_CLEARANCE_M: f32 = 0.02;
+/// Minimum distance from the object's centre to the side walls at reset (m): room for a tool's
+/// hook to pass beyond it.
+pub const OBJECT_SIDE_WALL_CLEARANCE_M: f32 = 0.12;
 /// Minimum height of the object's centre above the target strip at reset (m).
 pub const OBJECT_MIN_HEIGHT_ABOVE_STRIP_M: f32 = 0.06;
 /// Distance behind the handle, along the tool's axis, of the pre-grasp pinch position that the

@@ -12,6 +12,10 @@ use crate::world::{Placement, P2};
 /// Rejection sampling gives up after this many tries (a shape that never fits is an error).
 const MAX_TRIES: usize = 20_000;
 
+/// The grasp poses must be reachable with every joint this far inside its limits (rad), so a
+/// controller is not asked to grasp at the edge of the workspace.
+pub const GRASP_JOINT_MARGIN_RAD: f32 = 0.4;
+
 /// Radius of a circle (m), centred between palm and claw tips, that covers the open gripper.
 pub const GRIPPER_COVER_RADIUS_M: f32 = 0.065;
 
@@ -94,8 +98,8 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
             handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
         ];
         if !inside_arena(behind, GRIPPER_COVER_RADIUS_M)
-            || kinematics::inverse(handle, angle, joints).is_none()
-            || kinematics::inverse(behind, angle, joints).is_none()
+            || kinematics::inverse_with_margin(handle, angle, joints, GRASP_JOINT_MARGIN_RAD).is_none()
+            || kinematics::inverse_with_margin(behind, angle, joints, GRASP_JOINT_MARGIN_RAD).is_none()
         {
             continue;
         }
@@ -120,6 +124,7 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
                 && object[1] >= y_min
                 && to_tool <= OBJECT_MAX_DISTANCE_TO_TOOL_M
                 && inside_arena(object, OBJECT_RADIUS_M + RESET_CLEARANCE_M)
+                && object[0].abs() <= ARENA_WIDTH_M / 2.0 - OBJECT_SIDE_WALL_CLEARANCE_M
                 && distance_to_tool(shape, origin, angle, object)
                     > OBJECT_RADIUS_M + RESET_CLEARANCE_M
             {

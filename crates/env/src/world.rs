@@ -200,6 +200,8 @@ impl World {
         ip.num_solver_iterations = PHYSICS_SUBSTEPS;
         ip.num_internal_pgs_iterations = 1;
         ip.contact_recycling = false;
+        // The stabilisation (position-correction) pass made the claws' grip creep: off.
+        ip.num_internal_stabilization_iterations = 0;
         ip.contact_softness = SpringCoefficients::new(60.0, 10.0);
 
         let all = groups::GRIPPER | groups::TOOL | groups::OBJECT | groups::WALL;
@@ -499,6 +501,7 @@ impl World {
             rb.reset_torques(true);
             rb.reset_forces(true);
         }
+        let pushed = self.physics.bodies[self.tool].user_force().length() > 0.0;
         for i in 0..3 {
             self.physics.bodies[self.links[i]].add_torque(torques[i], true);
             if i > 0 {
@@ -524,6 +527,9 @@ impl World {
         }
         self.update_friction_caps();
         self.physics.step();
+        if pushed {
+            self.physics.bodies[self.tool].reset_forces(true);
+        }
         self.contacts = self.read_contacts();
     }
 
@@ -717,6 +723,11 @@ impl World {
             object_position: self.object_position(),
             object_velocity: self.object_velocity(),
         }
+    }
+
+    /// Adds a force (N) at the tool's centre of mass for the next step; for tests of the grasp.
+    pub fn push_tool(&mut self, force: P2) {
+        self.physics.bodies[self.tool].add_force(v(force), true);
     }
 
     /// Gives the tool and the object a velocity (m/s, rad/s); for tests of the friction model.

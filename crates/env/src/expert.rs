@@ -1,0 +1,433 @@
+//! The scripted expert: a controller that reads the true state (not pixels) and solves the task
+//! with every tool variant. It proves the task can be done, gives the ceiling a learner is
+//! compared with, and drives the demo and the tests.
+//!
+//! The plan, in phases (each a target pose of the gripper in polar coordinates about the arm's
+//! base: radius ρ, bearing ψ, gripper angle θ):
+//! 1. **Approach**: to a pre-grasp pose behind the handle, on the tool's axis, claws open.
+//! 2. **Insert**: slide along the axis until the pinch point is on the handle.
+//! 3. **Close**: close the claws and wait until they stop.
+//! 4. **Retract**: pull the held tool in towards the base, so that the whole tool is inside the
+//!    circle the object lies outside of.
+//! 5. **Rotate**: at that small radius, turn the tool to point straight out from the base, on
+//!    the bearing just behind the object (the side it will be swept from).
+//! 6. **Extend**: push the tool out along that bearing until its end (a T crossbar or an L tip
+//!    that bends towards the object) is past the object.
+//! 7. **Sweep**: turn about the base, keeping the stem against the object, and sweep it along
+//!    its arc down into the target strip: left of the base counter-clockwise, right clockwise.
+//!
+//! Motion: each step the set-point moves towards the phase's goal at a bounded speed; inverse
+//! kinematics turns it into joint angles, and a PD law with velocity feed-forward gives torques.
+
+use crate::env::Info;
+use crate::kinematics;
+use crate::params::*;
+use crate::tool::ToolShape;
+use crate::world::P2;
+
+/// Proportional gains of the joint PD law (N·m/rad).
+const KP: [f32; 3] = [30.0, 20.0, 6.0];
+/// Derivative gains (N·m·s/rad), on top of the joints' own damping.
+const KD: [f32; 3] = [1.2, 0.6, 0.08];
+/// Set-point speed limits: radius (m/s), bearing (rad/s), gripper angle (rad/s).
+const SPEED: [f32; 3] = [0.8, 2.5, 3.5];
+/// Slow-down of the set-point while sliding onto the handle (a fraction of `SPEED`).
+const INSERT_SPEED_SCALE: f32 = 0.3;
+/// Bearing rate of the sweep (rad/s).
+const SWEEP_RATE: f32 = 3.0;
+/// How far the sweep's set-point may run ahead of touching the object (rad): enough to
+/// press the tool and the object along against the table's friction.
+const SWEEP_LEAD_RAD: f32 = 0.2;
+/// The insert aims this far short of the handle, along the tool's axis (m).
+const INSERT_SHORT_M: f32 = 0.004;
+/// Radius of the pinch point while the tool is turned (m): small enough that the whole tool
+/// stays inside the circle the object starts outside of.
+const RETRACT_RADIUS_M: f32 = 0.145;
+/// Clearance kept between tool and object while moving into the sweep's start (m).
+const CLEARANCE_M: f32 = 0.03;
+/// A phase is reached when the pinch is this close to its goal (m)...
+const POS_TOL_M: f32 = 0.015;
+/// ... and the gripper angle this close (rad).
+const ANGLE_TOL: f32 = 0.12;
+
+/// Rate at which a hooked sweep draws the object in (m/s).
+const SWEEP_PULL_M_S: f32 = 0.04;
+
+/// Room kept between the tool's far end and a wall during the sweep (m): the crossbar or tip
+/// sticks out sideways up to 6 cm.
+const WALL_MARGIN_M: f32 = 0.025;
+
+/// Distance from the base to the arena's walls along `bearing` (m).
+fn distance_to_walls(bearing: f32) -> f32 {
+    let (c, s) = (bearing.cos(), bearing.sin());
+    let mut t = f32::MAX;
+    if c.abs() > 1e-6 {
+        t = t.min((ARENA_WIDTH_M / 2.0 - BASE_X_M * c.signum()) / c.abs());
+    }
+    if s < -1e-6 {
+        t = t.min(BASE_Y_M / -s);
+    } else if s > 1e-6 {
+        t = t.min((ARENA_HEIGHT_M - BASE_Y_M) / s);
+    }
+    t
+}
+
+/// Re-plan the approach when the handle has moved this much since the plan (m).
+const REPLAN_M: f32 = 0.02;
+
+/// Circles covering the open gripper, as (offset along the gripper's axis from the pinch, radius).
+const GRIPPER_CIRCLES: [(f32, f32); 3] = [(-0.04, 0.055), (0.0, 0.05), (0.02, 0.05)];
+
+/// Smallest clearance (m) between the open gripper and the tool or object along a straight
+/// set-point path from `a` to `b` (polar poses), or −1 if part of it is out of reach.
+fn path_clearance(a: [f32; 3], b: [f32; 3], tool: &ToolShape, tool_pose: [f32; 3], object: P2) -> f32 {
+    let n = 24;
+    let mut worst = f32::MAX;
+    let d = [b[0] - a[0], turn(a[1], b[1]), turn(a[2], b[2])];
+    let mut near = None;
+    for k in 0..=n {
+        let t = k as f32 / n as f32;
+        let pose = [a[0] + t * d[0], a[1] + t * d[1], a[2] + t * d[2]];
+        let pinch = from_polar(pose[0], pose[1]);
+        let seed = near.unwrap_or(INITIAL_JOINTS_RAD);
+        match kinematics::inverse(pinch, pose[2], seed) {
+            Some(q) => near = Some(q),
+            None => return -1.0,
+        }
+        for (off, r) in GRIPPER_CIRCLES {
+            let c = [pinch[0] + off * pose[2].cos(), pinch[1] + off * pose[2].sin()];
+            let to_tool = crate::sampler::distance_to_tool(tool, [tool_pose[0], tool_pose[1]], tool_pose[2], c);
+            let to_obj = dist(c, object) - OBJECT_RADIUS_M;
+            worst = worst.min(to_tool - r).min(to_obj - r);
+        }
+    }
+    worst
+}
+
+/// Waypoints from `current` to the pre-grasp pose behind the handle, avoiding the tool and the
+/// object: the first of a few simple routes whose path is clear, else the clearest.
+fn plan_approach(current: [f32; 3], handle: P2, tool_angle: f32, tool: &ToolShape, tool_pose: [f32; 3], object: P2) -> Vec<[f32; 3]> {
+    let behind = |d: f32| {
+        let p = [handle[0] - d * tool_angle.cos(), handle[1] - d * tool_angle.sin()];
+        let (r, b) = polar(p);
+        [r, b, tool_angle]
+    };
+    let pre = behind(PREGRASP_DISTANCE_M);
+    let far = behind(2.0 * PREGRASP_DISTANCE_M);
+    let tuck = |pose: [f32; 3]| [0.16, pose[1], pose[1]];
+    let high = |pose: [f32; 3]| [ARM_REACH_M - 0.02, pose[1], pose[1]];
+    let routes: Vec<Vec<[f32; 3]>> = vec![
+        vec![pre],
+        vec![far, pre],
+        vec![tuck(current), tuck(far), far, pre],
+        vec![high(current), high(far), far, pre],
+        vec![tuck(current), tuck(pre), pre],
+    ];
+    let mut best = (f32::MIN, 0);
+    for (i, route) in routes.iter().enumerate() {
+        let mut from = current;
+        let mut clear = f32::MAX;
+        for (k, w) in route.iter().enumerate() {
+            // The last leg ends next to the tool by design: check all but its final 30 %.
+            let to = if k + 1 == route.len() {
+                let d = [w[0] - from[0], turn(from[1], w[1]), turn(from[2], w[2])];
+                [from[0] + 0.7 * d[0], from[1] + 0.7 * d[1], from[2] + 0.7 * d[2]]
+            } else {
+                *w
+            };
+            clear = clear.min(path_clearance(from, to, tool, tool_pose, object));
+            from = *w;
+        }
+        if clear > 0.01 {
+            return route.clone();
+        }
+        if clear > best.0 {
+            best = (clear, i);
+        }
+    }
+    routes[best.1].clone()
+}
+
+/// The expert's phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Moving to the pre-grasp pose.
+    Approach,
+    /// Sliding onto the handle.
+    Insert,
+    /// Closing the claws.
+    Close,
+    /// Pulling the tool in.
+    Retract,
+    /// Turning the tool to the sweep's start bearing.
+    Rotate,
+    /// Pushing the tool out past the object.
+    Extend,
+    /// Sweeping the object down.
+    Sweep,
+}
+
+/// The scripted controller. Create one per episode.
+#[derive(Debug, Clone)]
+pub struct Expert {
+    phase: Phase,
+    setpoint: Option<[f32; 3]>,
+    last_q_target: Option<[f32; 3]>,
+    phase_steps: u32,
+    sweep_sign: f32,
+    sweep_bearing: f32,
+    plan: Vec<[f32; 3]>,
+    plan_handle: P2,
+    sweep_radius: Option<f32>,
+}
+
+impl Default for Expert {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn wrap(x: f32) -> f32 {
+    let t = std::f32::consts::TAU;
+    x - t * ((x + std::f32::consts::PI) / t).floor()
+}
+
+/// The signed turn from angle `from` to angle `to` that does not pass through straight down
+/// (−π/2): the arm cannot point there, and a tool turned through it would hit the bottom wall.
+fn turn(from: f32, to: f32) -> f32 {
+    let lift = |a: f32| (a + std::f32::consts::FRAC_PI_2).rem_euclid(std::f32::consts::TAU);
+    lift(to) - lift(from)
+}
+
+fn polar(p: P2) -> (f32, f32) {
+    let (dx, dy) = (p[0] - BASE_X_M, p[1] - BASE_Y_M);
+    ((dx * dx + dy * dy).sqrt(), dy.atan2(dx))
+}
+
+fn from_polar(rho: f32, psi: f32) -> P2 {
+    [BASE_X_M + rho * psi.cos(), BASE_Y_M + rho * psi.sin()]
+}
+
+fn dist(a: P2, b: P2) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+impl Expert {
+    /// A controller at the start of an episode.
+    pub fn new() -> Expert {
+        Expert {
+            phase: Phase::Approach,
+            setpoint: None,
+            last_q_target: None,
+            phase_steps: 0,
+            sweep_sign: 1.0,
+            sweep_bearing: 0.0,
+            plan: Vec::new(),
+            plan_handle: [f32::MAX; 2],
+            sweep_radius: None,
+        }
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    fn enter(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.phase_steps = 0;
+    }
+
+    /// The action for the state described by `info` (true state) with tool `shape`.
+    pub fn act(&mut self, info: &Info, shape: &ToolShape) -> [f32; 4] {
+        let s = &info.state;
+        let pts = &info.points;
+        let q = s.joints;
+        let tool_angle = s.tool_pose[2];
+        let (pinch, grip_angle) = kinematics::forward(q);
+        let current = {
+            let (r, b) = polar(pinch);
+            [r, b, grip_angle]
+        };
+        self.phase_steps += 1;
+        let handle = pts.handle;
+        let axis = [tool_angle.cos(), tool_angle.sin()];
+        let (rho_o, phi_o) = polar(pts.object);
+
+        // Which way to sweep, how far the tool reaches past the pinch, and where to hold it.
+        let sign = if pts.object[0] < BASE_X_M { 1.0 } else { -1.0 };
+        let (left, right) = shape.lateral_extent();
+        let toward = if sign > 0.0 { left } else { right };
+        let hooked = toward > TOOL_BAR_WIDTH_M;
+        let reach = shape.reach_beyond_handle();
+        // Radius of the pinch during the sweep: for a hook, the hook's inner face just past the
+        // object; for a straight bar, the object at 60 % of the bar.
+        let hook_inner = reach - TOOL_BAR_WIDTH_M;
+        let sweep_radius = |rho_obj: f32, bearing: f32| {
+            let bar = rho_obj - 0.6 * reach;
+            let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
+            // Keep the tool's far end off the walls along this bearing.
+            let max = distance_to_walls(bearing) - reach - WALL_MARGIN_M;
+            let r = if hooked && hook <= max { hook } else { bar.min(max) };
+            r.clamp(RETRACT_RADIUS_M, ARM_REACH_M - 0.01)
+        };
+        let start_gap = (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
+
+        let (goal, close) = match self.phase {
+            Phase::Approach => {
+                if self.plan.is_empty() || dist(handle, self.plan_handle) > REPLAN_M {
+                    self.plan = plan_approach(current, handle, tool_angle, shape, s.tool_pose, pts.object);
+                    self.plan_handle = handle;
+                }
+                let goal = self.plan[0];
+                let at_setpoint = self.setpoint.is_some_and(|sp| {
+                    (sp[0] - goal[0]).abs() < 1e-4 && wrap(sp[1] - goal[1]).abs() < 1e-4
+                });
+                let pinch_goal = from_polar(goal[0], goal[1]);
+                if self.plan.len() > 1 {
+                    if at_setpoint && dist(pinch, pinch_goal) < 0.04 {
+                        self.plan.remove(0);
+                    }
+                } else if dist(pinch, pinch_goal) < POS_TOL_M && wrap(grip_angle - goal[2]).abs() < ANGLE_TOL {
+                    self.enter(Phase::Insert);
+                }
+                (goal, false)
+            }
+            Phase::Insert => {
+                // Aim a little short of the handle: the palm is only 5 mm behind the stem's
+                // end when the pinch is on the handle, and overshooting pushes the tool away.
+                let aim = [handle[0] - INSERT_SHORT_M * axis[0], handle[1] - INSERT_SHORT_M * axis[1]];
+                let (r, b) = polar(aim);
+                if dist(pinch, aim) < 0.008 || self.phase_steps > 60 {
+                    self.enter(Phase::Close);
+                }
+                ([r, b, tool_angle], false)
+            }
+            Phase::Close => {
+                let settled = self.phase_steps > 4 && s.claw_opening_velocity.abs() < 0.01;
+                if (settled && info.grasping) || self.phase_steps > 25 {
+                    self.enter(Phase::Retract);
+                }
+                // Hold still where the insert ended: chasing the live handle would drag the
+                // tool along while the claws close.
+                (self.setpoint.unwrap_or(current), true)
+            }
+            Phase::Retract => {
+                let goal = [RETRACT_RADIUS_M, current[1], current[2]];
+                if (current[0] - RETRACT_RADIUS_M).abs() < POS_TOL_M * 2.0 || self.phase_steps > 80 {
+                    self.sweep_sign = sign;
+                    self.enter(Phase::Rotate);
+                }
+                (goal, true)
+            }
+            Phase::Rotate => {
+                let start = phi_o - self.sweep_sign * start_gap;
+                let goal = [RETRACT_RADIUS_M, start, start];
+                let err = (wrap(current[1] - start).abs(), wrap(current[2] - start).abs());
+                if err.0 < 0.08 && err.1 < ANGLE_TOL {
+                    self.sweep_bearing = start;
+                    self.enter(Phase::Extend);
+                }
+                (goal, true)
+            }
+            Phase::Extend => {
+                let start = phi_o - self.sweep_sign * start_gap;
+                let r = sweep_radius(rho_o, start);
+                if (current[0] - r).abs() < POS_TOL_M {
+                    self.sweep_bearing = start;
+                    self.enter(Phase::Sweep);
+                }
+                ([r, start, start], true)
+            }
+            Phase::Sweep => {
+                // Turn about the base with the stem radial. The set-point bearing runs ahead at
+                // `SWEEP_RATE` but never more than `SWEEP_LEAD_RAD` past touching the object, so
+                // the stem presses the object along instead of striking it. A hook's radius
+                // never grows (pushing along the arc would carry the object outwards, and the
+                // hook must hold it) and is drawn in slowly; a straight bar follows the object.
+                let sg = self.sweep_sign;
+                let contact = (TOOL_BAR_WIDTH_M / 2.0 + OBJECT_RADIUS_M) / rho_o;
+                let limit = phi_o - sg * (contact - SWEEP_LEAD_RAD);
+                let next = self.sweep_bearing + sg * SWEEP_RATE * STEP_DT_S;
+                self.sweep_bearing = if sg > 0.0 { next.min(limit) } else { next.max(limit) };
+                let b = self.sweep_bearing;
+                let wanted = sweep_radius(rho_o, b);
+                let r = match self.sweep_radius {
+                    Some(prev) if hooked => wanted.min(prev - SWEEP_PULL_M_S * STEP_DT_S).max(RETRACT_RADIUS_M + 0.05),
+                    _ => wanted,
+                };
+                self.sweep_radius = Some(r);
+                if std::env::var("EXPERT_DEBUG").is_ok() && self.phase_steps % 20 == 0 {
+                    eprintln!("sweep r {r} b {b} limit {limit} phi_o {phi_o} rho_o {rho_o} current {current:?} grasp {} handle-pinch {}", info.grasping, dist(handle, pinch));
+                }
+                ([r, b, b], true)
+            }
+        };
+        let speed = if self.phase == Phase::Insert { INSERT_SPEED_SCALE } else { 1.0 };
+        self.torques(q, s.joint_velocities, current, goal, close, speed)
+    }
+
+    fn torques(&mut self, q: [f32; 3], qd: [f32; 3], current: [f32; 3], goal: [f32; 3], close: bool, speed: f32) -> [f32; 4] {
+        // Move the set-point towards the goal at bounded speed (angles the short way round).
+        // All three coordinates arrive together, so the set-point runs on a straight line in
+        // (ρ, ψ, θ) — the path `plan_approach` checked for collisions.
+        let mut sp = self.setpoint.unwrap_or(current);
+        let delta = [goal[0] - sp[0], turn(sp[1], goal[1]), turn(sp[2], goal[2])];
+        let f = (0..3).map(|i| delta[i].abs() / (speed * SPEED[i] * STEP_DT_S)).fold(1.0, f32::max);
+        for i in 0..3 {
+            sp[i] += delta[i] / f;
+        }
+        self.setpoint = Some(sp);
+        let near = self.last_q_target.unwrap_or(q);
+        let target = kinematics::inverse(from_polar(sp[0], sp[1]), sp[2], near)
+            .or_else(|| {
+                // Out of reach: aim at the nearest reachable radius on the same bearing.
+                (1..40).find_map(|k| {
+                    let dr = 0.005 * ((k + 1) / 2) as f32 * if k % 2 == 0 { -1.0 } else { 1.0 };
+                    kinematics::inverse(from_polar(sp[0] + dr, sp[1]), sp[2], near)
+                })
+            })
+            .unwrap_or(near);
+        let target_vel = match self.last_q_target {
+            Some(prev) => [0, 1, 2].map(|i| (target[i] - prev[i]) / STEP_DT_S),
+            None => [0.0; 3],
+        };
+        self.last_q_target = Some(target);
+        let mut a = [0.0; 4];
+        for i in 0..3 {
+            let tau = KP[i] * (target[i] - q[i]) + KD[i] * (target_vel[i] - qd[i]);
+            a[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
+        }
+        a[3] = if close { 1.0 } else { -1.0 };
+        a
+    }
+}
+
+/// The outcome of one expert episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeResult {
+    /// req4 was reached.
+    pub success: bool,
+    /// Steps taken.
+    pub steps: u32,
+    /// Sum of rewards.
+    pub reward: f32,
+}
+
+/// Runs one expert episode on `env` from `seed`; with `record` the env keeps its trace.
+pub fn run_episode(env: &mut crate::Env, seed: u64, record: bool) -> Result<EpisodeResult, crate::EnvError> {
+    env.set_recording(record);
+    let (_, mut info) = env.reset(Some(seed), None)?;
+    let shape = env.tool_shape().expect("reset makes an episode").clone(); // reset succeeded
+    let mut expert = Expert::new();
+    let mut reward = 0.0;
+    loop {
+        let action = expert.act(&info, &shape);
+        let step = env.step(&action)?;
+        reward += step.reward;
+        info = step.info;
+        if step.terminated || step.truncated {
+            return Ok(EpisodeResult { success: step.terminated, steps: info.step, reward });
+        }
+    }
+}
