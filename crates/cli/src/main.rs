@@ -1,1 +1,360 @@
-fn main() {}
+//! The `corvid` command: parses arguments, validates them into typed settings, and calls the
+//! libraries. It holds no logic of its own beyond wiring and printing.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use rayon::prelude::*;
+use serde_json::json;
+
+use corvid_env::expert;
+use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
+use corvid_env::render::Renderer;
+use corvid_env::vec_env::VecEnv;
+use corvid_env::world::World;
+use corvid_env::{check, sampler, video, Env, ToolChoice, ToolKind};
+
+#[derive(Parser)]
+#[command(
+    name = "corvid",
+    version,
+    about = "Corvid: emergent tool use in a reaching and dragging task (ReachDrag-v0)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the environment checker (spaces, determinism, varying observations and starts,
+    /// render shapes, bad input); exits non-zero on any failure.
+    CheckEnv,
+    /// Run the scripted expert and print its success rate and episode lengths per tool.
+    Expert {
+        /// Episodes per tool.
+        #[arg(long, default_value_t = 100)]
+        episodes: u64,
+        /// Tool variant: T, L_left, L_right, I, or all.
+        #[arg(long, default_value = "all")]
+        tool: String,
+        /// Seed of the first episode; episode k uses seed + k.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Render an expert episode as an animated GIF, and optionally a strip of frames with
+    /// semi-transparent ghosts of the preceding frames.
+    Demo {
+        /// Tool variant: T, L_left, L_right or I.
+        #[arg(long, default_value = "T")]
+        tool: String,
+        /// Episode seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output GIF path.
+        #[arg(long)]
+        out: PathBuf,
+        /// Pixels per observation pixel (8 gives 384×440).
+        #[arg(long, default_value_t = 8)]
+        scale: u32,
+        /// Also write a strip of frames (PNG) here.
+        #[arg(long)]
+        strip: Option<PathBuf>,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Environment throughput: full steps (physics, 55×48 render, frame stack).
+    Env {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Timed trials; the median is reported.
+        #[arg(long, default_value_t = 5)]
+        trials: usize,
+    },
+}
+
+fn parse_tools(name: &str) -> Result<Vec<ToolKind>> {
+    if name == "all" {
+        return Ok(ToolKind::ALL.to_vec());
+    }
+    Ok(vec![ToolKind::parse(name)?])
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn cmd_check_env() -> Result<()> {
+    let results = check::check_env();
+    let mut failed = 0;
+    for r in &results {
+        println!(
+            "{} {:32} {}",
+            if r.passed { "PASS" } else { "FAIL" },
+            r.name,
+            r.detail
+        );
+        failed += (!r.passed) as usize;
+    }
+    if failed > 0 {
+        bail!("{failed} of {} environment checks failed", results.len());
+    }
+    println!("all {} environment checks passed", results.len());
+    Ok(())
+}
+
+fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let tools = parse_tools(tool)?;
+    let mut report = serde_json::Map::new();
+    for kind in tools {
+        let results: Vec<expert::EpisodeResult> = (0..episodes)
+            .into_par_iter()
+            .map(|k| {
+                let mut env = Env::new(ToolChoice::Fixed(kind));
+                expert::run_episode(&mut env, seed + k, false)
+            })
+            .collect::<Result<_, _>>()?;
+        let n = results.len() as f64;
+        let successes = results.iter().filter(|r| r.success).count() as f64;
+        let steps: Vec<f64> = results.iter().map(|r| r.steps as f64).collect();
+        let stats = json!({
+            "success_rate": successes / n,
+            "mean_steps": steps.iter().sum::<f64>() / n,
+            "median_steps": median(steps.clone()),
+            "mean_reward": results.iter().map(|r| r.reward as f64).sum::<f64>() / n,
+        });
+        if !as_json {
+            println!(
+                "{:8} success {:5.1} %  mean steps {:6.1}  median steps {:5.1}  mean reward {:7.1}",
+                kind.name(),
+                100.0 * stats["success_rate"].as_f64().unwrap_or(0.0),
+                stats["mean_steps"].as_f64().unwrap_or(0.0),
+                stats["median_steps"].as_f64().unwrap_or(0.0),
+                stats["mean_reward"].as_f64().unwrap_or(0.0),
+            );
+        }
+        report.insert(kind.name().to_string(), stats);
+    }
+    if as_json {
+        println!(
+            "{}",
+            json!({"episodes_per_tool": episodes, "tools": report})
+        );
+    }
+    Ok(())
+}
+
+fn cmd_demo(
+    tool: &str,
+    seed: u64,
+    out: &PathBuf,
+    scale: u32,
+    strip: Option<&PathBuf>,
+) -> Result<()> {
+    if !(1..=16).contains(&scale) {
+        bail!("--scale must be between 1 and 16, got {scale}");
+    }
+    let kind = ToolKind::parse(tool)?;
+    let mut env = Env::new(ToolChoice::Fixed(kind));
+    let result = expert::run_episode(&mut env, seed, true)?;
+    let trace = env.trace().context("the episode was recorded")?.clone();
+    let states = trace.states();
+    let mut renderer = Renderer::new(scale);
+    let (w, h) = (renderer.width(), renderer.height());
+    // Every second step at 2/100 s per frame: real time.
+    let frames: Vec<Vec<u8>> = states
+        .iter()
+        .step_by(2)
+        .map(|s| renderer.render(&trace.tool_shape, s))
+        .collect();
+    video::write_gif(out, &frames, w, h, 2)?;
+    println!(
+        "{}: {} steps, {}, reward {:.1} -> {}",
+        kind.name(),
+        result.steps,
+        if result.success { "success" } else { "failure" },
+        result.reward,
+        out.display()
+    );
+    if let Some(path) = strip {
+        let n = 6;
+        let last = states.len() - 1;
+        let panels: Vec<Vec<u8>> = (0..n)
+            .map(|k| {
+                let i = k * last / (n - 1);
+                let ghosts: Vec<_> = (1..=3)
+                    .rev()
+                    .filter_map(|g| i.checked_sub(g * 6))
+                    .map(|j| states[j])
+                    .collect();
+                renderer.render_with_ghosts(&trace.tool_shape, &ghosts, &states[i])
+            })
+            .collect();
+        let (img, total_w) = video::strip(&panels, w, h, 4);
+        video::write_png(path, &img, total_w, h)?;
+        println!("strip of {n} frames -> {}", path.display());
+    }
+    Ok(())
+}
+
+fn probe_action(t: usize) -> [f32; 4] {
+    let x = t as f32;
+    [
+        (x * 0.37).sin(),
+        (x * 0.23).cos(),
+        (x * 0.51).sin(),
+        if (t / 40) % 2 == 0 { -1.0 } else { 1.0 },
+    ]
+}
+
+fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
+    let trials = trials.max(1);
+    // Full single-thread steps: physics, the 55×48 render and the frame stack.
+    let steps = 3000;
+    let mut single = Vec::new();
+    for trial in 0..trials {
+        let mut env = Env::new(ToolChoice::Random);
+        let mut stack = FrameStack::new(PAPER_STACK);
+        let (obs, _) = env.reset(Some(trial as u64), None)?;
+        stack.reset(&obs);
+        let t0 = Instant::now();
+        for t in 0..steps {
+            let s = env.step(&probe_action(t))?;
+            stack.push(&s.obs);
+            if s.terminated || s.truncated {
+                let (obs, _) = env.reset(None, None)?;
+                stack.reset(&obs);
+            }
+        }
+        single.push(steps as f64 / t0.elapsed().as_secs_f64());
+    }
+    // Physics alone.
+    let shape = ToolKind::T.shape();
+    let mut rng = corvid_env::rng::Rng::new(1);
+    let placement = sampler::sample(&mut rng, &shape).context("a T placement")?;
+    let mut physics = Vec::new();
+    for _ in 0..trials {
+        let mut world = World::new(&shape, &placement);
+        let t0 = Instant::now();
+        for t in 0..steps {
+            let a = probe_action(t);
+            world.step([a[0] * 0.5, a[1] * 0.5, a[2] * 0.3], a[3] > 0.0);
+        }
+        physics.push(t0.elapsed().as_secs_f64() * 1e6 / steps as f64);
+    }
+    // Rendering alone.
+    let world = World::new(&shape, &placement);
+    let state = world.body_state();
+    let mut renderer = Renderer::new(1);
+    let mut buf = vec![0u8; corvid_env::env::PIXELS_LEN];
+    let mut render = Vec::new();
+    for _ in 0..trials {
+        let t0 = Instant::now();
+        for _ in 0..steps {
+            renderer.render_into(&shape, &state, &mut buf);
+        }
+        render.push(t0.elapsed().as_secs_f64() * 1e6 / steps as f64);
+    }
+    // 12 environments on all cores.
+    let mut vec_rates = Vec::new();
+    let vec_steps = 300;
+    for trial in 0..trials {
+        let tools = ToolKind::ALL
+            .iter()
+            .flat_map(|k| [*k; 3])
+            .map(ToolChoice::Fixed)
+            .collect();
+        let mut venv = VecEnv::new(tools, PAPER_STACK);
+        venv.reset(trial as u64 * 100)?;
+        let t0 = Instant::now();
+        for t in 0..vec_steps {
+            let actions: Vec<[f32; 4]> = (0..venv.len()).map(|i| probe_action(t + 7 * i)).collect();
+            venv.step(&actions)?;
+        }
+        vec_rates.push((vec_steps * venv.len()) as f64 / t0.elapsed().as_secs_f64());
+    }
+    let report = json!({
+        "single_thread_steps_per_s": median(single),
+        "vec_steps_per_s": median(vec_rates),
+        "physics_us_per_step": median(physics),
+        "render_us_per_frame": median(render),
+        "trials": trials,
+        "threads": rayon::current_num_threads(),
+    });
+    if as_json {
+        println!("{report}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::CheckEnv => cmd_check_env(),
+        Command::Expert {
+            episodes,
+            tool,
+            seed,
+            json,
+        } => cmd_expert(episodes, &tool, seed, json),
+        Command::Demo {
+            tool,
+            seed,
+            out,
+            scale,
+            strip,
+        } => cmd_demo(&tool, seed, &out, scale, strip.as_ref()),
+        Command::Bench {
+            what: BenchWhat::Env { json, trials },
+        } => cmd_bench_env(json, trials),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // --help and --version print in full; a bad argument gets clap's message.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

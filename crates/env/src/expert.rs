@@ -72,6 +72,9 @@ fn distance_to_walls(bearing: f32) -> f32 {
     t
 }
 
+/// After this many steps without a grasp while holding the tool, let go and grasp it again.
+const REGRASP_AFTER_STEPS: u32 = 5;
+
 /// Re-plan the approach when the handle has moved this much since the plan (m).
 const REPLAN_M: f32 = 0.02;
 
@@ -80,7 +83,13 @@ const GRIPPER_CIRCLES: [(f32, f32); 3] = [(-0.04, 0.055), (0.0, 0.05), (0.02, 0.
 
 /// Smallest clearance (m) between the open gripper and the tool or object along a straight
 /// set-point path from `a` to `b` (polar poses), or −1 if part of it is out of reach.
-fn path_clearance(a: [f32; 3], b: [f32; 3], tool: &ToolShape, tool_pose: [f32; 3], object: P2) -> f32 {
+fn path_clearance(
+    a: [f32; 3],
+    b: [f32; 3],
+    tool: &ToolShape,
+    tool_pose: [f32; 3],
+    object: P2,
+) -> f32 {
     let n = 24;
     let mut worst = f32::MAX;
     let d = [b[0] - a[0], turn(a[1], b[1]), turn(a[2], b[2])];
@@ -95,8 +104,16 @@ fn path_clearance(a: [f32; 3], b: [f32; 3], tool: &ToolShape, tool_pose: [f32; 3
             None => return -1.0,
         }
         for (off, r) in GRIPPER_CIRCLES {
-            let c = [pinch[0] + off * pose[2].cos(), pinch[1] + off * pose[2].sin()];
-            let to_tool = crate::sampler::distance_to_tool(tool, [tool_pose[0], tool_pose[1]], tool_pose[2], c);
+            let c = [
+                pinch[0] + off * pose[2].cos(),
+                pinch[1] + off * pose[2].sin(),
+            ];
+            let to_tool = crate::sampler::distance_to_tool(
+                tool,
+                [tool_pose[0], tool_pose[1]],
+                tool_pose[2],
+                c,
+            );
             let to_obj = dist(c, object) - OBJECT_RADIUS_M;
             worst = worst.min(to_tool - r).min(to_obj - r);
         }
@@ -106,9 +123,19 @@ fn path_clearance(a: [f32; 3], b: [f32; 3], tool: &ToolShape, tool_pose: [f32; 3
 
 /// Waypoints from `current` to the pre-grasp pose behind the handle, avoiding the tool and the
 /// object: the first of a few simple routes whose path is clear, else the clearest.
-fn plan_approach(current: [f32; 3], handle: P2, tool_angle: f32, tool: &ToolShape, tool_pose: [f32; 3], object: P2) -> Vec<[f32; 3]> {
+fn plan_approach(
+    current: [f32; 3],
+    handle: P2,
+    tool_angle: f32,
+    tool: &ToolShape,
+    tool_pose: [f32; 3],
+    object: P2,
+) -> Vec<[f32; 3]> {
     let behind = |d: f32| {
-        let p = [handle[0] - d * tool_angle.cos(), handle[1] - d * tool_angle.sin()];
+        let p = [
+            handle[0] - d * tool_angle.cos(),
+            handle[1] - d * tool_angle.sin(),
+        ];
         let (r, b) = polar(p);
         [r, b, tool_angle]
     };
@@ -131,7 +158,11 @@ fn plan_approach(current: [f32; 3], handle: P2, tool_angle: f32, tool: &ToolShap
             // The last leg ends next to the tool by design: check all but its final 30 %.
             let to = if k + 1 == route.len() {
                 let d = [w[0] - from[0], turn(from[1], w[1]), turn(from[2], w[2])];
-                [from[0] + 0.7 * d[0], from[1] + 0.7 * d[1], from[2] + 0.7 * d[2]]
+                [
+                    from[0] + 0.7 * d[0],
+                    from[1] + 0.7 * d[1],
+                    from[2] + 0.7 * d[2],
+                ]
             } else {
                 *w
             };
@@ -179,6 +210,7 @@ pub struct Expert {
     plan: Vec<[f32; 3]>,
     plan_handle: P2,
     sweep_radius: Option<f32>,
+    ungrasped_steps: u32,
 }
 
 impl Default for Expert {
@@ -225,6 +257,7 @@ impl Expert {
             plan: Vec::new(),
             plan_handle: [f32::MAX; 2],
             sweep_radius: None,
+            ungrasped_steps: 0,
         }
     }
 
@@ -268,15 +301,37 @@ impl Expert {
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
             // Keep the tool's far end off the walls along this bearing.
             let max = distance_to_walls(bearing) - reach - WALL_MARGIN_M;
-            let r = if hooked && hook <= max { hook } else { bar.min(max) };
+            let r = if hooked && hook <= max {
+                hook
+            } else {
+                bar.min(max)
+            };
             r.clamp(RETRACT_RADIUS_M, ARM_REACH_M - 0.01)
         };
-        let start_gap = (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
+        let start_gap =
+            (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
 
+        // Recovery: a tool that slipped out of the grasp (or was dropped) is grasped again.
+        let holding_phase = matches!(
+            self.phase,
+            Phase::Retract | Phase::Rotate | Phase::Extend | Phase::Sweep
+        );
+        self.ungrasped_steps = if holding_phase && !info.grasping {
+            self.ungrasped_steps + 1
+        } else {
+            0
+        };
+        if self.ungrasped_steps > REGRASP_AFTER_STEPS {
+            self.plan.clear();
+            self.sweep_radius = None;
+            self.ungrasped_steps = 0;
+            self.enter(Phase::Approach);
+        }
         let (goal, close) = match self.phase {
             Phase::Approach => {
                 if self.plan.is_empty() || dist(handle, self.plan_handle) > REPLAN_M {
-                    self.plan = plan_approach(current, handle, tool_angle, shape, s.tool_pose, pts.object);
+                    self.plan =
+                        plan_approach(current, handle, tool_angle, shape, s.tool_pose, pts.object);
                     self.plan_handle = handle;
                 }
                 let goal = self.plan[0];
@@ -288,7 +343,9 @@ impl Expert {
                     if at_setpoint && dist(pinch, pinch_goal) < 0.04 {
                         self.plan.remove(0);
                     }
-                } else if dist(pinch, pinch_goal) < POS_TOL_M && wrap(grip_angle - goal[2]).abs() < ANGLE_TOL {
+                } else if dist(pinch, pinch_goal) < POS_TOL_M
+                    && wrap(grip_angle - goal[2]).abs() < ANGLE_TOL
+                {
                     self.enter(Phase::Insert);
                 }
                 (goal, false)
@@ -296,7 +353,10 @@ impl Expert {
             Phase::Insert => {
                 // Aim a little short of the handle: the palm is only 5 mm behind the stem's
                 // end when the pinch is on the handle, and overshooting pushes the tool away.
-                let aim = [handle[0] - INSERT_SHORT_M * axis[0], handle[1] - INSERT_SHORT_M * axis[1]];
+                let aim = [
+                    handle[0] - INSERT_SHORT_M * axis[0],
+                    handle[1] - INSERT_SHORT_M * axis[1],
+                ];
                 let (r, b) = polar(aim);
                 if dist(pinch, aim) < 0.008 || self.phase_steps > 60 {
                     self.enter(Phase::Close);
@@ -314,7 +374,8 @@ impl Expert {
             }
             Phase::Retract => {
                 let goal = [RETRACT_RADIUS_M, current[1], current[2]];
-                if (current[0] - RETRACT_RADIUS_M).abs() < POS_TOL_M * 2.0 || self.phase_steps > 80 {
+                if (current[0] - RETRACT_RADIUS_M).abs() < POS_TOL_M * 2.0 || self.phase_steps > 80
+                {
                     self.sweep_sign = sign;
                     self.enter(Phase::Rotate);
                 }
@@ -323,7 +384,10 @@ impl Expert {
             Phase::Rotate => {
                 let start = phi_o - self.sweep_sign * start_gap;
                 let goal = [RETRACT_RADIUS_M, start, start];
-                let err = (wrap(current[1] - start).abs(), wrap(current[2] - start).abs());
+                let err = (
+                    wrap(current[1] - start).abs(),
+                    wrap(current[2] - start).abs(),
+                );
                 if err.0 < 0.08 && err.1 < ANGLE_TOL {
                     self.sweep_bearing = start;
                     self.enter(Phase::Extend);
@@ -349,11 +413,17 @@ impl Expert {
                 let contact = (TOOL_BAR_WIDTH_M / 2.0 + OBJECT_RADIUS_M) / rho_o;
                 let limit = phi_o - sg * (contact - SWEEP_LEAD_RAD);
                 let next = self.sweep_bearing + sg * SWEEP_RATE * STEP_DT_S;
-                self.sweep_bearing = if sg > 0.0 { next.min(limit) } else { next.max(limit) };
+                self.sweep_bearing = if sg > 0.0 {
+                    next.min(limit)
+                } else {
+                    next.max(limit)
+                };
                 let b = self.sweep_bearing;
                 let wanted = sweep_radius(rho_o, b);
                 let r = match self.sweep_radius {
-                    Some(prev) if hooked => wanted.min(prev - SWEEP_PULL_M_S * STEP_DT_S).max(RETRACT_RADIUS_M + 0.05),
+                    Some(prev) if hooked => wanted
+                        .min(prev - SWEEP_PULL_M_S * STEP_DT_S)
+                        .max(RETRACT_RADIUS_M + 0.05),
                     _ => wanted,
                 };
                 self.sweep_radius = Some(r);
@@ -363,17 +433,31 @@ impl Expert {
                 ([r, b, b], true)
             }
         };
-        let speed = if self.phase == Phase::Insert { INSERT_SPEED_SCALE } else { 1.0 };
+        let speed = if self.phase == Phase::Insert {
+            INSERT_SPEED_SCALE
+        } else {
+            1.0
+        };
         self.torques(q, s.joint_velocities, current, goal, close, speed)
     }
 
-    fn torques(&mut self, q: [f32; 3], qd: [f32; 3], current: [f32; 3], goal: [f32; 3], close: bool, speed: f32) -> [f32; 4] {
+    fn torques(
+        &mut self,
+        q: [f32; 3],
+        qd: [f32; 3],
+        current: [f32; 3],
+        goal: [f32; 3],
+        close: bool,
+        speed: f32,
+    ) -> [f32; 4] {
         // Move the set-point towards the goal at bounded speed (angles the short way round).
         // All three coordinates arrive together, so the set-point runs on a straight line in
         // (ρ, ψ, θ) — the path `plan_approach` checked for collisions.
         let mut sp = self.setpoint.unwrap_or(current);
         let delta = [goal[0] - sp[0], turn(sp[1], goal[1]), turn(sp[2], goal[2])];
-        let f = (0..3).map(|i| delta[i].abs() / (speed * SPEED[i] * STEP_DT_S)).fold(1.0, f32::max);
+        let f = (0..3)
+            .map(|i| delta[i].abs() / (speed * SPEED[i] * STEP_DT_S))
+            .fold(1.0, f32::max);
         for i in 0..3 {
             sp[i] += delta[i] / f;
         }
@@ -415,7 +499,11 @@ pub struct EpisodeResult {
 }
 
 /// Runs one expert episode on `env` from `seed`; with `record` the env keeps its trace.
-pub fn run_episode(env: &mut crate::Env, seed: u64, record: bool) -> Result<EpisodeResult, crate::EnvError> {
+pub fn run_episode(
+    env: &mut crate::Env,
+    seed: u64,
+    record: bool,
+) -> Result<EpisodeResult, crate::EnvError> {
     env.set_recording(record);
     let (_, mut info) = env.reset(Some(seed), None)?;
     let shape = env.tool_shape().expect("reset makes an episode").clone(); // reset succeeded
@@ -427,7 +515,11 @@ pub fn run_episode(env: &mut crate::Env, seed: u64, record: bool) -> Result<Epis
         reward += step.reward;
         info = step.info;
         if step.terminated || step.truncated {
-            return Ok(EpisodeResult { success: step.terminated, steps: info.step, reward });
+            return Ok(EpisodeResult {
+                success: step.terminated,
+                steps: info.step,
+                reward,
+            });
         }
     }
 }

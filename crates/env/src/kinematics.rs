@@ -29,7 +29,12 @@ pub fn inverse(pinch: [f32; 2], angle: f32, near: [f32; 3]) -> Option<[f32; 3]> 
 }
 
 /// As [`inverse`], with every joint kept `margin` (rad) inside its limits.
-pub fn inverse_with_margin(pinch: [f32; 2], angle: f32, near: [f32; 3], margin: f32) -> Option<[f32; 3]> {
+pub fn inverse_with_margin(
+    pinch: [f32; 2],
+    angle: f32,
+    near: [f32; 3],
+    margin: f32,
+) -> Option<[f32; 3]> {
     let j1 = [J1_LIMITS_RAD[0] + margin, J1_LIMITS_RAD[1] - margin];
     let j23 = [J23_LIMITS_RAD[0] + margin, J23_LIMITS_RAD[1] - margin];
     let wx = pinch[0] - J3_TO_PINCH_M * angle.cos() - BASE_X_M;
@@ -56,7 +61,8 @@ pub fn inverse_with_margin(pinch: [f32; 2], angle: f32, near: [f32; 3], margin: 
         }
         let q3 = wrap(angle - q1 - q2);
         let q = [q1, q2, q3];
-        let ok = (j1[0]..=j1[1]).contains(&q1) && q[1..].iter().all(|a| (j23[0]..=j23[1]).contains(a));
+        let ok =
+            (j1[0]..=j1[1]).contains(&q1) && q[1..].iter().all(|a| (j23[0]..=j23[1]).contains(a));
         if !ok {
             continue;
         }

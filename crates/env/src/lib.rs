@@ -9,6 +9,7 @@
 //! [`expert`] (the scripted controller) and [`check`] (the environment checker).
 #![warn(missing_docs)]
 
+pub mod check;
 pub mod env;
 pub mod expert;
 pub mod frame_stack;
@@ -20,8 +21,8 @@ pub mod sampler;
 pub mod task;
 pub mod tool;
 pub mod trace;
-pub mod video;
 pub mod vec_env;
+pub mod video;
 pub mod world;
 
 /// Everything that can go wrong when using the environment.

@@ -98,8 +98,10 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
             handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
         ];
         if !inside_arena(behind, GRIPPER_COVER_RADIUS_M)
-            || kinematics::inverse_with_margin(handle, angle, joints, GRASP_JOINT_MARGIN_RAD).is_none()
-            || kinematics::inverse_with_margin(behind, angle, joints, GRASP_JOINT_MARGIN_RAD).is_none()
+            || kinematics::inverse_with_margin(handle, angle, joints, GRASP_JOINT_MARGIN_RAD)
+                .is_none()
+            || kinematics::inverse_with_margin(behind, angle, joints, GRASP_JOINT_MARGIN_RAD)
+                .is_none()
         {
             continue;
         }

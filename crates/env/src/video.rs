@@ -12,7 +12,13 @@ fn io(path: &Path, e: std::io::Error) -> EnvError {
 
 /// Writes RGB frames (`width·height·3` bytes each) as a looping GIF, `delay_cs` hundredths of a
 /// second per frame.
-pub fn write_gif(path: &Path, frames: &[Vec<u8>], width: u32, height: u32, delay_cs: u16) -> Result<(), EnvError> {
+pub fn write_gif(
+    path: &Path,
+    frames: &[Vec<u8>],
+    width: u32,
+    height: u32,
+    delay_cs: u16,
+) -> Result<(), EnvError> {
     let file = File::create(path).map_err(|e| io(path, e))?;
     let (w, h) = (width as u16, height as u16);
     let mut enc = gif::Encoder::new(BufWriter::new(file), w, h, &[])
