@@ -1,7 +1,7 @@
 //! The `corvid` command: parses arguments, validates them into typed settings, and calls the
 //! libraries. It holds no logic of its own beyond wiring and printing.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -170,13 +170,7 @@ fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) -> Result<()>
     Ok(())
 }
 
-fn cmd_demo(
-    tool: &str,
-    seed: u64,
-    out: &PathBuf,
-    scale: u32,
-    strip: Option<&PathBuf>,
-) -> Result<()> {
+fn cmd_demo(tool: &str, seed: u64, out: &Path, scale: u32, strip: Option<&Path>) -> Result<()> {
     if !(1..=16).contains(&scale) {
         bail!("--scale must be between 1 and 16, got {scale}");
     }
@@ -330,7 +324,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             scale,
             strip,
-        } => cmd_demo(&tool, seed, &out, scale, strip.as_ref()),
+        } => cmd_demo(&tool, seed, &out, scale, strip.as_deref()),
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),

@@ -30,11 +30,10 @@ fn probe_action(t: usize) -> [f32; 4] {
     ]
 }
 
-fn rollout(
-    seed: u64,
-    tool: ToolChoice,
-    steps: usize,
-) -> Result<(u64, Vec<Vec<u8>>, Vec<[f32; 8]>), EnvError> {
+/// A rollout's trace digest, images and proprioception.
+type Rollout = (u64, Vec<Vec<u8>>, Vec<[f32; 8]>);
+
+fn rollout(seed: u64, tool: ToolChoice, steps: usize) -> Result<Rollout, EnvError> {
     let mut env = Env::new(tool);
     env.set_recording(true);
     let (obs, _) = env.reset(Some(seed), None)?;

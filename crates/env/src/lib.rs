@@ -5,7 +5,7 @@
 //! Layers, one concept per module: [`params`] (constants with units), [`tool`] (tool shapes as
 //! data), [`world`] (rapier2d physics and named accessors), [`kinematics`], [`task`] (req
 //! predicates and the staged reward), [`sampler`] (initial states), [`render`] (the rasteriser),
-//! [`env`] (the Gymnasium-style `Env`), [`frame_stack`], [`vec_env`], [`trace`] (episode files),
+//! [`mod@env`] (the Gymnasium-style `Env`), [`frame_stack`], [`vec_env`], [`trace`] (episode files),
 //! [`expert`] (the scripted controller) and [`check`] (the environment checker).
 #![warn(missing_docs)]
 

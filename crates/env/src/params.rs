@@ -181,6 +181,6 @@ mod tests {
         assert!(closed_on_nothing < CLOSE_THRESHOLD_M);
         assert!(CLOSE_THRESHOLD_M < closed_on_bar && closed_on_bar < OPEN_THRESHOLD_M);
         assert!(OPEN_THRESHOLD_M < open);
-        assert!(TOOL_BAR_WIDTH_M / 2.0 < CLAW_MAX_OPENING_M);
+        const { assert!(TOOL_BAR_WIDTH_M / 2.0 < CLAW_MAX_OPENING_M) };
     }
 }

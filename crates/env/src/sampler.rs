@@ -69,7 +69,7 @@ fn inside_arena(p: P2, margin: f32) -> bool {
 }
 
 /// Draws an initial placement for `shape`, consuming random numbers from `rng`.
-/// `None` only if no placement was found in [`MAX_TRIES`] tries (a tool too big for the arena).
+/// `None` only if no placement was found in `MAX_TRIES` tries (a tool too big for the arena).
 pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
     let joints = INITIAL_JOINTS_RAD;
     let gripper = gripper_cover_centre(joints);

@@ -502,10 +502,10 @@ impl World {
             rb.reset_forces(true);
         }
         let pushed = self.physics.bodies[self.tool].user_force().length() > 0.0;
-        for i in 0..3 {
-            self.physics.bodies[self.links[i]].add_torque(torques[i], true);
+        for (i, tau) in torques.iter().enumerate() {
+            self.physics.bodies[self.links[i]].add_torque(*tau, true);
             if i > 0 {
-                self.physics.bodies[self.links[i - 1]].add_torque(-torques[i], true);
+                self.physics.bodies[self.links[i - 1]].add_torque(-*tau, true);
             }
         }
         let target = if close {

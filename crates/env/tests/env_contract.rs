@@ -1,0 +1,160 @@
+//! The Gymnasium-style contract: bad input is an error, episode ends, the vector env, traces.
+
+use corvid_env::env::{Half, ResetOptions, PIXELS_LEN};
+use corvid_env::frame_stack::PAPER_STACK;
+use corvid_env::trace::Trace;
+use corvid_env::vec_env::VecEnv;
+use corvid_env::{expert, Env, EnvError, ToolChoice, ToolKind, ToolShape};
+
+#[test]
+fn bad_actions_and_calls_are_errors_not_panics() {
+    let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+    assert!(matches!(env.step(&[0.0; 4]), Err(EnvError::NotReset)));
+    env.reset(Some(0), None).unwrap();
+    let e = env.step(&[0.0, f32::NAN, 0.0, 0.0]).unwrap_err();
+    assert!(e.to_string().contains("value 1 is NaN"), "{e}");
+    assert!(matches!(env.step(&[0.0; 2]), Err(EnvError::BadAction(_))));
+    assert!(matches!(
+        env.step(&[f32::NEG_INFINITY, 0.0, 0.0, 0.0]),
+        Err(EnvError::BadAction(_))
+    ));
+    // Out-of-range values are clipped, not rejected.
+    assert!(env.step(&[5.0, -7.0, 0.0, 3.0]).is_ok());
+    assert!(matches!(
+        ToolChoice::parse("hammer"),
+        Err(EnvError::UnknownTool(_))
+    ));
+    let mut bad = ToolKind::T.shape();
+    bad.rects.clear();
+    let opts = ResetOptions {
+        tool: Some(ToolChoice::Custom(bad)),
+    };
+    assert!(matches!(
+        env.reset(Some(1), Some(opts)),
+        Err(EnvError::BadToolShape(_))
+    ));
+}
+
+#[test]
+fn truncation_at_500_steps_and_no_step_after_the_end() {
+    let mut env = Env::new(ToolChoice::Fixed(ToolKind::I));
+    env.reset(Some(3), None).unwrap();
+    let mut last = None;
+    for _ in 0..500 {
+        last = Some(env.step(&[0.0, 0.0, 0.0, -1.0]).unwrap());
+    }
+    let last = last.unwrap();
+    assert!(last.truncated && !last.terminated && last.info.step == 500);
+    assert!(matches!(env.step(&[0.0; 4]), Err(EnvError::EpisodeOver)));
+}
+
+#[test]
+fn success_terminates_with_the_bonus() {
+    let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+    let mut found = false;
+    for seed in 0..10 {
+        let r = expert::run_episode(&mut env, seed, false).unwrap();
+        if r.success {
+            let info = env.info().unwrap();
+            assert!(info.req.object_reach_target && info.success);
+            assert_eq!(info.terms.stage, 4);
+            assert_eq!(info.terms.reward, 300.0 + 3.0 * (500 - r.steps) as f32);
+            found = true;
+            break;
+        }
+    }
+    assert!(found, "the expert succeeds within 10 seeds");
+}
+
+#[test]
+fn vector_env_matches_single_envs_and_keeps_final_observations() {
+    let tools = vec![
+        ToolChoice::Fixed(ToolKind::T),
+        ToolChoice::Fixed(ToolKind::I),
+    ];
+    let mut venv = VecEnv::new(tools.clone(), PAPER_STACK);
+    let first = venv.reset(100).unwrap();
+    let mut singles: Vec<Env> = tools.into_iter().map(Env::new).collect();
+    for (i, env) in singles.iter_mut().enumerate() {
+        let (obs, _) = env.reset(Some(100 + i as u64), None).unwrap();
+        assert_eq!(&first[i].0.pixels[..PIXELS_LEN], &obs.pixels[..]);
+    }
+    assert!(matches!(
+        venv.step(&[[0.0; 4]]),
+        Err(EnvError::BadAction(_))
+    ));
+    let mut ended = 0;
+    for t in 0..520 {
+        let a = [((t as f32) * 0.1).sin(), 0.3, -0.2, 1.0];
+        let out = venv.step(&[a, a]).unwrap();
+        for (i, env) in singles.iter_mut().enumerate() {
+            let s = env.step(&a).unwrap();
+            assert_eq!(out[i].reward, s.reward);
+            assert_eq!(out[i].info, s.info);
+            if s.terminated || s.truncated {
+                ended += 1;
+                let fin = out[i].final_obs.as_ref().expect("final observation kept");
+                assert_eq!(
+                    &fin.pixels[(PAPER_STACK - 1) * PIXELS_LEN..],
+                    &s.obs.pixels[..]
+                );
+                // The next observation is the new episode's first: all stacked frames equal.
+                let o = &out[i].obs.pixels;
+                assert_eq!(&o[..PIXELS_LEN], &o[(PAPER_STACK - 1) * PIXELS_LEN..]);
+                env.reset(None, None).unwrap();
+            } else {
+                assert!(out[i].final_obs.is_none());
+            }
+        }
+    }
+    assert!(ended >= 2, "both envs were truncated at 500 steps");
+}
+
+#[test]
+fn traces_round_trip_and_bad_files_are_clear_errors() {
+    let mut env = Env::new(ToolChoice::Fixed(ToolKind::LLeft));
+    expert::run_episode(&mut env, 4, true).unwrap();
+    let trace = env.trace().unwrap().clone();
+    assert!(!trace.steps.is_empty());
+    assert!(matches!(trace.start_half, Half::Upper | Half::Lower));
+    let dir = std::env::temp_dir().join(format!("corvid-trace-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("episode.json");
+    trace.save(&path).unwrap();
+    let back = Trace::load(&path).unwrap();
+    assert_eq!(back.digest(), trace.digest());
+    std::fs::write(&path, "{\"format\": \"something-else\"").unwrap();
+    assert!(matches!(Trace::load(&path), Err(EnvError::Trace(_))));
+    assert!(matches!(
+        Trace::load(&dir.join("missing.json")),
+        Err(EnvError::Io(..))
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_tool_from_a_description_file_needs_no_code() {
+    // A long hook: a new shape, described in TOML.
+    let text = r#"
+        name = "hook"
+        handle = [0.035, 0.0]
+        end_effector = [0.29, 0.04]
+        tip_length = 0.08
+        [[rects]]
+        cx = 0.15
+        cy = 0.0
+        hx = 0.15
+        hy = 0.0125
+        [[rects]]
+        cx = 0.29
+        cy = 0.03
+        hx = 0.0125
+        hy = 0.04
+    "#;
+    let shape = ToolShape::from_toml(text).unwrap();
+    let mut env = Env::new(ToolChoice::Custom(shape));
+    let (_, info) = env.reset(Some(2), None).unwrap();
+    assert_eq!(info.tool, None);
+    let s = env.step(&[0.1, 0.0, 0.0, 1.0]).unwrap();
+    assert!(s.reward.is_finite());
+}

@@ -1,0 +1,139 @@
+//! The table's friction against Coulomb's law, static friction, and tool necessity.
+
+use corvid_env::params::*;
+use corvid_env::rng::Rng;
+use corvid_env::world::{Placement, World};
+use corvid_env::{sampler, ToolKind};
+
+/// A world with the arm folded away, the tool in a corner and the object free in the open.
+fn free_world() -> World {
+    let placement = Placement {
+        joints: INITIAL_JOINTS_RAD,
+        tool_position: [-0.55, 1.25],
+        tool_angle: 0.0,
+        object_position: [0.35, 0.9],
+    };
+    World::new(&ToolKind::I.shape(), &placement)
+}
+
+#[test]
+fn object_slides_the_coulomb_distance_v2_over_2_mu_g_and_never_reverses() {
+    for v0 in [0.3f32, 0.6, 1.0] {
+        let mut w = free_world();
+        let start = w.object_position();
+        w.set_free_body_velocities([0.0; 3], [-v0, 0.0]);
+        let mut last_vx = -v0;
+        for _ in 0..300 {
+            w.step([0.0; 3], false);
+            let vx = w.object_velocity()[0];
+            assert!(vx <= 1e-6, "friction reversed the motion: vx = {vx}");
+            assert!(vx >= last_vx - 1e-6, "friction sped the object up");
+            last_vx = vx;
+        }
+        let travelled = start[0] - w.object_position()[0];
+        let expected = v0 * v0 / (2.0 * TABLE_FRICTION_OBJECT * GRAVITY_M_S2);
+        let err = (travelled - expected).abs() / expected;
+        assert!(
+            err < 0.03,
+            "v0 {v0}: slid {travelled:.4} m, Coulomb says {expected:.4} m ({:.1} %)",
+            err * 100.0
+        );
+        assert!(
+            w.object_velocity()[0].abs() < 1e-4,
+            "the object comes to rest"
+        );
+    }
+}
+
+#[test]
+fn friction_is_isotropic_for_diagonal_slides() {
+    let v0 = 0.6f32;
+    let mut w = free_world();
+    let start = w.object_position();
+    let d = std::f32::consts::FRAC_1_SQRT_2;
+    w.set_free_body_velocities([0.0; 3], [-v0 * d, v0 * d]);
+    for _ in 0..200 {
+        w.step([0.0; 3], false);
+    }
+    let p = w.object_position();
+    let travelled = ((p[0] - start[0]).powi(2) + (p[1] - start[1]).powi(2)).sqrt();
+    let expected = v0 * v0 / (2.0 * TABLE_FRICTION_OBJECT * GRAVITY_M_S2);
+    assert!(
+        (travelled - expected).abs() / expected < 0.03,
+        "diagonal slide {travelled} vs {expected}"
+    );
+}
+
+#[test]
+fn tool_slides_its_coulomb_distance_and_spin_stops() {
+    let mut w = free_world();
+    let (start, _) = w.tool_pose();
+    w.set_free_body_velocities([0.5, 0.0, 3.0], [0.0, 0.0]);
+    for _ in 0..200 {
+        w.step([0.0; 3], false);
+    }
+    let s = w.body_state();
+    assert!(
+        s.tool_velocity.iter().all(|v| v.abs() < 1e-3),
+        "tool at rest: {:?}",
+        s.tool_velocity
+    );
+    let travelled = s.tool_pose[0] - start[0];
+    let expected = 0.5f32.powi(2) / (2.0 * TABLE_FRICTION_TOOL * GRAVITY_M_S2);
+    // Spin and slide share the friction budget in reality; the model treats them apart, so the
+    // distance is the pure-slide one within a few percent.
+    assert!(
+        (travelled - expected).abs() / expected < 0.05,
+        "tool slid {travelled} vs {expected}"
+    );
+}
+
+#[test]
+fn static_friction_holds_below_mu_m_g() {
+    let mut w = free_world();
+    let p0 = w.tool_pose().0;
+    let cap = TABLE_FRICTION_TOOL * TOOL_MASS_KG * GRAVITY_M_S2;
+    for _ in 0..100 {
+        w.push_tool([0.8 * cap, 0.0]);
+        w.step([0.0; 3], false);
+    }
+    let p1 = w.tool_pose().0;
+    assert!(
+        (p1[0] - p0[0]).abs() < 1e-3,
+        "a push of 0.8 μmg moved the tool {} m",
+        p1[0] - p0[0]
+    );
+    for _ in 0..50 {
+        w.push_tool([1.5 * cap, 0.0]);
+        w.step([0.0; 3], false);
+    }
+    assert!(
+        w.tool_pose().0[0] - p1[0] > 0.01,
+        "a push of 1.5 μmg moves it"
+    );
+}
+
+#[test]
+fn object_starts_beyond_the_grippers_reach_but_within_the_tools() {
+    let mut rng = Rng::new(2024);
+    for kind in ToolKind::ALL {
+        let shape = kind.shape();
+        for _ in 0..250 {
+            let p = sampler::sample(&mut rng, &shape).expect("placement");
+            let r = sampler::radius_from_base(p.object_position);
+            // The farthest any part of the gripper can get from the base: reach plus the claws'
+            // half length, plus the open claws' sideways extent.
+            let claw_far = ARM_REACH_M + HALF_CLAW_LENGTH_M;
+            let gripper_far =
+                (claw_far.powi(2) + (CLAW_MAX_OPENING_M + CLAW_THICKNESS_M).powi(2)).sqrt();
+            assert!(
+                r - OBJECT_RADIUS_M > gripper_far + 0.01,
+                "object at {r:.3} m touchable without a tool"
+            );
+            assert!(
+                r < ARM_REACH_M + shape.reach_beyond_handle(),
+                "object out of the tool's reach"
+            );
+        }
+    }
+}
