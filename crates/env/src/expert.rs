@@ -31,6 +31,10 @@ const KP: [f32; 3] = [30.0, 20.0, 6.0];
 const KD: [f32; 3] = [1.2, 0.6, 0.08];
 /// Set-point speed limits: radius (m/s), bearing (rad/s), gripper angle (rad/s).
 const SPEED: [f32; 3] = [0.8, 2.5, 3.5];
+/// Set-point acceleration limits: radius (m/s²), bearing and gripper angle (rad/s²).
+const ACCEL: [f32; 3] = [25.0, 80.0, 100.0];
+/// Gentler limits while the tool is held: its inertia loads the grasp.
+const ACCEL_HOLDING: [f32; 3] = [25.0, 80.0, 100.0];
 /// Slow-down of the set-point while sliding onto the handle (a fraction of `SPEED`).
 const INSERT_SPEED_SCALE: f32 = 0.3;
 /// Bearing rate of the sweep (rad/s).
@@ -55,7 +59,23 @@ const SWEEP_PULL_M_S: f32 = 0.04;
 
 /// Room kept between the tool's far end and a wall during the sweep (m): the crossbar or tip
 /// sticks out sideways up to 6 cm.
-const WALL_MARGIN_M: f32 = 0.025;
+const WALL_MARGIN_M: f32 = 0.06;
+
+/// A sweep draws in when any part of the tool is closer than this to a wall (m).
+const WALL_GUARD_M: f32 = 0.03;
+
+/// Smallest distance from any corner of the tool to a wall (m).
+fn tool_wall_clearance(shape: &ToolShape, pose: [f32; 3]) -> f32 {
+    shape
+        .corners()
+        .map(|c| crate::sampler::tool_to_world([pose[0], pose[1]], pose[2], c))
+        .map(|p| {
+            (ARENA_WIDTH_M / 2.0 - p[0].abs())
+                .min(p[1])
+                .min(ARENA_HEIGHT_M - p[1])
+        })
+        .fold(f32::MAX, f32::min)
+}
 
 /// Distance from the base to the arena's walls along `bearing` (m).
 fn distance_to_walls(bearing: f32) -> f32 {
@@ -92,7 +112,7 @@ fn path_clearance(
 ) -> f32 {
     let n = 24;
     let mut worst = f32::MAX;
-    let d = [b[0] - a[0], turn(a[1], b[1]), turn(a[2], b[2])];
+    let d = [b[0] - a[0], wrap(b[1] - a[1]), wrap(b[2] - a[2])];
     let mut near = None;
     for k in 0..=n {
         let t = k as f32 / n as f32;
@@ -157,7 +177,7 @@ fn plan_approach(
         for (k, w) in route.iter().enumerate() {
             // The last leg ends next to the tool by design: check all but its final 30 %.
             let to = if k + 1 == route.len() {
-                let d = [w[0] - from[0], turn(from[1], w[1]), turn(from[2], w[2])];
+                let d = [w[0] - from[0], wrap(w[1] - from[1]), wrap(w[2] - from[2])];
                 [
                     from[0] + 0.7 * d[0],
                     from[1] + 0.7 * d[1],
@@ -211,6 +231,8 @@ pub struct Expert {
     plan_handle: P2,
     sweep_radius: Option<f32>,
     ungrasped_steps: u32,
+    setpoint_vel: [f32; 3],
+    sweep_hooked: bool,
 }
 
 impl Default for Expert {
@@ -258,6 +280,8 @@ impl Expert {
             plan_handle: [f32::MAX; 2],
             sweep_radius: None,
             ungrasped_steps: 0,
+            setpoint_vel: [0.0; 3],
+            sweep_hooked: true,
         }
     }
 
@@ -297,7 +321,7 @@ impl Expert {
         // object; for a straight bar, the object at 60 % of the bar.
         let hook_inner = reach - TOOL_BAR_WIDTH_M;
         let sweep_radius = |rho_obj: f32, bearing: f32| {
-            let bar = rho_obj - 0.6 * reach;
+            let bar = rho_obj - 0.45 * reach;
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
             // Keep the tool's far end off the walls along this bearing.
             let max = distance_to_walls(bearing) - reach - WALL_MARGIN_M;
@@ -406,10 +430,11 @@ impl Expert {
             Phase::Sweep => {
                 // Turn about the base with the stem radial. The set-point bearing runs ahead at
                 // `SWEEP_RATE` but never more than `SWEEP_LEAD_RAD` past touching the object, so
-                // the stem presses the object along instead of striking it. A hook's radius
-                // never grows (pushing along the arc would carry the object outwards, and the
-                // hook must hold it) and is drawn in slowly; a straight bar follows the object.
+                // the stem presses the object along instead of striking it. Pushing along the
+                // arc carries the object outwards along the stem: a hook holds it (its radius
+                // never grows, and is drawn in slowly); a straight bar follows the object out.
                 let sg = self.sweep_sign;
+                let hook = hooked && self.sweep_radius.is_none_or(|_| self.sweep_hooked);
                 let contact = (TOOL_BAR_WIDTH_M / 2.0 + OBJECT_RADIUS_M) / rho_o;
                 let limit = phi_o - sg * (contact - SWEEP_LEAD_RAD);
                 let next = self.sweep_bearing + sg * SWEEP_RATE * STEP_DT_S;
@@ -421,15 +446,21 @@ impl Expert {
                 let b = self.sweep_bearing;
                 let wanted = sweep_radius(rho_o, b);
                 let r = match self.sweep_radius {
-                    Some(prev) if hooked => wanted
+                    Some(prev) if hook => wanted
                         .min(prev - SWEEP_PULL_M_S * STEP_DT_S)
                         .max(RETRACT_RADIUS_M + 0.05),
                     _ => wanted,
                 };
+                // Feedback from the real tool: if any part of it nears a wall (the stem need not
+                // be radial: the wrist lags under load), draw in by the shortfall.
+                let clearance = tool_wall_clearance(shape, s.tool_pose);
+                let r = if clearance < WALL_GUARD_M {
+                    r.min(current[0] - (WALL_GUARD_M - clearance) - 0.005)
+                } else {
+                    r
+                };
                 self.sweep_radius = Some(r);
-                if std::env::var("EXPERT_DEBUG").is_ok() && self.phase_steps % 20 == 0 {
-                    eprintln!("sweep r {r} b {b} limit {limit} phi_o {phi_o} rho_o {rho_o} current {current:?} grasp {} handle-pinch {}", info.grasping, dist(handle, pinch));
-                }
+                self.sweep_hooked = hook;
                 ([r, b, b], true)
             }
         };
@@ -454,13 +485,36 @@ impl Expert {
         // All three coordinates arrive together, so the set-point runs on a straight line in
         // (ρ, ψ, θ) — the path `plan_approach` checked for collisions.
         let mut sp = self.setpoint.unwrap_or(current);
-        let delta = [goal[0] - sp[0], turn(sp[1], goal[1]), turn(sp[2], goal[2])];
-        let f = (0..3)
-            .map(|i| delta[i].abs() / (speed * SPEED[i] * STEP_DT_S))
-            .fold(1.0, f32::max);
+        // With a tool in hand, angles never turn through straight down (the tool would hit the
+        // floor); an empty gripper takes the short way.
+        let holding = matches!(
+            self.phase,
+            Phase::Retract | Phase::Rotate | Phase::Extend | Phase::Sweep
+        );
+        let ang = |a: f32, b: f32| if holding { turn(a, b) } else { wrap(b - a) };
+        let delta = [goal[0] - sp[0], ang(sp[1], goal[1]), ang(sp[2], goal[2])];
+        // Speed: a trapezoid (bounded speed, bounded acceleration, braking in time to stop at
+        // the goal), all coordinates scaled together so the path stays straight. Sudden
+        // set-point accelerations shake the tool out of the claws.
+        let accel = if holding { ACCEL_HOLDING } else { ACCEL };
+        let mut f: f32 = 1.0;
         for i in 0..3 {
-            sp[i] += delta[i] / f;
+            let brake = (2.0 * accel[i] * delta[i].abs()).sqrt();
+            let vmax = (speed * SPEED[i]).min(brake).max(1e-6);
+            f = f.max(delta[i].abs() / (vmax * STEP_DT_S));
         }
+        let mut vel = [0.0; 3];
+        for i in 0..3 {
+            let wanted = delta[i] / f / STEP_DT_S;
+            let dv = accel[i] * STEP_DT_S;
+            vel[i] = wanted.clamp(self.setpoint_vel[i] - dv, self.setpoint_vel[i] + dv);
+            // Never step past the goal.
+            if (vel[i] * STEP_DT_S).abs() > delta[i].abs() {
+                vel[i] = delta[i] / STEP_DT_S;
+            }
+            sp[i] += vel[i] * STEP_DT_S;
+        }
+        self.setpoint_vel = vel;
         self.setpoint = Some(sp);
         let near = self.last_q_target.unwrap_or(q);
         let target = kinematics::inverse(from_polar(sp[0], sp[1]), sp[2], near)
