@@ -34,7 +34,7 @@ const SPEED: [f32; 3] = [0.8, 2.5, 3.5];
 /// Set-point acceleration limits: radius (m/s²), bearing and gripper angle (rad/s²).
 const ACCEL: [f32; 3] = [25.0, 80.0, 100.0];
 /// Gentler limits while the tool is held: its inertia loads the grasp.
-const ACCEL_HOLDING: [f32; 3] = [25.0, 80.0, 100.0];
+const ACCEL_HOLDING: [f32; 3] = [25.0, 20.0, 25.0];
 /// Slow-down of the set-point while sliding onto the handle (a fraction of `SPEED`).
 const INSERT_SPEED_SCALE: f32 = 0.3;
 /// Bearing rate of the sweep (rad/s).
@@ -340,7 +340,13 @@ impl Expert {
             self.phase,
             Phase::Retract | Phase::Rotate | Phase::Extend | Phase::Sweep
         );
-        self.ungrasped_steps = if holding_phase && !info.grasping {
+        // Physically held: both claws on the tool, closed to about its width. (req2 can fail
+        // while the tool is still held, when it has crept forward more than half a claw
+        // length; letting go then would only cost a regrasp.)
+        let half_bar = TOOL_BAR_WIDTH_M / 2.0;
+        let held = info.contacts.claws_tool()
+            && (half_bar - 0.004..half_bar + 0.012).contains(&s.claw_opening);
+        self.ungrasped_steps = if holding_phase && !held {
             self.ungrasped_steps + 1
         } else {
             0
