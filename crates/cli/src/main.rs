@@ -87,6 +87,16 @@ enum BenchWhat {
     },
 }
 
+/// `println!` that treats a closed stdout (`corvid … | head`) as the end of output, not a panic.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($arg)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
 fn parse_tools(name: &str) -> Result<Vec<ToolKind>> {
     if name == "all" {
         return Ok(ToolKind::ALL.to_vec());
@@ -111,7 +121,7 @@ fn cmd_check_env() -> Result<()> {
     let results = check::check_env();
     let mut failed = 0;
     for r in &results {
-        println!(
+        say!(
             "{} {:32} {}",
             if r.passed { "PASS" } else { "FAIL" },
             r.name,
@@ -122,7 +132,7 @@ fn cmd_check_env() -> Result<()> {
     if failed > 0 {
         bail!("{failed} of {} environment checks failed", results.len());
     }
-    println!("all {} environment checks passed", results.len());
+    say!("all {} environment checks passed", results.len());
     Ok(())
 }
 
@@ -150,7 +160,7 @@ fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) -> Result<()>
             "mean_reward": results.iter().map(|r| r.reward as f64).sum::<f64>() / n,
         });
         if !as_json {
-            println!(
+            say!(
                 "{:8} success {:5.1} %  mean steps {:6.1}  median steps {:5.1}  mean reward {:7.1}",
                 kind.name(),
                 100.0 * stats["success_rate"].as_f64().unwrap_or(0.0),
@@ -162,7 +172,7 @@ fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) -> Result<()>
         report.insert(kind.name().to_string(), stats);
     }
     if as_json {
-        println!(
+        say!(
             "{}",
             json!({"episodes_per_tool": episodes, "tools": report})
         );
@@ -188,7 +198,7 @@ fn cmd_demo(tool: &str, seed: u64, out: &Path, scale: u32, strip: Option<&Path>)
         .map(|s| renderer.render(&trace.tool_shape, s))
         .collect();
     video::write_gif(out, &frames, w, h, 2)?;
-    println!(
+    say!(
         "{}: {} steps, {}, reward {:.1} -> {}",
         kind.name(),
         result.steps,
@@ -212,7 +222,7 @@ fn cmd_demo(tool: &str, seed: u64, out: &Path, scale: u32, strip: Option<&Path>)
             .collect();
         let (img, total_w) = video::strip(&panels, w, h, 4);
         video::write_png(path, &img, total_w, h)?;
-        println!("strip of {n} frames -> {}", path.display());
+        say!("strip of {n} frames -> {}", path.display());
     }
     Ok(())
 }
@@ -302,9 +312,9 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
         "threads": rayon::current_num_threads(),
     });
     if as_json {
-        println!("{report}");
+        say!("{report}");
     } else {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        say!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(())
 }
