@@ -2,7 +2,7 @@
 //! determinism, step determinism, observations that are not constant, initial states that
 //! vary, render shapes, and bad input rejected with an error.
 
-use crate::env::{Env, ToolChoice, ACTION_DIM, PIXELS_LEN, PROPRIO_DIM};
+use crate::env::{Env, ToolChoice, ACTION_DIM, PIXELS_LEN, PROPRIO_DIM, PROPRIO_HIGH, PROPRIO_LOW};
 use crate::params::*;
 use crate::render::Renderer;
 use crate::tool::ToolKind;
@@ -80,6 +80,22 @@ pub fn check_env() -> Vec<CheckResult> {
             }
             if obs.proprio.iter().any(|v| !v.is_finite()) {
                 return Err("non-finite proprioception".into());
+            }
+            // A violent rollout stays inside the documented bounds.
+            let mut probe = Env::new(ToolChoice::Fixed(ToolKind::I));
+            probe.reset(Some(4), None).map_err(|e| e.to_string())?;
+            for t in 0..300 {
+                let swing = if t % 50 < 25 { 1.0 } else { -1.0 };
+                let a = [swing, (t as f32 * 0.3).sin(), -swing, (t % 7) as f32 - 3.0];
+                let s = probe.step(&a).map_err(|e| e.to_string())?;
+                for (i, v) in s.obs.proprio.iter().enumerate() {
+                    if !(PROPRIO_LOW[i]..=PROPRIO_HIGH[i]).contains(v) {
+                        return Err(format!(
+                            "proprio[{i}] = {v} outside [{}, {}]",
+                            PROPRIO_LOW[i], PROPRIO_HIGH[i]
+                        ));
+                    }
+                }
             }
             let s = env
                 .step(&[1.0, -1.0, 0.5, 1.0])

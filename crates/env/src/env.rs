@@ -20,6 +20,30 @@ pub const ENV_ID: &str = "ReachDrag-v0";
 pub const ACTION_DIM: usize = 4;
 /// Length of the proprioceptive observation.
 pub const PROPRIO_DIM: usize = 8;
+/// Lower bounds of the proprioceptive values (the observation space): the joint angles'
+/// limits with a margin for the soft limit constraints, a closed claw, and speeds no arm of
+/// these masses and torques reaches (rad, m, rad/s, m/s).
+pub const PROPRIO_LOW: [f32; PROPRIO_DIM] = [
+    -std::f32::consts::TAU,
+    -std::f32::consts::PI,
+    -std::f32::consts::PI,
+    0.0,
+    -100.0,
+    -100.0,
+    -100.0,
+    -5.0,
+];
+/// Upper bounds of the proprioceptive values; see [`PROPRIO_LOW`].
+pub const PROPRIO_HIGH: [f32; PROPRIO_DIM] = [
+    std::f32::consts::TAU,
+    std::f32::consts::PI,
+    std::f32::consts::PI,
+    0.05,
+    100.0,
+    100.0,
+    100.0,
+    5.0,
+];
 /// Bytes of one RGB observation image (55 × 48 × 3).
 pub const PIXELS_LEN: usize = OBS_HEIGHT * OBS_WIDTH * 3;
 

@@ -1,0 +1,182 @@
+"""Corvid's ReachDrag-v0 as a Gymnasium environment, running the Rust core.
+
+``import corvid`` registers ``corvid/ReachDrag-v0``::
+
+    env = gymnasium.make("corvid/ReachDrag-v0", tool="T", render_mode="rgb_array")
+
+The observation is a ``Dict`` of ``pixels`` (uint8, 55x48x3) and ``proprio`` (float32, 8: the
+angles of j1, j2, j3 and the claw opening, then their rates); the action is ``Box(-1, 1, (4,))``
+(three joint torques, and the gripper: > 0 closes).  Frame stacking is left to Gymnasium's own
+wrapper.  ``ReachDragVectorEnv`` steps N environments in Rust threads with the GIL released.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence, Union
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _core
+
+__all__ = ["ReachDragEnv", "ReachDragVectorEnv", "TOOLS", "ENV_ID"]
+
+#: Tool names accepted by ``tool=``.
+TOOLS = ("T", "L_left", "L_right", "I", "random")
+#: The Gymnasium id.
+ENV_ID = "corvid/ReachDrag-v0"
+#: Pixels per observation pixel of ``render()`` frames.
+RENDER_SCALE = 8
+
+OBS_HEIGHT, OBS_WIDTH = 55, 48
+
+
+def _observation_space() -> spaces.Dict:
+    return spaces.Dict(
+        {
+            "pixels": spaces.Box(0, 255, (OBS_HEIGHT, OBS_WIDTH, 3), np.uint8),
+            "proprio": spaces.Box(
+                np.array(_core.PROPRIO_LOW, dtype=np.float32), np.array(_core.PROPRIO_HIGH, dtype=np.float32), (8,), np.float32
+            ),
+        }
+    )
+
+
+def _action_space() -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+
+def _check_tool(tool: str) -> str:
+    if not isinstance(tool, str) or tool not in TOOLS:
+        raise ValueError(f"tool must be one of {TOOLS}, got {tool!r}")
+    return tool
+
+
+def _as_action(action: Any, shape: tuple) -> np.ndarray:
+    """A float32 array of `shape`, or a clear error: wrong dtype, wrong shape, NaN or inf."""
+    arr = np.asarray(action)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"action must be a real numeric array, got dtype {arr.dtype}")
+    if arr.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {arr.shape}")
+    arr = arr.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"action must be finite, got {arr.tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+class ReachDragEnv(gymnasium.Env):
+    """The ReachDrag task: grasp a tool and drag an out-of-reach object into the target strip.
+
+    Args:
+        tool: ``"T"``, ``"L_left"``, ``"L_right"``, ``"I"`` or ``"random"`` (uniform each episode).
+        render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns a 440x384x3 frame).
+        tool_shape: optional TOML description of a custom tool (see ``crates/env/src/tool.rs``);
+            overrides ``tool``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(self, tool: str = "random", render_mode: Optional[str] = None, tool_shape: Optional[str] = None):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.tool = _check_tool(tool) if tool_shape is None else tool
+        self.render_mode = render_mode
+        self.observation_space = _observation_space()
+        self.action_space = _action_space()
+        self._env = _core.RustEnv(self.tool if tool_shape is None else "T", tool_shape, RENDER_SCALE)
+        self._seeded = False
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is None and not self._seeded:
+            # Gymnasium semantics: no seed at first reset means fresh entropy.
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        if seed is not None:
+            if not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+            self._seeded = True
+        tool = None
+        if options:
+            unknown = set(options) - {"tool"}
+            if unknown:
+                raise ValueError(f"unknown reset options {sorted(unknown)} (known: 'tool')")
+            tool = _check_tool(options.get("tool", self.tool))
+        pixels, proprio, info = self._env.reset(None if seed is None else int(seed), tool)
+        return {"pixels": pixels, "proprio": proprio}, info
+
+    def step(self, action):
+        act = _as_action(action, (4,))
+        pixels, proprio, reward, terminated, truncated, info = self._env.step(act.tolist())
+        return {"pixels": pixels, "proprio": proprio}, float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._env.render()
+        return None
+
+
+class ReachDragVectorEnv(VectorEnv):
+    """``num_envs`` ReachDrag environments stepped in Rust threads (the GIL is released).
+
+    Autoreset follows Gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an
+    episode ends resets that sub-environment and returns its first observation, reward 0.
+
+    Args:
+        num_envs: number of sub-environments.
+        tool: a tool name for all, or a sequence of ``num_envs`` names.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int, tool: Union[str, Sequence[str]] = "random"):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        tools = [tool] * num_envs if isinstance(tool, str) else list(tool)
+        if len(tools) != num_envs:
+            raise ValueError(f"expected {num_envs} tools, got {len(tools)}")
+        self.tools = [_check_tool(t) for t in tools]
+        self.num_envs = int(num_envs)
+        self.single_observation_space = _observation_space()
+        self.single_action_space = _action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._envs = _core.RustVecEnv(self.tools)
+        self._seeded = False
+
+    def _infos(self, infos: list) -> dict:
+        out: dict = {}
+        for i, info in enumerate(infos):
+            out = self._add_info(out, info, i)
+        return out
+
+    def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None, options: Optional[dict] = None):
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        if options:
+            raise ValueError("ReachDragVectorEnv.reset takes no options")
+        if seed is None:
+            if self._seeded:
+                seeds = [None] * self.num_envs
+            else:
+                base = int(self.np_random.integers(0, 2**62))
+                seeds = [base + i for i in range(self.num_envs)]
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = [None if s is None else int(s) for s in seed]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+        self._seeded = True
+        pixels, proprio, infos = self._envs.reset(seeds)
+        return {"pixels": pixels, "proprio": proprio}, self._infos(infos)
+
+    def step(self, actions):
+        acts = _as_action(actions, (self.num_envs, 4))
+        pixels, proprio, rewards, terminated, truncated, infos = self._envs.step(acts)
+        return {"pixels": pixels, "proprio": proprio}, rewards.astype(np.float64), terminated, truncated, self._infos(infos)
+
+
+gymnasium.register(id=ENV_ID, entry_point="corvid:ReachDragEnv")

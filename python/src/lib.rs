@@ -1,0 +1,349 @@
+//! Python bindings of the ReachDrag environment: a single env and a batch of envs that steps
+//! in Rust threads with the GIL released. The Gymnasium classes live in `corvid/__init__.py`;
+//! this module only moves arrays and values across.
+
+use numpy::ndarray::{Array1, Array2, Array4};
+use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArray2};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rayon::prelude::*;
+
+use corvid_env::env::{Info, Observation, ResetOptions, Step, PIXELS_LEN};
+use corvid_env::params::{OBS_HEIGHT, OBS_WIDTH};
+use corvid_env::render::Renderer;
+use corvid_env::{Env, EnvError, ToolChoice, ToolShape};
+
+fn err(e: EnvError) -> PyErr {
+    match e {
+        EnvError::BadAction(_) | EnvError::UnknownTool(_) | EnvError::BadToolShape(_) => {
+            PyValueError::new_err(e.to_string())
+        }
+        _ => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+fn tool_choice(tool: &str, shape_toml: Option<&str>) -> PyResult<ToolChoice> {
+    match shape_toml {
+        Some(text) => Ok(ToolChoice::Custom(ToolShape::from_toml(text).map_err(err)?)),
+        None => ToolChoice::parse(tool).map_err(err),
+    }
+}
+
+/// Info as a flat dict of plain Python values.
+fn info_dict<'py>(py: Python<'py>, info: &Info) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("step", info.step)?;
+    d.set_item("tool", info.tool.map(|t| t.name()))?;
+    d.set_item(
+        "start_half",
+        if info.start_half == corvid_env::env::Half::Upper {
+            "upper"
+        } else {
+            "lower"
+        },
+    )?;
+    d.set_item("req1_reach_tool", info.req.reach_tool)?;
+    d.set_item("req2_grasp_tool", info.req.grasp_tool)?;
+    d.set_item("req3_tool_reach_object", info.req.tool_reach_object)?;
+    d.set_item("req4_object_reach_target", info.req.object_reach_target)?;
+    d.set_item("r_c1", info.terms.r_c1)?;
+    d.set_item("r_c2", info.terms.r_c2)?;
+    d.set_item("r_c3", info.terms.r_c3)?;
+    d.set_item("reward_stage", info.terms.stage)?;
+    let p = &info.points;
+    for (k, v) in [
+        ("p_G", p.gripper),
+        ("p_L", p.left_claw),
+        ("p_R", p.right_claw),
+        ("p_H", p.handle),
+        ("p_E", p.tool_end),
+        ("p_O", p.object),
+        ("p_T", p.target),
+    ] {
+        d.set_item(k, (v[0], v[1]))?;
+    }
+    let c = &info.contacts;
+    d.set_item("contact_claws_tool", c.claws_tool())?;
+    d.set_item("contact_tool_object", c.tool_object)?;
+    d.set_item("contact_arm_object", c.arm_object)?;
+    d.set_item("grasping", info.grasping)?;
+    d.set_item("success", info.success)?;
+    Ok(d)
+}
+
+/// An observation as numpy arrays: pixels [55, 48, 3] and proprio [8].
+type ObsArrays<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray1<f32>>);
+
+fn obs_arrays<'py>(py: Python<'py>, obs: Observation) -> PyResult<ObsArrays<'py>> {
+    let pixels = numpy::ndarray::Array3::from_shape_vec((OBS_HEIGHT, OBS_WIDTH, 3), obs.pixels)
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    Ok((
+        pixels.into_pyarray(py),
+        Array1::from(obs.proprio.to_vec()).into_pyarray(py),
+    ))
+}
+
+/// One ReachDrag environment.
+#[pyclass(module = "corvid._core")]
+struct RustEnv {
+    env: Env,
+    renderer_scale: u32,
+}
+
+#[pymethods]
+impl RustEnv {
+    #[new]
+    #[pyo3(signature = (tool, shape_toml=None, render_scale=8))]
+    fn new(tool: &str, shape_toml: Option<&str>, render_scale: u32) -> PyResult<Self> {
+        if !(1..=16).contains(&render_scale) {
+            return Err(PyValueError::new_err(format!(
+                "render_scale must be 1..=16, got {render_scale}"
+            )));
+        }
+        Ok(RustEnv {
+            env: Env::new(tool_choice(tool, shape_toml)?),
+            renderer_scale: render_scale,
+        })
+    }
+
+    /// Resets; returns (pixels, proprio, info).
+    #[pyo3(signature = (seed=None, tool=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        tool: Option<&str>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let options = match tool {
+            Some(t) => Some(ResetOptions {
+                tool: Some(tool_choice(t, None)?),
+            }),
+            None => None,
+        };
+        let (obs, info) = self.env.reset(seed, options).map_err(err)?;
+        let (pix, pro) = obs_arrays(py, obs)?;
+        (pix, pro, info_dict(py, &info)?).into_pyobject(py)
+    }
+
+    /// Steps with a 4-float action; returns (pixels, proprio, reward, terminated, truncated, info).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: Vec<f32>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let Step {
+            obs,
+            reward,
+            terminated,
+            truncated,
+            info,
+        } = self.env.step(&action).map_err(err)?;
+        let (pix, pro) = obs_arrays(py, obs)?;
+        (
+            pix,
+            pro,
+            reward,
+            terminated,
+            truncated,
+            info_dict(py, &info)?,
+        )
+            .into_pyobject(py)
+    }
+
+    /// A high-resolution RGB frame of the current state, shape [55·s, 48·s, 3].
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let frame = self
+            .env
+            .render(self.renderer_scale)
+            .ok_or_else(|| PyRuntimeError::new_err("render called before reset"))?;
+        let s = self.renderer_scale as usize;
+        let arr = numpy::ndarray::Array3::from_shape_vec((OBS_HEIGHT * s, OBS_WIDTH * s, 3), frame)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(arr.into_pyarray(py))
+    }
+}
+
+/// A batch of ReachDrag environments stepped on all cores, with Gymnasium's next-step autoreset:
+/// the step after an episode ends resets that env (reward 0, not terminated, not truncated).
+#[pyclass(module = "corvid._core")]
+struct RustVecEnv {
+    envs: Vec<Env>,
+    needs_reset: Vec<bool>,
+}
+
+struct Outcome {
+    obs: Observation,
+    reward: f32,
+    terminated: bool,
+    truncated: bool,
+    info: Info,
+}
+
+#[pymethods]
+impl RustVecEnv {
+    #[new]
+    fn new(tools: Vec<String>) -> PyResult<Self> {
+        if tools.is_empty() {
+            return Err(PyValueError::new_err("num_envs must be at least 1"));
+        }
+        let envs = tools
+            .iter()
+            .map(|t| tool_choice(t, None).map(Env::new))
+            .collect::<PyResult<Vec<_>>>()?;
+        let n = envs.len();
+        Ok(RustVecEnv {
+            envs,
+            needs_reset: vec![false; n],
+        })
+    }
+
+    /// Resets every env; `seeds[i]` (or None) seeds env i. Returns (pixels, proprio, infos).
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Vec<Option<u64>>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        if seeds.len() != self.envs.len() {
+            return Err(PyValueError::new_err(format!(
+                "expected {} seeds, got {}",
+                self.envs.len(),
+                seeds.len()
+            )));
+        }
+        let envs = &mut self.envs;
+        let results: Vec<Result<(Observation, Info), EnvError>> = py.detach(|| {
+            envs.par_iter_mut()
+                .zip(seeds.par_iter())
+                .map(|(e, s)| e.reset(*s, None))
+                .collect()
+        });
+        self.needs_reset.iter_mut().for_each(|r| *r = false);
+        let mut outs = Vec::with_capacity(results.len());
+        for r in results {
+            let (obs, info) = r.map_err(err)?;
+            outs.push(Outcome {
+                obs,
+                reward: 0.0,
+                terminated: false,
+                truncated: false,
+                info,
+            });
+        }
+        let (pix, pro, _, _, _, infos) = batch(py, outs)?;
+        (pix, pro, infos).into_pyobject(py)
+    }
+
+    /// Steps env i with `actions[i]` (shape [num_envs, 4], float32), or resets it if its episode
+    /// ended on the previous step. Returns (pixels, proprio, rewards, terminated, truncated, infos).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let a = actions.as_array();
+        if a.shape() != [self.envs.len(), 4] {
+            return Err(PyValueError::new_err(format!(
+                "actions must have shape ({}, 4), got {:?}",
+                self.envs.len(),
+                a.shape()
+            )));
+        }
+        let actions: Vec<[f32; 4]> = a.outer_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect();
+        let envs = &mut self.envs;
+        let resets = &self.needs_reset;
+        let results: Vec<Result<Outcome, EnvError>> = py.detach(|| {
+            envs.par_iter_mut()
+                .zip(actions.par_iter())
+                .zip(resets.par_iter())
+                .map(|((env, act), reset)| {
+                    if *reset {
+                        let (obs, info) = env.reset(None, None)?;
+                        Ok(Outcome {
+                            obs,
+                            reward: 0.0,
+                            terminated: false,
+                            truncated: false,
+                            info,
+                        })
+                    } else {
+                        let s = env.step(act)?;
+                        Ok(Outcome {
+                            obs: s.obs,
+                            reward: s.reward,
+                            terminated: s.terminated,
+                            truncated: s.truncated,
+                            info: s.info,
+                        })
+                    }
+                })
+                .collect()
+        });
+        let mut outs = Vec::with_capacity(results.len());
+        for (i, r) in results.into_iter().enumerate() {
+            let o = r.map_err(err)?;
+            self.needs_reset[i] = o.terminated || o.truncated;
+            outs.push(o);
+        }
+        batch(py, outs)?.into_pyobject(py)
+    }
+
+    /// Number of environments.
+    fn __len__(&self) -> usize {
+        self.envs.len()
+    }
+}
+
+type Batch<'py> = (
+    Bound<'py, numpy::PyArray4<u8>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Vec<Bound<'py, PyDict>>,
+);
+
+fn batch(py: Python<'_>, outs: Vec<Outcome>) -> PyResult<Batch<'_>> {
+    let n = outs.len();
+    let mut pixels = Vec::with_capacity(n * PIXELS_LEN);
+    let mut proprio = Vec::with_capacity(n * 8);
+    let mut infos = Vec::with_capacity(n);
+    for o in &outs {
+        pixels.extend_from_slice(&o.obs.pixels);
+        proprio.extend_from_slice(&o.obs.proprio);
+        infos.push(info_dict(py, &o.info)?);
+    }
+    let shape_err = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
+    let pixels =
+        Array4::from_shape_vec((n, OBS_HEIGHT, OBS_WIDTH, 3), pixels).map_err(shape_err)?;
+    let proprio = Array2::from_shape_vec((n, 8), proprio).map_err(shape_err)?;
+    let rewards: Array1<f32> = outs.iter().map(|o| o.reward).collect();
+    let term: Array1<bool> = outs.iter().map(|o| o.terminated).collect();
+    let trunc: Array1<bool> = outs.iter().map(|o| o.truncated).collect();
+    Ok((
+        pixels.into_pyarray(py),
+        proprio.into_pyarray(py),
+        rewards.into_pyarray(py),
+        term.into_pyarray(py),
+        trunc.into_pyarray(py),
+        infos,
+    ))
+}
+
+/// Width and height of a render at `scale`.
+#[pyfunction]
+fn render_size(scale: u32) -> (u32, u32) {
+    let r = Renderer::new(scale);
+    (r.width(), r.height())
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<RustEnv>()?;
+    m.add_class::<RustVecEnv>()?;
+    m.add_function(wrap_pyfunction!(render_size, m)?)?;
+    m.add("ENV_ID", corvid_env::env::ENV_ID)?;
+    m.add("PROPRIO_LOW", corvid_env::env::PROPRIO_LOW.to_vec())?;
+    m.add("PROPRIO_HIGH", corvid_env::env::PROPRIO_HIGH.to_vec())?;
+    Ok(())
+}

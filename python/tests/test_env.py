@@ -1,0 +1,133 @@
+"""The Gymnasium contract of corvid/ReachDrag-v0 and its vector env."""
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import corvid
+
+
+def actions(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1, 1, size=(n, 4)).astype(np.float32)
+
+
+def test_registered_and_spaces():
+    env = gymnasium.make("corvid/ReachDrag-v0", tool="T", render_mode="rgb_array")
+    obs, info = env.reset(seed=0)
+    assert obs["pixels"].shape == (55, 48, 3) and obs["pixels"].dtype == np.uint8
+    assert obs["proprio"].shape == (8,) and obs["proprio"].dtype == np.float32
+    assert env.observation_space.contains(obs)
+    assert env.action_space == gymnasium.spaces.Box(-1, 1, (4,), np.float32)
+    frame = env.render()
+    assert frame.shape == (440, 384, 3) and frame.dtype == np.uint8
+    for key in ("req1_reach_tool", "req4_object_reach_target", "r_c1", "p_G", "p_T", "grasping", "start_half"):
+        assert key in info
+    assert isinstance(info["p_O"], tuple) and isinstance(info["grasping"], bool)
+
+
+@pytest.mark.parametrize("tool", ["T", "L_left", "L_right", "I", "random"])
+def test_gymnasium_env_checker_passes_without_warnings(tool):
+    env = gymnasium.make("corvid/ReachDrag-v0", tool=tool, render_mode="rgb_array").unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=False)
+
+
+def rollout(env, seed, n=120):
+    obs, _ = env.reset(seed=seed)
+    out = [obs["pixels"].copy()]
+    rewards = []
+    for a in actions(n, seed=seed):
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(obs["pixels"].copy())
+        rewards.append(r)
+        if term or trunc:
+            break
+    return np.stack(out), np.array(rewards)
+
+
+def test_seeded_determinism():
+    a = rollout(corvid.ReachDragEnv(tool="random"), 7)
+    b = rollout(corvid.ReachDragEnv(tool="random"), 7)
+    c = rollout(corvid.ReachDragEnv(tool="random"), 8)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0][0], c[0][0])
+    # Without a seed the stream continues: the next episode differs.
+    env = corvid.ReachDragEnv(tool="I")
+    first, _ = env.reset(seed=1)
+    second, _ = env.reset()
+    assert not np.array_equal(first["proprio"], second["proprio"]) or not np.array_equal(first["pixels"], second["pixels"])
+
+
+def test_bad_input_raises_clear_errors():
+    env = corvid.ReachDragEnv(tool="T")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0, np.nan, 0, 0], dtype=np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(TypeError, match="dtype"):
+        env.step(np.array(["a", "b", "c", "d"]))
+    with pytest.raises(ValueError, match="tool"):
+        corvid.ReachDragEnv(tool="hammer")
+    with pytest.raises(ValueError, match="render_mode"):
+        corvid.ReachDragEnv(render_mode="human")
+    venv = corvid.ReachDragVectorEnv(2, tool="T")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 4), dtype=np.float32))
+    with pytest.raises(ValueError, match="num_envs"):
+        corvid.ReachDragVectorEnv(0)
+
+
+def test_vector_env_matches_single_envs_with_next_step_autoreset():
+    tools = ["T", "I", "L_left"]
+    venv = corvid.ReachDragVectorEnv(len(tools), tool=tools)
+    singles = [corvid.ReachDragEnv(tool=t) for t in tools]
+    vobs, _ = venv.reset(seed=[10, 11, 12])
+    sobs = [e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]
+    for i in range(len(tools)):
+        assert np.array_equal(vobs["pixels"][i], sobs[i]["pixels"])
+    done = [False] * len(tools)
+    resets_seen = 0
+    # 505 steps: every env is truncated at 500 and autoreset on the next step.
+    for t, a in enumerate(actions(505, seed=3)):
+        batch = np.repeat(a[None], len(tools), axis=0)
+        vobs, vrew, vterm, vtrunc, _ = venv.step(batch)
+        for i, e in enumerate(singles):
+            if done[i]:
+                obs, _ = e.reset()
+                r, term, trunc = 0.0, False, False
+                done[i] = False
+                resets_seen += 1
+            else:
+                obs, r, term, trunc, _ = e.step(a)
+                done[i] = term or trunc
+            assert np.array_equal(vobs["pixels"][i], obs["pixels"]), (t, i)
+            assert np.array_equal(vobs["proprio"][i], obs["proprio"])
+            assert vrew[i] == pytest.approx(r) and vterm[i] == term and vtrunc[i] == trunc
+    assert resets_seen >= len(tools)
+
+
+def test_vector_env_spaces_and_infos():
+    venv = corvid.ReachDragVectorEnv(4, tool="random")
+    obs, infos = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs)
+    assert obs["pixels"].shape == (4, 55, 48, 3)
+    assert infos["grasping"].shape == (4,) and infos["_grasping"].all()
+    obs, r, term, trunc, infos = venv.step(venv.action_space.sample())
+    assert r.shape == (4,) and term.dtype == bool
+
+
+def test_stable_baselines3_ppo_runs():
+    sb3 = pytest.importorskip("stable_baselines3")
+    env = gymnasium.make("corvid/ReachDrag-v0", tool="T")
+    model = sb3.PPO("MultiInputPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=256)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
