@@ -37,6 +37,8 @@ const ACCEL: [f32; 3] = [25.0, 80.0, 100.0];
 const ACCEL_HOLDING: [f32; 3] = [25.0, 20.0, 25.0];
 /// Slow-down of the set-point while sliding onto the handle (a fraction of `SPEED`).
 const INSERT_SPEED_SCALE: f32 = 0.3;
+/// Give up sliding onto the handle after this many steps (then close anyway).
+const INSERT_MAX_STEPS: u32 = 150;
 /// Bearing rate of the sweep (rad/s).
 const SWEEP_RATE: f32 = 3.0;
 /// How far the sweep's set-point may run ahead of touching the object (rad): enough to
@@ -198,6 +200,12 @@ fn plan_approach(
     }
     routes[best.1].clone()
 }
+
+/// The pre-grasp pose must be reached this closely (m, rad) before sliding onto the handle:
+/// the open claws clear the bar by 2.25 cm on each side.
+const PREGRASP_POS_TOL_M: f32 = 0.008;
+/// See [`PREGRASP_POS_TOL_M`].
+const PREGRASP_ANGLE_TOL: f32 = 0.06;
 
 /// The expert's phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -373,8 +381,8 @@ impl Expert {
                     if at_setpoint && dist(pinch, pinch_goal) < 0.04 {
                         self.plan.remove(0);
                     }
-                } else if dist(pinch, pinch_goal) < POS_TOL_M
-                    && wrap(grip_angle - goal[2]).abs() < ANGLE_TOL
+                } else if dist(pinch, pinch_goal) < PREGRASP_POS_TOL_M
+                    && wrap(grip_angle - goal[2]).abs() < PREGRASP_ANGLE_TOL
                 {
                     self.enter(Phase::Insert);
                 }
@@ -388,7 +396,7 @@ impl Expert {
                     handle[1] - INSERT_SHORT_M * axis[1],
                 ];
                 let (r, b) = polar(aim);
-                if dist(pinch, aim) < 0.008 || self.phase_steps > 60 {
+                if dist(pinch, aim) < 0.008 || self.phase_steps > INSERT_MAX_STEPS {
                     self.enter(Phase::Close);
                 }
                 ([r, b, tool_angle], false)

@@ -128,8 +128,8 @@ pub const OBJECT_MASS_KG: f32 = 0.05;
 pub const TABLE_FRICTION_TOOL: f32 = 0.3;
 /// Coulomb friction coefficient of the table under the object (dimensionless).
 pub const TABLE_FRICTION_OBJECT: f32 = 0.3;
-/// Contact friction between the claws and the tool (rubber pads).
-pub const CLAW_FRICTION: f32 = 1.2;
+/// Contact friction of the claws' rubber pads (the larger coefficient of a contact rules).
+pub const CLAW_FRICTION: f32 = 1.6;
 /// Contact friction between the tool and the object, and everything else.
 pub const CONTACT_FRICTION: f32 = 0.3;
 /// Restitution of every contact (dimensionless): slightly bouncy, so hits carry momentum.

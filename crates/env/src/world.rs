@@ -301,6 +301,8 @@ impl World {
                 groups::TOOL | groups::OBJECT | groups::WALL,
             );
             c.set_friction(CLAW_FRICTION);
+            // Rubber pads: their friction governs a contact, whatever they touch.
+            c.set_friction_combine_rule(CoefficientCombineRule::Max);
             physics.insert_collider(c, Some(body));
             // The joint coordinate is the claw centre's offset from the centre line.
             let half_t = CLAW_THICKNESS_M / 2.0;

@@ -5,7 +5,7 @@
 use corvid_env::{Env, ToolChoice, ToolKind};
 
 /// Digest of `rollout()` for ReachDrag-v0.
-const GOLDEN_DIGEST: u64 = 0xa62e_e4dd_671b_89ea;
+const GOLDEN_DIGEST: u64 = 0x5773_6f60_e226_791b;
 
 fn action(t: usize) -> [f32; 4] {
     let x = t as f32;
