@@ -294,25 +294,125 @@ impl RustVecEnv {
     }
 }
 
+/// Reads one of the task's points from an info.
+type PointOf = fn(&Info) -> [f32; 2];
+
+/// Infos of a batch in Gymnasium's vector form: each key maps to an array over the envs, with a
+/// `_key` mask (all true: every env reports every key). Points are [num_envs, 2] arrays.
+fn vector_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let n = infos.len();
+    let mask = || Array1::from_elem(n, true).into_pyarray(py);
+    let put = |k: &str, v: Bound<'py, PyAny>| -> PyResult<()> {
+        d.set_item(k, v)?;
+        d.set_item(format!("_{k}"), mask())
+    };
+    let bools = |f: &dyn Fn(&Info) -> bool| {
+        infos
+            .iter()
+            .map(f)
+            .collect::<Array1<bool>>()
+            .into_pyarray(py)
+            .into_any()
+    };
+    let floats = |f: &dyn Fn(&Info) -> f32| {
+        infos
+            .iter()
+            .map(f)
+            .collect::<Array1<f32>>()
+            .into_pyarray(py)
+            .into_any()
+    };
+    put(
+        "step",
+        infos
+            .iter()
+            .map(|i| i.step as i64)
+            .collect::<Array1<i64>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    put(
+        "tool",
+        pyo3::types::PyList::new(py, infos.iter().map(|i| i.tool.map(|t| t.name())))?.into_any(),
+    )?;
+    put(
+        "start_half",
+        pyo3::types::PyList::new(
+            py,
+            infos.iter().map(|i| {
+                if i.start_half == corvid_env::env::Half::Upper {
+                    "upper"
+                } else {
+                    "lower"
+                }
+            }),
+        )?
+        .into_any(),
+    )?;
+    put("req1_reach_tool", bools(&|i| i.req.reach_tool))?;
+    put("req2_grasp_tool", bools(&|i| i.req.grasp_tool))?;
+    put(
+        "req3_tool_reach_object",
+        bools(&|i| i.req.tool_reach_object),
+    )?;
+    put(
+        "req4_object_reach_target",
+        bools(&|i| i.req.object_reach_target),
+    )?;
+    put("r_c1", floats(&|i| i.terms.r_c1))?;
+    put("r_c2", floats(&|i| i.terms.r_c2))?;
+    put("r_c3", floats(&|i| i.terms.r_c3))?;
+    put(
+        "reward_stage",
+        infos
+            .iter()
+            .map(|i| i.terms.stage)
+            .collect::<Array1<u8>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    let points: [(&str, PointOf); 7] = [
+        ("p_G", |i| i.points.gripper),
+        ("p_L", |i| i.points.left_claw),
+        ("p_R", |i| i.points.right_claw),
+        ("p_H", |i| i.points.handle),
+        ("p_E", |i| i.points.tool_end),
+        ("p_O", |i| i.points.object),
+        ("p_T", |i| i.points.target),
+    ];
+    for (k, f) in points {
+        let flat: Vec<f32> = infos.iter().flat_map(f).collect();
+        let arr = Array2::from_shape_vec((n, 2), flat)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        put(k, arr.into_pyarray(py).into_any())?;
+    }
+    put("contact_claws_tool", bools(&|i| i.contacts.claws_tool()))?;
+    put("contact_tool_object", bools(&|i| i.contacts.tool_object))?;
+    put("contact_arm_object", bools(&|i| i.contacts.arm_object))?;
+    put("grasping", bools(&|i| i.grasping))?;
+    put("success", bools(&|i| i.success))?;
+    Ok(d)
+}
+
 type Batch<'py> = (
     Bound<'py, numpy::PyArray4<u8>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, PyArray1<f32>>,
     Bound<'py, PyArray1<bool>>,
     Bound<'py, PyArray1<bool>>,
-    Vec<Bound<'py, PyDict>>,
+    Bound<'py, PyDict>,
 );
 
 fn batch(py: Python<'_>, outs: Vec<Outcome>) -> PyResult<Batch<'_>> {
     let n = outs.len();
     let mut pixels = Vec::with_capacity(n * PIXELS_LEN);
     let mut proprio = Vec::with_capacity(n * 8);
-    let mut infos = Vec::with_capacity(n);
     for o in &outs {
         pixels.extend_from_slice(&o.obs.pixels);
         proprio.extend_from_slice(&o.obs.proprio);
-        infos.push(info_dict(py, &o.info)?);
     }
+    let infos = vector_infos(py, &outs.iter().map(|o| o.info).collect::<Vec<_>>())?;
     let shape_err = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
     let pixels =
         Array4::from_shape_vec((n, OBS_HEIGHT, OBS_WIDTH, 3), pixels).map_err(shape_err)?;

@@ -119,6 +119,10 @@ def test_vector_env_spaces_and_infos():
     assert venv.observation_space.contains(obs)
     assert obs["pixels"].shape == (4, 55, 48, 3)
     assert infos["grasping"].shape == (4,) and infos["_grasping"].all()
+    assert infos["p_O"].shape == (4, 2) and len(infos["tool"]) == 4
+    single = corvid.ReachDragEnv(tool="random")
+    _, info0 = single.reset(seed=0)
+    assert tuple(infos["p_O"][0]) == pytest.approx(info0["p_O"])
     obs, r, term, trunc, infos = venv.step(venv.action_space.sample())
     assert r.shape == (4,) and term.dtype == bool
 

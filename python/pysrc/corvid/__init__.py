@@ -124,6 +124,8 @@ class ReachDragVectorEnv(VectorEnv):
 
     Autoreset follows Gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an
     episode ends resets that sub-environment and returns its first observation, reward 0.
+    Infos are in Gymnasium's vector form, built in Rust: each key maps to an array over the
+    sub-environments (points ``p_G`` ... ``p_T`` as ``[num_envs, 2]`` arrays) with a ``_key`` mask.
 
     Args:
         num_envs: number of sub-environments.
@@ -147,12 +149,6 @@ class ReachDragVectorEnv(VectorEnv):
         self._envs = _core.RustVecEnv(self.tools)
         self._seeded = False
 
-    def _infos(self, infos: list) -> dict:
-        out: dict = {}
-        for i, info in enumerate(infos):
-            out = self._add_info(out, info, i)
-        return out
-
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None, options: Optional[dict] = None):
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         if options:
@@ -171,12 +167,12 @@ class ReachDragVectorEnv(VectorEnv):
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
         self._seeded = True
         pixels, proprio, infos = self._envs.reset(seeds)
-        return {"pixels": pixels, "proprio": proprio}, self._infos(infos)
+        return {"pixels": pixels, "proprio": proprio}, infos
 
     def step(self, actions):
         acts = _as_action(actions, (self.num_envs, 4))
         pixels, proprio, rewards, terminated, truncated, infos = self._envs.step(acts)
-        return {"pixels": pixels, "proprio": proprio}, rewards.astype(np.float64), terminated, truncated, self._infos(infos)
+        return {"pixels": pixels, "proprio": proprio}, rewards.astype(np.float64), terminated, truncated, infos
 
 
 gymnasium.register(id=ENV_ID, entry_point="corvid:ReachDragEnv")
