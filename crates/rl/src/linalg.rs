@@ -1,0 +1,164 @@
+//! Matrix products over the `gemm` crate, for row-major `f32` buffers with their shapes.
+
+use gemm::Parallelism;
+
+/// Products smaller than this many multiply-adds run on one thread: rayon's fork costs more.
+const PARALLEL_MIN_FLOPS: usize = 1 << 18;
+
+/// A row-major matrix view: `rows × cols`, and whether to use its transpose.
+#[derive(Clone, Copy)]
+pub struct Mat<'a> {
+    /// The elements, row-major.
+    pub data: &'a [f32],
+    /// Rows of the stored matrix.
+    pub rows: usize,
+    /// Columns of the stored matrix.
+    pub cols: usize,
+    /// Use the transpose.
+    pub t: bool,
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major matrix.
+    pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        assert_eq!(
+            data.len(),
+            rows * cols,
+            "matrix buffer does not match its shape"
+        ); // caller bug
+        Mat {
+            data,
+            rows,
+            cols,
+            t: false,
+        }
+    }
+
+    /// Its transpose (no copy).
+    pub fn t(self) -> Self {
+        Mat { t: !self.t, ..self }
+    }
+
+    fn shape(&self) -> (usize, usize) {
+        if self.t {
+            (self.cols, self.rows)
+        } else {
+            (self.rows, self.cols)
+        }
+    }
+
+    /// (column stride, row stride) of the logical matrix.
+    fn strides(&self) -> (isize, isize) {
+        if self.t {
+            (self.cols as isize, 1)
+        } else {
+            (1, self.cols as isize)
+        }
+    }
+}
+
+/// `out = a · b` (or `out += a · b` with `accumulate`); `out` is row-major `m × n`.
+///
+/// # Shapes
+/// `a`: [m, k] (after its transpose flag), `b`: [k, n], `out`: [m, n].
+pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
+    let (m, k) = a.shape();
+    let (k2, n) = b.shape();
+    assert_eq!(k, k2, "inner dimensions differ"); // caller bug
+    assert_eq!(
+        out.len(),
+        m * n,
+        "output buffer does not match the product's shape"
+    ); // caller bug
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            out.fill(0.0);
+        }
+        return;
+    }
+    let (a_cs, a_rs) = a.strides();
+    let (b_cs, b_rs) = b.strides();
+    let par = if m * n * k >= PARALLEL_MIN_FLOPS {
+        Parallelism::Rayon(0)
+    } else {
+        Parallelism::None
+    };
+    // SAFETY: the pointers come from slices whose lengths were checked against the shapes and
+    // strides above, `out` does not alias `a` or `b` (it is a unique borrow), and gemm reads
+    // and writes only within m×k, k×n and m×n elements at those strides.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a_cs,
+            a_rs,
+            b.data.as_ptr(),
+            b_cs,
+            b_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+        let mut c = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                c[i * n + j] = (0..k).map(|p| a[i * k + p] * b[p * n + j]).sum();
+            }
+        }
+        c
+    }
+
+    fn transpose(x: &[f32], r: usize, c: usize) -> Vec<f32> {
+        (0..c)
+            .flat_map(|j| (0..r).map(move |i| x[i * c + j]))
+            .collect()
+    }
+
+    #[test]
+    fn matches_naive_products_with_transposes_and_accumulation() {
+        for &(m, k, n) in &[(3, 4, 5), (64, 70, 90), (1, 7, 1)] {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 5 % 11) as f32 - 5.0) / 5.0)
+                .collect();
+            let want = naive(&a, &b, m, k, n);
+            let mut c = vec![0.0; m * n];
+            matmul(&mut c, Mat::new(&a, m, k), Mat::new(&b, k, n), false);
+            let at = transpose(&a, m, k);
+            let bt = transpose(&b, k, n);
+            let mut c2 = vec![1.0; m * n];
+            matmul(
+                &mut c2,
+                Mat::new(&at, k, m).t(),
+                Mat::new(&bt, n, k).t(),
+                true,
+            );
+            for i in 0..m * n {
+                assert!((c[i] - want[i]).abs() < 1e-4);
+                assert!((c2[i] - 1.0 - want[i]).abs() < 1e-4);
+            }
+        }
+    }
+}
