@@ -355,6 +355,8 @@ pub(crate) mod tests {
         (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect()
     }
 
+    type ElementwiseFn = dyn Fn(&[f32]) -> Vec<f32>;
+
     fn dot(a: &[f32], b: &[f32]) -> f64 {
         a.iter()
             .zip(b)
@@ -462,7 +464,7 @@ pub(crate) mod tests {
             .map(|v| v * 2.0 + 0.05)
             .collect();
         let r = random(&mut rng, 24);
-        let checks: Vec<(Vec<f32>, Box<dyn Fn(&[f32]) -> Vec<f32>>)> = vec![
+        let checks: Vec<(Vec<f32>, Box<ElementwiseFn>)> = vec![
             (leaky_relu_backward(&x, &r), Box::new(leaky_relu)),
             (tanh_backward(&tanh(&x), &r), Box::new(tanh)),
             (
