@@ -30,9 +30,9 @@ pub struct Linear {
     pub in_dim: usize,
     /// Output features.
     pub out_dim: usize,
-    /// Weight, [out_dim, in_dim].
+    /// Weight, `[out_dim, in_dim]`.
     pub weight: Vec<f32>,
-    /// Bias, [out_dim].
+    /// Bias, `[out_dim]`.
     pub bias: Vec<f32>,
 }
 
@@ -48,7 +48,7 @@ impl Linear {
     }
 
     /// # Shapes
-    /// `x`: [batch, in_dim] → [batch, out_dim].
+    /// `x`: `[batch, in_dim]` → `[batch, out_dim]`.
     pub fn forward(&self, x: &[f32], batch: usize) -> Vec<f32> {
         let mut y = vec![0.0; batch * self.out_dim];
         for row in y.chunks_exact_mut(self.out_dim) {
@@ -66,7 +66,7 @@ impl Linear {
     /// Gradients from the forward input `x` and the output gradient `dy`.
     ///
     /// # Shapes
-    /// `x`: [batch, in_dim], `dy`: [batch, out_dim] → dx [batch, in_dim].
+    /// `x`: `[batch, in_dim]`, `dy`: `[batch, out_dim]` → dx `[batch, in_dim]`.
     pub fn backward(&self, x: &[f32], dy: &[f32], batch: usize) -> (Vec<f32>, ParamGrads) {
         let mut dw = vec![0.0; self.out_dim * self.in_dim];
         matmul(
@@ -110,9 +110,9 @@ pub struct Conv2d {
     pub k: usize,
     /// Stride.
     pub stride: usize,
-    /// Weight, [out_c, in_c·k·k].
+    /// Weight, `[out_c, in_c·k·k]`.
     pub weight: Vec<f32>,
-    /// Bias, [out_c].
+    /// Bias, `[out_c]`.
     pub bias: Vec<f32>,
 }
 
@@ -147,7 +147,7 @@ impl Conv2d {
     }
 
     /// # Shapes
-    /// `x`: [batch, h, w, in_c] → patches [batch·ho·wo, in_c·k·k].
+    /// `x`: `[batch, h, w, in_c]` → patches `[batch·ho·wo, in_c·k·k]`.
     pub fn im2col(&self, x: &[f32], batch: usize, h: usize, w: usize) -> Vec<f32> {
         let (ho, wo) = self.out_hw(h, w);
         let (c, k, s, p) = (self.in_c, self.k, self.stride, self.patch_len());
@@ -189,7 +189,7 @@ impl Conv2d {
     /// Returns the output and the patches (the input K-FAC's activation factor needs).
     ///
     /// # Shapes
-    /// `x`: [batch, h, w, in_c] → y [batch, ho, wo, out_c], patches [batch·ho·wo, in_c·k·k].
+    /// `x`: `[batch, h, w, in_c]` → y `[batch, ho, wo, out_c]`, patches `[batch·ho·wo, in_c·k·k]`.
     pub fn forward(&self, x: &[f32], batch: usize, h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
         let patches = self.im2col(x, batch, h, w);
         let rows = patches.len() / self.patch_len();
@@ -209,7 +209,7 @@ impl Conv2d {
     /// Gradients from the forward patches and the output gradient.
     ///
     /// # Shapes
-    /// `patches`: [batch·ho·wo, in_c·k·k], `dy`: [batch, ho, wo, out_c] → dx [batch, h, w, in_c].
+    /// `patches`: `[batch·ho·wo, in_c·k·k]`, `dy`: `[batch, ho, wo, out_c]` → dx `[batch, h, w, in_c]`.
     pub fn backward(
         &self,
         patches: &[f32],
@@ -279,7 +279,7 @@ pub fn tanh_backward(y: &[f32], dy: &[f32]) -> Vec<f32> {
 pub const STANDARDISE_EPS: f32 = 1e-5;
 
 /// # Shapes
-/// `x`: [batch, dim] → y [batch, dim], and each row's 1/σ (for the backward pass).
+/// `x`: `[batch, dim]` → y `[batch, dim]`, and each row's 1/σ (for the backward pass).
 pub fn standardise(x: &[f32], dim: usize) -> (Vec<f32>, Vec<f32>) {
     let mut y = vec![0.0; x.len()];
     let mut inv = Vec::with_capacity(x.len() / dim);

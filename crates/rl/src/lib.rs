@@ -5,3 +5,4 @@
 
 pub mod layers;
 pub mod linalg;
+pub mod network;

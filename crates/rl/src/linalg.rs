@@ -60,7 +60,7 @@ impl<'a> Mat<'a> {
 /// `out = a · b` (or `out += a · b` with `accumulate`); `out` is row-major `m × n`.
 ///
 /// # Shapes
-/// `a`: [m, k] (after its transpose flag), `b`: [k, n], `out`: [m, n].
+/// `a`: `[m, k]` (after its transpose flag), `b`: `[k, n]`, `out`: `[m, n]`.
 pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     let (m, k) = a.shape();
     let (k2, n) = b.shape();

@@ -1,0 +1,504 @@
+//! The paper's actor-critic, written out layer by layer.
+//!
+//! Trunk: 12×55×48 pixels / 255 (4 stacked RGB frames) → conv 32@8×8 s4 → conv 64@4×4 s2 →
+//! conv 32@3×3 s1 → FC 512, Leaky ReLU throughout, no pooling. The trunk's output is
+//! standard-score normalised (per sample) and concatenated with the 4 × 8 proprioceptive values
+//! (normalised outside, by running statistics) for the heads.
+//! Policy: FC 64 tanh, FC 64 tanh, FC 8 tanh → 4 means and 4 standard deviations
+//! (std = σ_min + (σ_max − σ_min)·(t + 1)/2 for the last 4 tanh outputs t, so σ_min is a floor),
+//! or, as an option, a state-independent learned log-std (the reference implementation's).
+//! Value: FC 64, FC 64, FC 1 with Leaky ReLU (the paper), the output activation an option.
+//! Parameters are named by path (`trunk.conv1.weight`).
+
+use crate::layers::{self, Conv2d, Linear, ParamGrads};
+use corvid_env::rng::Rng;
+
+/// Stacked frames per observation.
+pub const STACK: usize = 4;
+/// Image height and width (pixels).
+pub const IMAGE_HW: (usize, usize) = (55, 48);
+/// Input channels: 4 RGB frames.
+pub const IN_CHANNELS: usize = 3 * STACK;
+/// Proprioceptive inputs: 4 × 8.
+pub const PROPRIO_IN: usize = 8 * STACK;
+/// Width of the trunk's output.
+pub const TRUNK_OUT: usize = 512;
+/// Action dimension.
+pub const ACTION_DIM: usize = 4;
+/// Floor of the policy's standard deviation.
+pub const STD_MIN: f32 = 0.05;
+/// Ceiling of the policy's standard deviation.
+pub const STD_MAX: f32 = 1.0;
+
+/// Choices the paper leaves open or the reference implementation makes differently.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NetConfig {
+    /// Standard deviations from a learned state-independent log-std (reference ACKTR) instead of
+    /// the policy head's last 4 outputs (the paper).
+    pub state_independent_std: bool,
+    /// Leaky ReLU on the value output (the paper); `false` leaves it linear.
+    pub value_output_leaky: bool,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig {
+            state_independent_std: false,
+            value_output_leaky: true,
+        }
+    }
+}
+
+/// The network's parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Network {
+    /// Settings.
+    pub config: NetConfig,
+    /// conv 32@8×8 s4.
+    pub conv1: Conv2d,
+    /// conv 64@4×4 s2.
+    pub conv2: Conv2d,
+    /// conv 32@3×3 s1.
+    pub conv3: Conv2d,
+    /// FC 192 → 512.
+    pub fc: Linear,
+    /// Policy head: 544 → 64 → 64 → 8.
+    pub pi: [Linear; 3],
+    /// Value head: 544 → 64 → 64 → 1.
+    pub v: [Linear; 3],
+    /// State-independent log standard deviations (used with `state_independent_std`).
+    pub log_std: Vec<f32>,
+}
+
+/// Everything the forward pass computed that the backward pass (and K-FAC) needs.
+#[derive(Debug, Clone)]
+pub struct Forward {
+    /// Batch size.
+    pub batch: usize,
+    /// Input images / 255, `[batch, 55, 48, 12]`.
+    pub x: Vec<f32>,
+    /// conv1..3 patches and pre-activations; conv outputs after Leaky ReLU.
+    pub patches: [Vec<f32>; 3],
+    /// Pre-activations of conv1..3, NHWC.
+    pub conv_pre: [Vec<f32>; 3],
+    /// Spatial sizes of conv1..3's inputs (h, w).
+    pub conv_in_hw: [(usize, usize); 3],
+    /// conv3's output after Leaky ReLU, flattened: `[batch, 192]`.
+    pub flat: Vec<f32>,
+    /// FC pre-activation `[batch, 512]`.
+    pub fc_pre: Vec<f32>,
+    /// Standardised trunk output `[batch, 512]` and each row's 1/σ.
+    pub trunk: (Vec<f32>, Vec<f32>),
+    /// Head input: trunk ⊕ proprio, `[batch, 544]`.
+    pub head_in: Vec<f32>,
+    /// Policy layer inputs (head_in, h1, h2) and tanh outputs (h1, h2, out).
+    pub pi_in: [Vec<f32>; 3],
+    /// Policy tanh outputs of the 3 layers.
+    pub pi_out: [Vec<f32>; 3],
+    /// Value layer inputs and pre-activations.
+    pub v_in: [Vec<f32>; 3],
+    /// Value pre-activations.
+    pub v_pre: [Vec<f32>; 3],
+    /// Action means `[batch, 4]`.
+    pub mean: Vec<f32>,
+    /// Action standard deviations `[batch, 4]`.
+    pub std: Vec<f32>,
+    /// State values `[batch]`.
+    pub value: Vec<f32>,
+}
+
+/// Gradients of every parameter, in the order and with the names of [`Network::params`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grads {
+    /// (name, gradient) pairs.
+    pub named: Vec<(String, Vec<f32>)>,
+}
+
+impl Network {
+    /// A freshly initialised network.
+    pub fn new(config: NetConfig, seed: u64) -> Network {
+        let mut rng = Rng::new(seed);
+        let conv1 = Conv2d::new(IN_CHANNELS, 32, 8, 4, &mut rng);
+        let conv2 = Conv2d::new(32, 64, 4, 2, &mut rng);
+        let conv3 = Conv2d::new(64, 32, 3, 1, &mut rng);
+        let flat = Self::flat_dim_of(&conv1, &conv2, &conv3);
+        let head = TRUNK_OUT + PROPRIO_IN;
+        Network {
+            config,
+            conv1,
+            conv2,
+            conv3,
+            fc: Linear::new(flat, TRUNK_OUT, &mut rng),
+            pi: [
+                Linear::new(head, 64, &mut rng),
+                Linear::new(64, 64, &mut rng),
+                Linear::new(64, 2 * ACTION_DIM, &mut rng),
+            ],
+            v: [
+                Linear::new(head, 64, &mut rng),
+                Linear::new(64, 64, &mut rng),
+                Linear::new(64, 1, &mut rng),
+            ],
+            log_std: vec![0.0; ACTION_DIM],
+        }
+    }
+
+    fn flat_dim_of(c1: &Conv2d, c2: &Conv2d, c3: &Conv2d) -> usize {
+        let (h1, w1) = c1.out_hw(IMAGE_HW.0, IMAGE_HW.1);
+        let (h2, w2) = c2.out_hw(h1, w1);
+        let (h3, w3) = c3.out_hw(h2, w2);
+        h3 * w3 * c3.out_c
+    }
+
+    /// Parameters by path, in a fixed order.
+    pub fn params(&self) -> Vec<(String, &Vec<f32>)> {
+        let mut out = Vec::new();
+        for (name, w, b) in [
+            ("trunk.conv1", &self.conv1.weight, &self.conv1.bias),
+            ("trunk.conv2", &self.conv2.weight, &self.conv2.bias),
+            ("trunk.conv3", &self.conv3.weight, &self.conv3.bias),
+            ("trunk.fc", &self.fc.weight, &self.fc.bias),
+        ] {
+            out.push((format!("{name}.weight"), w));
+            out.push((format!("{name}.bias"), b));
+        }
+        for (head, layers) in [("policy", &self.pi), ("value", &self.v)] {
+            for (i, l) in layers.iter().enumerate() {
+                out.push((format!("{head}.fc{}.weight", i + 1), &l.weight));
+                out.push((format!("{head}.fc{}.bias", i + 1), &l.bias));
+            }
+        }
+        out.push(("policy.log_std".to_string(), &self.log_std));
+        out
+    }
+
+    /// Mutable access to a parameter by path.
+    pub fn param_mut(&mut self, name: &str) -> Option<&mut Vec<f32>> {
+        if name == "policy.log_std" {
+            return Some(&mut self.log_std);
+        }
+        let (layer, field) = name.rsplit_once('.')?;
+        let (w, b) = match layer {
+            "trunk.conv1" => (&mut self.conv1.weight, &mut self.conv1.bias),
+            "trunk.conv2" => (&mut self.conv2.weight, &mut self.conv2.bias),
+            "trunk.conv3" => (&mut self.conv3.weight, &mut self.conv3.bias),
+            "trunk.fc" => (&mut self.fc.weight, &mut self.fc.bias),
+            _ => {
+                let (head, fc) = layer.split_once('.')?;
+                let i: usize = fc.strip_prefix("fc")?.parse().ok()?;
+                let layers = match head {
+                    "policy" => &mut self.pi,
+                    "value" => &mut self.v,
+                    _ => return None,
+                };
+                let l = layers.get_mut(i.checked_sub(1)?)?;
+                (&mut l.weight, &mut l.bias)
+            }
+        };
+        match field {
+            "weight" => Some(w),
+            "bias" => Some(b),
+            _ => None,
+        }
+    }
+
+    /// Number of scalar parameters.
+    pub fn num_params(&self) -> usize {
+        self.params().iter().map(|(_, p)| p.len()).sum()
+    }
+
+    /// # Shapes
+    /// `pixels`: `[batch, 4, 55, 48, 3]` u8 (the frame stack's layout), `proprio`: `[batch, 32]`
+    /// (already normalised).
+    pub fn forward(&self, pixels: &[u8], proprio: &[f32], batch: usize) -> Forward {
+        let (h, w) = IMAGE_HW;
+        let frame = h * w * 3;
+        assert_eq!(
+            pixels.len(),
+            batch * STACK * frame,
+            "pixels do not match [batch, 4, 55, 48, 3]"
+        ); // caller bug
+        assert_eq!(
+            proprio.len(),
+            batch * PROPRIO_IN,
+            "proprio does not match [batch, 32]"
+        ); // caller bug
+           // [batch, 4, h, w, 3] → NHWC with channel = frame·3 + rgb, scaled to [0, 1].
+        let mut x = vec![0.0; batch * h * w * IN_CHANNELS];
+        for b in 0..batch {
+            for f in 0..STACK {
+                let src = &pixels[(b * STACK + f) * frame..(b * STACK + f + 1) * frame];
+                for (p, rgb) in src.chunks_exact(3).enumerate() {
+                    for c in 0..3 {
+                        x[(b * h * w + p) * IN_CHANNELS + f * 3 + c] = rgb[c] as f32 / 255.0;
+                    }
+                }
+            }
+        }
+        let convs = [&self.conv1, &self.conv2, &self.conv3];
+        let mut hw = (h, w);
+        let mut input = x.clone();
+        let mut patches: [Vec<f32>; 3] = Default::default();
+        let mut pre: [Vec<f32>; 3] = Default::default();
+        let mut in_hw = [(0, 0); 3];
+        for (i, conv) in convs.iter().enumerate() {
+            in_hw[i] = hw;
+            let (z, p) = conv.forward(&input, batch, hw.0, hw.1);
+            input = layers::leaky_relu(&z);
+            patches[i] = p;
+            pre[i] = z;
+            hw = conv.out_hw(hw.0, hw.1);
+        }
+        let flat = input; // NHWC flattening: [batch, h3·w3·32]
+        let fc_pre = self.fc.forward(&flat, batch);
+        let trunk = layers::standardise(&layers::leaky_relu(&fc_pre), TRUNK_OUT);
+        let head = TRUNK_OUT + PROPRIO_IN;
+        let mut head_in = vec![0.0; batch * head];
+        for b in 0..batch {
+            head_in[b * head..b * head + TRUNK_OUT]
+                .copy_from_slice(&trunk.0[b * TRUNK_OUT..(b + 1) * TRUNK_OUT]);
+            head_in[b * head + TRUNK_OUT..(b + 1) * head]
+                .copy_from_slice(&proprio[b * PROPRIO_IN..(b + 1) * PROPRIO_IN]);
+        }
+        // Policy head.
+        let mut pi_in: [Vec<f32>; 3] = Default::default();
+        let mut pi_out: [Vec<f32>; 3] = Default::default();
+        let mut a = head_in.clone();
+        for (i, l) in self.pi.iter().enumerate() {
+            pi_in[i] = a.clone();
+            a = layers::tanh(&l.forward(&a, batch));
+            pi_out[i] = a.clone();
+        }
+        let out = &pi_out[2];
+        let mut mean = vec![0.0; batch * ACTION_DIM];
+        let mut std = vec![0.0; batch * ACTION_DIM];
+        for b in 0..batch {
+            for j in 0..ACTION_DIM {
+                mean[b * ACTION_DIM + j] = out[b * 2 * ACTION_DIM + j];
+                std[b * ACTION_DIM + j] = if self.config.state_independent_std {
+                    self.log_std[j].exp()
+                } else {
+                    STD_MIN
+                        + (STD_MAX - STD_MIN) * (out[b * 2 * ACTION_DIM + ACTION_DIM + j] + 1.0)
+                            / 2.0
+                };
+            }
+        }
+        // Value head.
+        let mut v_in: [Vec<f32>; 3] = Default::default();
+        let mut v_pre: [Vec<f32>; 3] = Default::default();
+        let mut a = head_in.clone();
+        for (i, l) in self.v.iter().enumerate() {
+            v_in[i] = a.clone();
+            let z = l.forward(&a, batch);
+            a = if i < 2 || self.config.value_output_leaky {
+                layers::leaky_relu(&z)
+            } else {
+                z.clone()
+            };
+            v_pre[i] = z;
+        }
+        Forward {
+            batch,
+            x,
+            patches,
+            conv_pre: pre,
+            conv_in_hw: in_hw,
+            flat,
+            fc_pre,
+            trunk,
+            head_in,
+            pi_in,
+            pi_out,
+            v_in,
+            v_pre,
+            mean,
+            std,
+            value: a,
+        }
+    }
+
+    /// Gradients of a loss from its gradients with respect to the outputs.
+    ///
+    /// # Shapes
+    /// `d_mean`, `d_std`: `[batch, 4]`; `d_value`: `[batch]`.
+    pub fn backward(&self, f: &Forward, d_mean: &[f32], d_std: &[f32], d_value: &[f32]) -> Grads {
+        let batch = f.batch;
+        let head = TRUNK_OUT + PROPRIO_IN;
+        let mut named: Vec<(String, ParamGrads)> = Vec::new();
+        // Policy head.
+        let mut d_out = vec![0.0; batch * 2 * ACTION_DIM];
+        let mut d_log_std = vec![0.0; ACTION_DIM];
+        for b in 0..batch {
+            for j in 0..ACTION_DIM {
+                d_out[b * 2 * ACTION_DIM + j] = d_mean[b * ACTION_DIM + j];
+                if self.config.state_independent_std {
+                    d_log_std[j] += d_std[b * ACTION_DIM + j] * f.std[b * ACTION_DIM + j];
+                } else {
+                    d_out[b * 2 * ACTION_DIM + ACTION_DIM + j] =
+                        d_std[b * ACTION_DIM + j] * (STD_MAX - STD_MIN) / 2.0;
+                }
+            }
+        }
+        let mut d = d_out;
+        let mut pi_grads = Vec::new();
+        for i in (0..3).rev() {
+            let dz = layers::tanh_backward(&f.pi_out[i], &d);
+            let (dx, g) = self.pi[i].backward(&f.pi_in[i], &dz, batch);
+            pi_grads.push((format!("policy.fc{}", i + 1), g));
+            d = dx;
+        }
+        let d_head_pi = d;
+        // Value head.
+        let mut d = d_value.to_vec();
+        let mut v_grads = Vec::new();
+        for i in (0..3).rev() {
+            let dz = if i < 2 || self.config.value_output_leaky {
+                layers::leaky_relu_backward(&f.v_pre[i], &d)
+            } else {
+                d.clone()
+            };
+            let (dx, g) = self.v[i].backward(&f.v_in[i], &dz, batch);
+            v_grads.push((format!("value.fc{}", i + 1), g));
+            d = dx;
+        }
+        // Trunk: only the trunk part of the head input carries gradient into the network.
+        let mut d_trunk = vec![0.0; batch * TRUNK_OUT];
+        for b in 0..batch {
+            for j in 0..TRUNK_OUT {
+                d_trunk[b * TRUNK_OUT + j] = d_head_pi[b * head + j] + d[b * head + j];
+            }
+        }
+        let d_act = layers::standardise_backward(&f.trunk.0, &f.trunk.1, &d_trunk, TRUNK_OUT);
+        let d_fc = layers::leaky_relu_backward(&f.fc_pre, &d_act);
+        let (mut d, g_fc) = self.fc.backward(&f.flat, &d_fc, batch);
+        let convs = [&self.conv1, &self.conv2, &self.conv3];
+        let mut conv_grads = Vec::new();
+        for i in (0..3).rev() {
+            let dz = layers::leaky_relu_backward(&f.conv_pre[i], &d);
+            let (hh, ww) = f.conv_in_hw[i];
+            let (dx, g) = convs[i].backward(&f.patches[i], &dz, batch, hh, ww);
+            conv_grads.push((format!("trunk.conv{}", i + 1), g));
+            d = dx;
+        }
+        conv_grads.reverse();
+        named.extend(conv_grads);
+        named.push(("trunk.fc".into(), g_fc));
+        pi_grads.reverse();
+        v_grads.reverse();
+        named.extend(pi_grads);
+        named.extend(v_grads);
+        let mut flat: Vec<(String, Vec<f32>)> = Vec::new();
+        for (name, g) in named {
+            flat.push((format!("{name}.weight"), g.weight));
+            flat.push((format!("{name}.bias"), g.bias));
+        }
+        flat.push(("policy.log_std".into(), d_log_std));
+        Grads { named: flat }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layers::tests::rel_err;
+
+    fn inputs(batch: usize, seed: u64) -> (Vec<u8>, Vec<f32>) {
+        let mut rng = Rng::new(seed);
+        let pixels = (0..batch * STACK * 55 * 48 * 3)
+            .map(|_| rng.below(256) as u8)
+            .collect();
+        let proprio = (0..batch * PROPRIO_IN)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        (pixels, proprio)
+    }
+
+    #[test]
+    fn shapes_and_names_are_the_papers() {
+        let net = Network::new(NetConfig::default(), 0);
+        assert_eq!(net.conv1.out_hw(55, 48), (12, 11));
+        assert_eq!(net.fc.in_dim, 3 * 2 * 32);
+        let (pixels, proprio) = inputs(3, 1);
+        let f = net.forward(&pixels, &proprio, 3);
+        assert_eq!((f.mean.len(), f.std.len(), f.value.len()), (12, 12, 3));
+        assert!(f.std.iter().all(|s| (STD_MIN..=STD_MAX).contains(s)));
+        let names: Vec<String> = net.params().into_iter().map(|(n, _)| n).collect();
+        assert_eq!(names[0], "trunk.conv1.weight");
+        assert!(names.contains(&"value.fc3.bias".to_string()));
+        let grads = net.backward(&f, &[0.0; 12], &[0.0; 12], &[0.0; 3]);
+        let gnames: Vec<&String> = grads.named.iter().map(|(n, _)| n).collect();
+        assert_eq!(gnames, names.iter().collect::<Vec<_>>());
+        let mut net2 = net.clone();
+        net2.param_mut("policy.fc2.bias").unwrap()[0] = 1.0;
+        assert_ne!(net2, net);
+        assert!(net2.param_mut("policy.fc9.bias").is_none());
+    }
+
+    fn check_whole_network(config: NetConfig) {
+        let batch = 2;
+        let mut net = Network::new(config, 5);
+        let (pixels, proprio) = inputs(batch, 6);
+        let mut rng = Rng::new(7);
+        let rm: Vec<f32> = (0..batch * ACTION_DIM)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let rs: Vec<f32> = (0..batch * ACTION_DIM)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let rv: Vec<f32> = (0..batch).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let loss = |n: &Network| -> f64 {
+            let f = n.forward(&pixels, &proprio, batch);
+            let d = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (*x as f64) * (*y as f64))
+                    .sum::<f64>()
+            };
+            d(&f.mean, &rm) + d(&f.std, &rs) + d(&f.value, &rv)
+        };
+        let f = net.forward(&pixels, &proprio, batch);
+        let grads = net.backward(&f, &rm, &rs, &rv);
+        for (name, g) in &grads.named {
+            if name == "policy.log_std" && !config.state_independent_std {
+                assert!(g.iter().all(|v| *v == 0.0));
+                continue;
+            }
+            // A sample of coordinates of every tensor, by central differences in f64 terms.
+            let len = g.len();
+            let idx: Vec<usize> = (0..8).map(|k| (k * 7919 + 13) % len).collect();
+            let mut analytic = Vec::new();
+            let mut numeric = Vec::new();
+            for &i in &idx {
+                let eps = 1e-3;
+                let orig = net.param_mut(name).unwrap()[i];
+                net.param_mut(name).unwrap()[i] = orig + eps;
+                let up = loss(&net);
+                net.param_mut(name).unwrap()[i] = orig - eps;
+                let down = loss(&net);
+                net.param_mut(name).unwrap()[i] = orig;
+                numeric.push(((up - down) / (2.0 * eps as f64)) as f32);
+                analytic.push(g[i]);
+            }
+            let err = rel_err(&analytic, &numeric);
+            let scale = analytic.iter().map(|v| v.abs()).fold(0.0, f32::max);
+            assert!(
+                err < 5e-2 || scale < 1e-4,
+                "{name}: relative error {err} (analytic {analytic:?}, numeric {numeric:?})"
+            );
+        }
+    }
+
+    #[test]
+    fn whole_network_gradient_matches_finite_differences() {
+        check_whole_network(NetConfig::default());
+    }
+
+    #[test]
+    fn whole_network_gradient_with_the_reference_options() {
+        check_whole_network(NetConfig {
+            state_independent_std: true,
+            value_output_leaky: false,
+        });
+    }
+}
