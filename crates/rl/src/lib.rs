@@ -3,6 +3,7 @@
 //! K-FAC, ACKTR, A2C, GAE and the trainer are the rest of the learner issue.
 #![warn(missing_docs)]
 
+pub mod kfac;
 pub mod layers;
 pub mod linalg;
 pub mod network;

@@ -112,6 +112,10 @@ pub struct Forward {
 pub struct Grads {
     /// (name, gradient) pairs.
     pub named: Vec<(String, Vec<f32>)>,
+    /// Each layer's gradient at its pre-activation output, by layer path (`trunk.conv1`):
+    /// `[batch·positions, out]` for conv layers (NHWC rows), `[batch, out]` for linear ones.
+    /// K-FAC's G factors are made of these.
+    pub layer_out: Vec<(String, Vec<f32>)>,
 }
 
 impl Network {
@@ -200,6 +204,29 @@ impl Network {
             "bias" => Some(b),
             _ => None,
         }
+    }
+
+    /// The K-FAC layers in order: (path, input rows as used by the layer's GEMM, positions per
+    /// sample). Conv inputs are the im2col patches `[batch·positions, in_c·k·k]`.
+    pub fn layer_inputs<'f>(&self, f: &'f Forward) -> Vec<(&'static str, &'f [f32], usize)> {
+        let pos = |i: usize| {
+            let conv = [&self.conv1, &self.conv2, &self.conv3][i];
+            let (h, w) = f.conv_in_hw[i];
+            let (ho, wo) = conv.out_hw(h, w);
+            ho * wo
+        };
+        vec![
+            ("trunk.conv1", &f.patches[0][..], pos(0)),
+            ("trunk.conv2", &f.patches[1][..], pos(1)),
+            ("trunk.conv3", &f.patches[2][..], pos(2)),
+            ("trunk.fc", &f.flat[..], 1),
+            ("policy.fc1", &f.pi_in[0][..], 1),
+            ("policy.fc2", &f.pi_in[1][..], 1),
+            ("policy.fc3", &f.pi_in[2][..], 1),
+            ("value.fc1", &f.v_in[0][..], 1),
+            ("value.fc2", &f.v_in[1][..], 1),
+            ("value.fc3", &f.v_in[2][..], 1),
+        ]
     }
 
     /// Number of scalar parameters.
@@ -326,6 +353,7 @@ impl Network {
         let batch = f.batch;
         let head = TRUNK_OUT + PROPRIO_IN;
         let mut named: Vec<(String, ParamGrads)> = Vec::new();
+        let mut layer_out: Vec<(String, Vec<f32>)> = Vec::new();
         // Policy head.
         let mut d_out = vec![0.0; batch * 2 * ACTION_DIM];
         let mut d_log_std = vec![0.0; ACTION_DIM];
@@ -346,6 +374,7 @@ impl Network {
             let dz = layers::tanh_backward(&f.pi_out[i], &d);
             let (dx, g) = self.pi[i].backward(&f.pi_in[i], &dz, batch);
             pi_grads.push((format!("policy.fc{}", i + 1), g));
+            layer_out.push((format!("policy.fc{}", i + 1), dz));
             d = dx;
         }
         let d_head_pi = d;
@@ -360,6 +389,7 @@ impl Network {
             };
             let (dx, g) = self.v[i].backward(&f.v_in[i], &dz, batch);
             v_grads.push((format!("value.fc{}", i + 1), g));
+            layer_out.push((format!("value.fc{}", i + 1), dz));
             d = dx;
         }
         // Trunk: only the trunk part of the head input carries gradient into the network.
@@ -372,6 +402,7 @@ impl Network {
         let d_act = layers::standardise_backward(&f.trunk.0, &f.trunk.1, &d_trunk, TRUNK_OUT);
         let d_fc = layers::leaky_relu_backward(&f.fc_pre, &d_act);
         let (mut d, g_fc) = self.fc.backward(&f.flat, &d_fc, batch);
+        layer_out.push(("trunk.fc".into(), d_fc));
         let convs = [&self.conv1, &self.conv2, &self.conv3];
         let mut conv_grads = Vec::new();
         for i in (0..3).rev() {
@@ -379,6 +410,7 @@ impl Network {
             let (hh, ww) = f.conv_in_hw[i];
             let (dx, g) = convs[i].backward(&f.patches[i], &dz, batch, hh, ww);
             conv_grads.push((format!("trunk.conv{}", i + 1), g));
+            layer_out.push((format!("trunk.conv{}", i + 1), dz));
             d = dx;
         }
         conv_grads.reverse();
@@ -394,7 +426,10 @@ impl Network {
             flat.push((format!("{name}.bias"), g.bias));
         }
         flat.push(("policy.log_std".into(), d_log_std));
-        Grads { named: flat }
+        Grads {
+            named: flat,
+            layer_out,
+        }
     }
 }
 

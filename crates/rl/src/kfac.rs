@@ -1,0 +1,559 @@
+//! K-FAC as the reference ACKTR implementation does it (DESIGN.md "K-FAC as the reference
+//! implementation does it"), with the bias of every layer as a block of its own (the
+//! reference's `SplitBias`).
+//!
+//! Per block: running factors A = E[a aᵀ] and G = E[g gᵀ], exponential average `stat_decay`
+//! (the first statistics initialise them). For a layer with batch B and S output positions per
+//! sample (S = 1 for linear layers), with x the GEMM input rows and g the gradient of the
+//! (batch-mean) Fisher loss at the layer's pre-activation output:
+//! - weight A = (x/S)ᵀ(x/S) / B, G = (B·S·g)ᵀ(B·S·g) / (B·S);
+//! - bias A = [1], G = (B·Σ_pos g)ᵀ(B·Σ_pos g) / B.
+//!
+//! Every `eig_every` steps both factors are eigendecomposed (eigenvalues below 1e-6 set to 0),
+//! and the gradient is preconditioned: V = Q_g[(Q_gᵀ ∇W Q_a) ⊘ (d_g d_aᵀ + λ)]Q_aᵀ. The step is
+//! scaled by ν = min(1, √(kl_clip / Σ(V·∇W)·lr²)) and applied by SGD with momentum at
+//! lr·(1 − momentum). A non-finite factor, a failed eigendecomposition or Σ(V·∇W)·lr² ≤ 0
+//! skips the step: it is reported, never applied.
+
+use faer::{Mat, Side};
+
+use crate::linalg::{matmul, Mat as MatView};
+use crate::network::{Grads, Network};
+
+/// K-FAC's settings (the paper's values by default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KfacConfig {
+    /// Learning rate.
+    pub lr: f32,
+    /// SGD momentum.
+    pub momentum: f32,
+    /// Exponential decay of the running factors.
+    pub stat_decay: f32,
+    /// Damping λ.
+    pub damping: f32,
+    /// Trust region on the update's KL: Σ(V·∇W)·lr².
+    pub kl_clip: f32,
+    /// Eigendecompose the factors every this many steps.
+    pub eig_every: u64,
+}
+
+impl Default for KfacConfig {
+    fn default() -> Self {
+        KfacConfig {
+            lr: 0.25,
+            momentum: 0.9,
+            stat_decay: 0.99,
+            damping: 1e-2,
+            kl_clip: 1e-3,
+            eig_every: 10,
+        }
+    }
+}
+
+/// A symmetric factor with its eigendecomposition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Factor {
+    /// Dimension.
+    pub dim: usize,
+    /// Running average, row-major `[dim, dim]`.
+    pub running: Vec<f32>,
+    /// Eigenvectors (columns), row-major `[dim, dim]`.
+    pub q: Vec<f32>,
+    /// Eigenvalues (below 1e-6 set to 0).
+    pub d: Vec<f32>,
+}
+
+impl Factor {
+    fn new(dim: usize) -> Factor {
+        Factor {
+            dim,
+            running: vec![0.0; dim * dim],
+            q: vec![0.0; dim * dim],
+            d: vec![0.0; dim],
+        }
+    }
+
+    fn update(&mut self, stat: &[f32], decay: f32, first: bool) {
+        if first {
+            self.running.copy_from_slice(stat);
+        } else {
+            for (r, s) in self.running.iter_mut().zip(stat) {
+                *r = decay * *r + (1.0 - decay) * s;
+            }
+        }
+    }
+
+    /// Eigendecomposes the running factor; `false` if it is not finite or faer fails.
+    fn decompose(&mut self) -> bool {
+        if self.running.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        let n = self.dim;
+        let m = Mat::<f64>::from_fn(n, n, |i, j| self.running[i * n + j] as f64);
+        let Ok(eig) = m.self_adjoint_eigen(Side::Lower) else {
+            return false;
+        };
+        let u = eig.U();
+        let s = eig.S().column_vector();
+        for i in 0..n {
+            let v = s[i];
+            if !v.is_finite() {
+                return false;
+            }
+            self.d[i] = if v < 1e-6 { 0.0 } else { v as f32 };
+            for j in 0..n {
+                self.q[i * n + j] = u[(i, j)] as f32;
+            }
+        }
+        self.q.iter().all(|v| v.is_finite())
+    }
+}
+
+/// One preconditioned block: a layer's weight or bias.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Block {
+    /// Parameter path (`trunk.conv1.weight`).
+    pub param: String,
+    /// Rows of the parameter (output features).
+    pub out_dim: usize,
+    /// Columns (input features; 1 for a bias).
+    pub in_dim: usize,
+    /// Activation factor.
+    pub a: Factor,
+    /// Gradient factor.
+    pub g: Factor,
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// ν, the KL-clip scale applied (0 when skipped).
+    pub kl_scale: f32,
+    /// Why the step was skipped, if it was.
+    pub skipped: Option<&'static str>,
+}
+
+/// The K-FAC optimizer's state: factors, eigenbases, momentum buffers, step count.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Kfac {
+    /// Settings.
+    pub config: KfacConfig,
+    /// One block per weight and per bias.
+    pub blocks: Vec<Block>,
+    /// Momentum buffers, by parameter path (every parameter of the network).
+    pub momentum: Vec<(String, Vec<f32>)>,
+    /// Steps taken (including skipped ones).
+    pub steps: u64,
+    stats_seen: bool,
+}
+
+/// `(x/s)ᵀ(x/s) / b` for `x` of `rows × dim`.
+fn covariance(x: &[f32], rows: usize, dim: usize, scale: f32) -> Vec<f32> {
+    let mut out = vec![0.0; dim * dim];
+    matmul(
+        &mut out,
+        MatView::new(x, rows, dim).t(),
+        MatView::new(x, rows, dim),
+        false,
+    );
+    for v in &mut out {
+        *v *= scale;
+    }
+    out
+}
+
+impl Kfac {
+    /// A fresh optimizer for `net`.
+    pub fn new(config: KfacConfig, net: &Network) -> Kfac {
+        let mut blocks = Vec::new();
+        for (layer, out_dim, in_dim) in [
+            ("trunk.conv1", net.conv1.out_c, net.conv1.patch_len()),
+            ("trunk.conv2", net.conv2.out_c, net.conv2.patch_len()),
+            ("trunk.conv3", net.conv3.out_c, net.conv3.patch_len()),
+            ("trunk.fc", net.fc.out_dim, net.fc.in_dim),
+            ("policy.fc1", net.pi[0].out_dim, net.pi[0].in_dim),
+            ("policy.fc2", net.pi[1].out_dim, net.pi[1].in_dim),
+            ("policy.fc3", net.pi[2].out_dim, net.pi[2].in_dim),
+            ("value.fc1", net.v[0].out_dim, net.v[0].in_dim),
+            ("value.fc2", net.v[1].out_dim, net.v[1].in_dim),
+            ("value.fc3", net.v[2].out_dim, net.v[2].in_dim),
+        ] {
+            blocks.push(Block {
+                param: format!("{layer}.weight"),
+                out_dim,
+                in_dim,
+                a: Factor::new(in_dim),
+                g: Factor::new(out_dim),
+            });
+            blocks.push(Block {
+                param: format!("{layer}.bias"),
+                out_dim,
+                in_dim: 1,
+                a: Factor::new(1),
+                g: Factor::new(out_dim),
+            });
+        }
+        let momentum = net
+            .params()
+            .into_iter()
+            .map(|(n, p)| (n, vec![0.0; p.len()]))
+            .collect();
+        Kfac {
+            config,
+            blocks,
+            momentum,
+            steps: 0,
+            stats_seen: false,
+        }
+    }
+
+    /// Folds one batch's statistics into the running factors: the layers' inputs (from the
+    /// forward pass) and their output gradients under the Fisher loss (from its backward pass).
+    pub fn update_stats(
+        &mut self,
+        inputs: &[(&'static str, &[f32], usize)],
+        fisher: &Grads,
+        batch: usize,
+    ) {
+        let first = !self.stats_seen;
+        let decay = self.config.stat_decay;
+        for (layer, x, positions) in inputs {
+            let Some((_, g)) = fisher.layer_out.iter().find(|(n, _)| n == layer) else {
+                continue;
+            };
+            let s = *positions as f32;
+            let b = batch as f32;
+            let rows = batch * positions;
+            for block in self.blocks.iter_mut().filter(|bl| {
+                bl.param.starts_with(layer) && bl.param[layer.len()..].starts_with('.')
+            }) {
+                let out = block.out_dim;
+                if block.in_dim == 1 && block.param.ends_with(".bias") {
+                    // Bias: A = 1; G from the gradient summed over positions, batch mean undone.
+                    block.a.update(&[1.0], decay, first);
+                    let mut gs = vec![0.0; batch * out];
+                    for (r, row) in g.chunks_exact(out).enumerate() {
+                        for (acc, v) in gs[(r / positions) * out..(r / positions + 1) * out]
+                            .iter_mut()
+                            .zip(row)
+                        {
+                            *acc += v * b;
+                        }
+                    }
+                    block
+                        .g
+                        .update(&covariance(&gs, batch, out, 1.0 / b), decay, first);
+                } else {
+                    let in_dim = block.in_dim;
+                    block.a.update(
+                        &covariance(x, rows, in_dim, 1.0 / (s * s * b)),
+                        decay,
+                        first,
+                    );
+                    let scaled: Vec<f32> = g.iter().map(|v| v * b * s).collect();
+                    block
+                        .g
+                        .update(&covariance(&scaled, rows, out, 1.0 / (b * s)), decay, first);
+                }
+            }
+        }
+        self.stats_seen = true;
+    }
+
+    /// Preconditions `grads`, clips the step's KL and applies it to `net` by momentum SGD.
+    pub fn step(&mut self, net: &mut Network, grads: &Grads) -> StepReport {
+        let skip = |why| StepReport {
+            kl_scale: 0.0,
+            skipped: Some(why),
+        };
+        self.steps += 1;
+        if !self.stats_seen {
+            return skip("no factor statistics yet");
+        }
+        if (self.steps - 1) % self.config.eig_every == 0
+            || self.blocks.iter().all(|b| b.a.d.iter().all(|v| *v == 0.0))
+        {
+            for b in &mut self.blocks {
+                if !(b.a.decompose() && b.g.decompose()) {
+                    return skip("eigendecomposition failed or a factor is not finite");
+                }
+            }
+        }
+        let lambda = self.config.damping;
+        let mut updates: Vec<(String, Vec<f32>)> = Vec::new();
+        let mut vg = 0.0f64;
+        for (name, g) in &grads.named {
+            let v = match self.blocks.iter().find(|b| &b.param == name) {
+                Some(b) => precondition(b, g, lambda),
+                None => g.clone(), // not K-FAC'ed (the state-independent log-std): plain gradient
+            };
+            vg += v
+                .iter()
+                .zip(g)
+                .map(|(a, b)| (*a as f64) * (*b as f64))
+                .sum::<f64>();
+            updates.push((name.clone(), v));
+        }
+        let lr = self.config.lr as f64;
+        let vg_lr2 = vg * lr * lr;
+        if !(vg_lr2.is_finite() && vg_lr2 > 0.0) {
+            return skip("Σ(V·∇W) is not positive");
+        }
+        let nu = (self.config.kl_clip as f64 / vg_lr2).sqrt().min(1.0) as f32;
+        let (mom, step_lr) = (
+            self.config.momentum,
+            self.config.lr * (1.0 - self.config.momentum),
+        );
+        for (name, v) in updates {
+            let buf = &mut self
+                .momentum
+                .iter_mut()
+                .find(|(n, _)| *n == name)
+                .expect("every parameter has a buffer")
+                .1; // built from params()
+            let p = net
+                .param_mut(&name)
+                .expect("gradients are named by parameter path"); // same names
+            for ((pi, bi), vi) in p.iter_mut().zip(buf.iter_mut()).zip(&v) {
+                *bi = mom * *bi + nu * vi;
+                *pi -= step_lr * *bi;
+            }
+        }
+        StepReport {
+            kl_scale: nu,
+            skipped: None,
+        }
+    }
+}
+
+/// V = Q_g[(Q_gᵀ ∇W Q_a) ⊘ (d_g d_aᵀ + λ)]Q_aᵀ for a block, with ∇W `[out, in]`.
+pub fn precondition(b: &Block, grad: &[f32], lambda: f32) -> Vec<f32> {
+    let (o, i) = (b.out_dim, b.in_dim);
+    let mut t1 = vec![0.0; o * i];
+    matmul(
+        &mut t1,
+        MatView::new(&b.g.q, o, o).t(),
+        MatView::new(grad, o, i),
+        false,
+    );
+    let mut t2 = vec![0.0; o * i];
+    matmul(
+        &mut t2,
+        MatView::new(&t1, o, i),
+        MatView::new(&b.a.q, i, i),
+        false,
+    );
+    for r in 0..o {
+        for c in 0..i {
+            t2[r * i + c] /= b.g.d[r] * b.a.d[c] + lambda;
+        }
+    }
+    let mut t3 = vec![0.0; o * i];
+    matmul(
+        &mut t3,
+        MatView::new(&b.g.q, o, o),
+        MatView::new(&t2, o, i),
+        false,
+    );
+    let mut v = vec![0.0; o * i];
+    matmul(
+        &mut v,
+        MatView::new(&t3, o, i),
+        MatView::new(&b.a.q, i, i).t(),
+        false,
+    );
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layers::Conv2d;
+    use corvid_env::rng::Rng;
+
+    fn spd(rng: &mut Rng, n: usize) -> Vec<f32> {
+        let x: Vec<f32> = (0..n * (n + 2)).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        covariance(&x, n + 2, n, 1.0 / (n + 2) as f32)
+    }
+
+    /// Solves M v = b densely (Gaussian elimination with partial pivoting, f64).
+    fn solve(mut m: Vec<f64>, mut b: Vec<f64>, n: usize) -> Vec<f64> {
+        for c in 0..n {
+            let p = (c..n)
+                .max_by(|&x, &y| m[x * n + c].abs().total_cmp(&m[y * n + c].abs()))
+                .unwrap();
+            for k in 0..n {
+                m.swap(c * n + k, p * n + k);
+            }
+            b.swap(c, p);
+            for r in c + 1..n {
+                let f = m[r * n + c] / m[c * n + c];
+                for k in c..n {
+                    m[r * n + k] -= f * m[c * n + k];
+                }
+                b[r] -= f * b[c];
+            }
+        }
+        let mut x = vec![0.0; n];
+        for r in (0..n).rev() {
+            let s: f64 = (r + 1..n).map(|k| m[r * n + k] * x[k]).sum();
+            x[r] = (b[r] - s) / m[r * n + r];
+        }
+        x
+    }
+
+    #[test]
+    fn preconditioned_gradient_equals_the_dense_kronecker_solve() {
+        let mut rng = Rng::new(11);
+        let (o, i) = (3, 4);
+        let mut block = Block {
+            param: "x.weight".into(),
+            out_dim: o,
+            in_dim: i,
+            a: Factor::new(i),
+            g: Factor::new(o),
+        };
+        block.a.running = spd(&mut rng, i);
+        block.g.running = spd(&mut rng, o);
+        assert!(block.a.decompose() && block.g.decompose());
+        let grad: Vec<f32> = (0..o * i).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let lambda = 0.05;
+        let v = precondition(&block, &grad, lambda);
+        // (G ⊗ A + λI) vec(V) = vec(∇W), with vec row-major: index r·i + c.
+        let n = o * i;
+        let mut m = vec![0.0f64; n * n];
+        for r in 0..o {
+            for c in 0..i {
+                for r2 in 0..o {
+                    for c2 in 0..i {
+                        m[(r * i + c) * n + r2 * i + c2] =
+                            (block.g.running[r * o + r2] * block.a.running[c * i + c2]) as f64;
+                    }
+                }
+                m[(r * i + c) * n + r * i + c] += lambda as f64;
+            }
+        }
+        let want = solve(m, grad.iter().map(|v| *v as f64).collect(), n);
+        for k in 0..n {
+            assert!(
+                (v[k] as f64 - want[k]).abs() < 1e-3 * want[k].abs().max(1.0),
+                "{k}: {} vs {}",
+                v[k],
+                want[k]
+            );
+        }
+    }
+
+    #[test]
+    fn conv_factors_equal_a_brute_force_per_sample_computation() {
+        let mut rng = Rng::new(12);
+        let conv = Conv2d::new(2, 3, 3, 2, &mut rng);
+        let (batch, h, w) = (3, 7, 7);
+        let x: Vec<f32> = (0..batch * h * w * 2)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let (_, patches) = conv.forward(&x, batch, h, w);
+        let (ho, wo) = conv.out_hw(h, w);
+        let s = ho * wo;
+        let g: Vec<f32> = (0..batch * s * 3)
+            .map(|_| rng.uniform(-1.0, 1.0) / batch as f32)
+            .collect();
+        let net = Network::new(Default::default(), 0);
+        let mut kfac = Kfac::new(KfacConfig::default(), &net);
+        // Put a block shaped like this conv in front.
+        kfac.blocks = vec![
+            Block {
+                param: "trunk.conv1.weight".into(),
+                out_dim: 3,
+                in_dim: 18,
+                a: Factor::new(18),
+                g: Factor::new(3),
+            },
+            Block {
+                param: "trunk.conv1.bias".into(),
+                out_dim: 3,
+                in_dim: 1,
+                a: Factor::new(1),
+                g: Factor::new(3),
+            },
+        ];
+        let grads = Grads {
+            named: vec![],
+            layer_out: vec![("trunk.conv1".into(), g.clone())],
+        };
+        kfac.update_stats(&[("trunk.conv1", &patches, s)], &grads, batch);
+        // Brute force: loop over samples and positions, straight from the definitions.
+        let p = 18;
+        let (bf, sf) = (batch as f64, s as f64);
+        let mut a = vec![0.0f64; p * p];
+        let mut gg = vec![0.0f64; 9];
+        let mut gb = vec![0.0f64; 9];
+        for b in 0..batch {
+            let mut gsum = [0.0f64; 3];
+            for pos in 0..s {
+                let row = b * s + pos;
+                let pr = &patches[row * p..(row + 1) * p];
+                for u in 0..p {
+                    for v in 0..p {
+                        a[u * p + v] += (pr[u] as f64 / sf) * (pr[v] as f64 / sf) / bf;
+                    }
+                }
+                let gr = &g[row * 3..(row + 1) * 3];
+                for u in 0..3 {
+                    gsum[u] += gr[u] as f64 * bf;
+                    for v in 0..3 {
+                        gg[u * 3 + v] +=
+                            (gr[u] as f64 * bf * sf) * (gr[v] as f64 * bf * sf) / (bf * sf);
+                    }
+                }
+            }
+            for u in 0..3 {
+                for v in 0..3 {
+                    gb[u * 3 + v] += gsum[u] * gsum[v] / bf;
+                }
+            }
+        }
+        let close = |x: &[f32], y: &[f64]| {
+            x.iter()
+                .zip(y)
+                .all(|(a, b)| ((*a as f64) - b).abs() < 1e-4 * b.abs().max(1.0))
+        };
+        assert!(close(&kfac.blocks[0].a.running, &a), "A");
+        assert!(close(&kfac.blocks[0].g.running, &gg), "G");
+        assert!(close(&kfac.blocks[1].g.running, &gb), "bias G");
+        assert_eq!(kfac.blocks[1].a.running, vec![1.0]);
+    }
+
+    #[test]
+    fn guards_skip_bad_steps() {
+        let mut net = Network::new(Default::default(), 0);
+        let before = net.clone();
+        let mut kfac = Kfac::new(KfacConfig::default(), &net);
+        let zero = Grads {
+            named: net
+                .params()
+                .into_iter()
+                .map(|(n, p)| (n, vec![0.0; p.len()]))
+                .collect(),
+            layer_out: vec![],
+        };
+        assert_eq!(
+            kfac.step(&mut net, &zero).skipped,
+            Some("no factor statistics yet")
+        );
+        kfac.stats_seen = true;
+        kfac.blocks[0].a.running[0] = f32::NAN;
+        assert!(kfac
+            .step(&mut net, &zero)
+            .skipped
+            .unwrap()
+            .contains("eigendecomposition"));
+        kfac.blocks[0].a.running[0] = 1.0;
+        kfac.steps = 0;
+        assert_eq!(
+            kfac.step(&mut net, &zero).skipped,
+            Some("Σ(V·∇W) is not positive")
+        );
+        assert_eq!(net, before, "skipped steps change nothing");
+    }
+}
