@@ -7,7 +7,7 @@
 //! sample (S = 1 for linear layers), with x the GEMM input rows and g the gradient of the
 //! (batch-mean) Fisher loss at the layer's pre-activation output:
 //! - weight A = (x/S)ᵀ(x/S) / B, G = (B·S·g)ᵀ(B·S·g) / (B·S);
-//! - bias A = [1], G = (B·Σ_pos g)ᵀ(B·Σ_pos g) / B.
+//! - bias A = `[1]`, G = (B·Σ_pos g)ᵀ(B·Σ_pos g) / B.
 //!
 //! Every `eig_every` steps both factors are eigendecomposed (eigenvalues below 1e-6 set to 0),
 //! and the gradient is preconditioned: V = Q_g[(Q_gᵀ ∇W Q_a) ⊘ (d_g d_aᵀ + λ)]Q_aᵀ. The step is
