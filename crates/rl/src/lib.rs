@@ -3,7 +3,11 @@
 //! K-FAC, ACKTR, A2C, GAE and the trainer are the rest of the learner issue.
 #![warn(missing_docs)]
 
+pub mod gae;
 pub mod kfac;
 pub mod layers;
 pub mod linalg;
 pub mod network;
+pub mod normalizer;
+pub mod policy;
+pub mod rmsprop;
