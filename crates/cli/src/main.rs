@@ -67,6 +67,25 @@ enum Command {
         #[arg(long)]
         strip: Option<PathBuf>,
     },
+    /// Train the actor-critic (ACKTR by default) with a progress bar; writes the resolved
+    /// config and metrics.csv (one row per update) into the run folder.
+    Train {
+        /// Training config (TOML); the paper's settings by default.
+        #[arg(long, default_value = "configs/paper.toml")]
+        config: PathBuf,
+        /// Run folder.
+        #[arg(long, default_value = "runs/paper")]
+        run_dir: PathBuf,
+        /// Override the number of updates.
+        #[arg(long)]
+        updates: Option<u64>,
+        /// Override the seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Continue a run (not implemented yet: checkpoints are the next step).
+        #[arg(long)]
+        resume: bool,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -319,6 +338,99 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
     Ok(())
 }
 
+fn cmd_train(
+    config: &Path,
+    run_dir: &Path,
+    updates: Option<u64>,
+    seed: Option<u64>,
+    resume: bool,
+) -> Result<()> {
+    use corvid_rl::trainer::{TrainConfig, Trainer};
+    use std::io::Write as _;
+    if resume {
+        bail!("--resume is not implemented yet: this version writes no checkpoints");
+    }
+    let text =
+        std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+    let mut cfg: TrainConfig =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+    if let Some(u) = updates {
+        cfg.updates = u;
+    }
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+    std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    std::fs::write(run_dir.join("config.toml"), toml::to_string(&cfg)?)?;
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(run_dir.join("metrics.csv"))?);
+    writeln!(
+        csv,
+        "update,global_step,mean_episode_reward,mean_episode_length,grasp_rate,success_rate,success_rate_T,success_rate_L,success_rate_I,episodes,policy_loss,value_loss,entropy,kl_scale,skipped_steps,env_steps_per_s"
+    )?;
+    let mut trainer = Trainer::new(cfg.clone())?;
+    let bar = indicatif::ProgressBar::new(cfg.updates);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} updates {elapsed_precise} eta {eta} {msg}",
+        )
+        .expect("the template is valid"), // a constant
+    );
+    let mut recent: std::collections::VecDeque<corvid_rl::trainer::Metrics> =
+        std::collections::VecDeque::new();
+    for _ in 0..cfg.updates {
+        let m = trainer.update()?;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            m.update,
+            m.global_step,
+            m.mean_episode_reward,
+            m.mean_episode_length,
+            m.grasp_rate,
+            m.success_rate,
+            m.success_rate_t,
+            m.success_rate_l,
+            m.success_rate_i,
+            m.episodes,
+            m.policy_loss,
+            m.value_loss,
+            m.entropy,
+            m.kl_scale,
+            m.skipped_steps,
+            m.env_steps_per_s
+        )?;
+        csv.flush()?;
+        recent.push_back(m);
+        if recent.len() > 50 {
+            recent.pop_front();
+        }
+        let avg = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
+            let v: Vec<f32> = recent.iter().map(f).filter(|x| x.is_finite()).collect();
+            if v.is_empty() {
+                f32::NAN
+            } else {
+                v.iter().sum::<f32>() / v.len() as f32
+            }
+        };
+        bar.set_message(format!(
+            "{:.0} steps/s reward {:.1} length {:.0} grasp {:.2} success T {:.2} L {:.2} I {:.2}",
+            avg(&|m| m.env_steps_per_s),
+            avg(&|m| m.mean_episode_reward),
+            avg(&|m| m.mean_episode_length),
+            avg(&|m| m.grasp_rate),
+            avg(&|m| m.success_rate_t),
+            avg(&|m| m.success_rate_l),
+            avg(&|m| m.success_rate_i),
+        ));
+        bar.inc(1);
+    }
+    bar.finish();
+    say!("wrote {}", run_dir.join("metrics.csv").display());
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::CheckEnv => cmd_check_env(),
@@ -335,6 +447,13 @@ fn run(cli: Cli) -> Result<()> {
             scale,
             strip,
         } => cmd_demo(&tool, seed, &out, scale, strip.as_deref()),
+        Command::Train {
+            config,
+            run_dir,
+            updates,
+            seed,
+            resume,
+        } => cmd_train(&config, &run_dir, updates, seed, resume),
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),

@@ -35,6 +35,9 @@ pub struct KfacConfig {
     pub kl_clip: f32,
     /// Eigendecompose the factors every this many steps.
     pub eig_every: u64,
+    /// "Fast" option: a conv layer's weight factors use every k-th patch row, k = round(1 / this)
+    /// (1.0 = every row, the reference's computation).
+    pub stat_rows_fraction: f32,
 }
 
 impl Default for KfacConfig {
@@ -46,6 +49,7 @@ impl Default for KfacConfig {
             damping: 1e-2,
             kl_clip: 1e-3,
             eig_every: 10,
+            stat_rows_fraction: 1.0,
         }
     }
 }
@@ -217,6 +221,7 @@ impl Kfac {
     ) {
         let first = !self.stats_seen;
         let decay = self.config.stat_decay;
+        let stat_fraction = self.config.stat_rows_fraction.clamp(1e-3, 1.0);
         for (layer, x, positions) in inputs {
             let Some((_, g)) = fisher.layer_out.iter().find(|(n, _)| n == layer) else {
                 continue;
@@ -245,15 +250,39 @@ impl Kfac {
                         .update(&covariance(&gs, batch, out, 1.0 / b), decay, first);
                 } else {
                     let in_dim = block.in_dim;
+                    let stride = if *positions > 1 {
+                        (1.0 / stat_fraction).round().max(1.0) as usize
+                    } else {
+                        1
+                    };
+                    // Every `stride`-th row (all of them when exact), reweighted so the
+                    // expectations stay unbiased.
+                    let picked: Vec<usize> = (0..rows).step_by(stride).collect();
+                    let w = rows as f32 / picked.len() as f32;
+                    let (xs, gs): (Vec<f32>, Vec<f32>) = if stride == 1 {
+                        (x.to_vec(), g.iter().map(|v| v * b * s).collect())
+                    } else {
+                        (
+                            picked
+                                .iter()
+                                .flat_map(|&r| x[r * in_dim..(r + 1) * in_dim].iter().copied())
+                                .collect(),
+                            picked
+                                .iter()
+                                .flat_map(|&r| g[r * out..(r + 1) * out].iter().map(|v| v * b * s))
+                                .collect(),
+                        )
+                    };
                     block.a.update(
-                        &covariance(x, rows, in_dim, 1.0 / (s * s * b)),
+                        &covariance(&xs, picked.len(), in_dim, w / (s * s * b)),
                         decay,
                         first,
                     );
-                    let scaled: Vec<f32> = g.iter().map(|v| v * b * s).collect();
-                    block
-                        .g
-                        .update(&covariance(&scaled, rows, out, 1.0 / (b * s)), decay, first);
+                    block.g.update(
+                        &covariance(&gs, picked.len(), out, w / (b * s)),
+                        decay,
+                        first,
+                    );
                 }
             }
         }

@@ -11,3 +11,4 @@ pub mod network;
 pub mod normalizer;
 pub mod policy;
 pub mod rmsprop;
+pub mod trainer;

@@ -1,0 +1,506 @@
+//! The training loop, top to bottom: rollout, returns, update, metrics (CleanRL's order).
+//!
+//! 12 workers as the paper split them (3 T, 3 L tip-right, 3 L tip-left, 3 I), 30 steps per
+//! update, GAE(γ 0.99, λ 0.95) with truncations bootstrapped from the final observation's value,
+//! the loss 0.5·mean((R − v)²) − mean(adv·log π(a|s)) − 0.01·entropy, and ACKTR (K-FAC, with
+//! the Fisher loss −mean log π(ã|s) − mean (v − t)², ã ~ π, t = v + N(0, 1)) or A2C (RMSprop).
+
+use serde::{Deserialize, Serialize};
+
+use corvid_env::frame_stack::PAPER_STACK;
+use corvid_env::rng::Rng;
+use corvid_env::vec_env::VecEnv;
+use corvid_env::{EnvError, ToolChoice, ToolKind};
+
+use crate::gae::{gae, Transition};
+use crate::kfac::{Kfac, KfacConfig};
+use crate::network::{Grads, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
+use crate::normalizer::RunningNorm;
+use crate::policy;
+use crate::rmsprop::{Rmsprop, RmspropConfig};
+
+/// Which learner updates the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Learner {
+    /// Synchronous ACKTR: K-FAC natural gradient (the paper).
+    Acktr,
+    /// A2C with RMSprop (the baseline).
+    A2c,
+}
+
+/// Every setting of a training run. `configs/paper.toml` holds the paper's values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of the network, the policy's sampling and the environments.
+    pub seed: u64,
+    /// Number of updates (the paper: 19,000).
+    pub updates: u64,
+    /// Environment steps per worker per update (the paper: 30).
+    pub num_steps: usize,
+    /// Tool of each worker (`T`, `L_left`, `L_right`, `I`, `random`); the paper: 3 of each.
+    pub workers: Vec<String>,
+    /// Discount γ.
+    pub gamma: f32,
+    /// GAE λ.
+    pub gae_lambda: f32,
+    /// Weight of the value loss.
+    pub value_coef: f32,
+    /// Weight of the entropy bonus.
+    pub entropy_coef: f32,
+    /// `acktr` or `a2c`.
+    pub learner: Learner,
+    /// K-FAC learning rate.
+    pub kfac_lr: f32,
+    /// K-FAC momentum.
+    pub kfac_momentum: f32,
+    /// K-FAC running-factor decay.
+    pub kfac_stat_decay: f32,
+    /// K-FAC damping λ.
+    pub kfac_damping: f32,
+    /// K-FAC KL clip.
+    pub kfac_kl_clip: f32,
+    /// Eigendecompose K-FAC's factors every this many updates.
+    pub kfac_eig_every: u64,
+    /// "Fast" K-FAC option: share of conv patch rows used for the factor statistics (1.0 = all,
+    /// the reference's exact computation).
+    pub kfac_stat_rows_fraction: f32,
+    /// RMSprop learning rate (A2C).
+    pub a2c_lr: f32,
+    /// Standard deviations from a state-independent log-std (the reference) instead of the
+    /// policy head (the paper).
+    pub state_independent_std: bool,
+    /// Leaky ReLU on the value output (the paper).
+    pub value_output_leaky: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        let workers = ["T", "L_right", "L_left", "I"]
+            .iter()
+            .flat_map(|t| [t.to_string(), t.to_string(), t.to_string()])
+            .collect();
+        TrainConfig {
+            seed: 1,
+            updates: 19_000,
+            num_steps: 30,
+            workers,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            value_coef: 0.5,
+            entropy_coef: 0.01,
+            learner: Learner::Acktr,
+            kfac_lr: 0.25,
+            kfac_momentum: 0.9,
+            kfac_stat_decay: 0.99,
+            kfac_damping: 1e-2,
+            kfac_kl_clip: 1e-3,
+            kfac_eig_every: 10,
+            kfac_stat_rows_fraction: 1.0,
+            a2c_lr: 7e-4,
+            state_independent_std: false,
+            value_output_leaky: true,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks the values; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.workers.is_empty() {
+            return Err("workers: at least one worker is needed".into());
+        }
+        for w in &self.workers {
+            ToolChoice::parse(w).map_err(|e| format!("workers: {e}"))?;
+        }
+        let positive = [
+            ("num_steps", self.num_steps as f32),
+            ("kfac_lr", self.kfac_lr),
+            ("kfac_kl_clip", self.kfac_kl_clip),
+            ("kfac_damping", self.kfac_damping),
+            ("a2c_lr", self.a2c_lr),
+            ("kfac_eig_every", self.kfac_eig_every as f32),
+            ("kfac_stat_rows_fraction", self.kfac_stat_rows_fraction),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be positive, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("gamma", self.gamma),
+            ("gae_lambda", self.gae_lambda),
+            ("kfac_momentum", self.kfac_momentum),
+            ("kfac_stat_decay", self.kfac_stat_decay),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name} must be in [0, 1], got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One row of `metrics.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Updates done.
+    pub update: u64,
+    /// Environment steps done (all workers).
+    pub global_step: u64,
+    /// Mean return of the episodes finished during this update (NaN if none).
+    pub mean_episode_reward: f32,
+    /// Their mean length.
+    pub mean_episode_length: f32,
+    /// Share of them that reached req2 (grasp) at some step.
+    pub grasp_rate: f32,
+    /// Share that succeeded.
+    pub success_rate: f32,
+    /// Success rate of T episodes.
+    pub success_rate_t: f32,
+    /// Of L (either tip) episodes.
+    pub success_rate_l: f32,
+    /// Of I episodes.
+    pub success_rate_i: f32,
+    /// Episodes finished during this update.
+    pub episodes: u32,
+    /// −mean(adv·log π).
+    pub policy_loss: f32,
+    /// mean((R − v)²).
+    pub value_loss: f32,
+    /// Mean entropy of the policy.
+    pub entropy: f32,
+    /// K-FAC's ν (1 for A2C).
+    pub kl_scale: f32,
+    /// Updates skipped by a guard so far.
+    pub skipped_steps: u64,
+    /// Environment steps per second of this update (rollout and learning).
+    pub env_steps_per_s: f32,
+}
+
+enum Optimizer {
+    Kfac(Box<Kfac>),
+    Rmsprop(Rmsprop),
+}
+
+/// A training run in memory.
+pub struct Trainer {
+    /// Settings.
+    pub config: TrainConfig,
+    /// The network.
+    pub net: Network,
+    opt: Optimizer,
+    norm: RunningNorm,
+    venv: VecEnv,
+    rng: Rng,
+    pixels: Vec<Vec<u8>>,
+    proprio: Vec<Vec<f32>>,
+    episode_return: Vec<f32>,
+    episode_grasped: Vec<bool>,
+    tools: Vec<Option<ToolKind>>,
+    /// Updates done.
+    pub updates_done: u64,
+    skipped: u64,
+}
+
+struct Finished {
+    ret: f32,
+    len: u32,
+    grasped: bool,
+    success: bool,
+    tool: Option<ToolKind>,
+}
+
+fn mean(v: impl Iterator<Item = f32>) -> f32 {
+    let (s, n) = v.fold((0.0f64, 0u32), |(s, n), x| (s + x as f64, n + 1));
+    if n == 0 {
+        f32::NAN
+    } else {
+        (s / n as f64) as f32
+    }
+}
+
+impl Trainer {
+    /// A new run: network, optimizer, environments reset from the seed.
+    pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
+        let net_cfg = NetConfig {
+            state_independent_std: config.state_independent_std,
+            value_output_leaky: config.value_output_leaky,
+        };
+        let net = Network::new(net_cfg, config.seed);
+        let opt = match config.learner {
+            Learner::Acktr => Optimizer::Kfac(Box::new(Kfac::new(
+                KfacConfig {
+                    lr: config.kfac_lr,
+                    momentum: config.kfac_momentum,
+                    stat_decay: config.kfac_stat_decay,
+                    damping: config.kfac_damping,
+                    kl_clip: config.kfac_kl_clip,
+                    eig_every: config.kfac_eig_every,
+                    stat_rows_fraction: config.kfac_stat_rows_fraction,
+                },
+                &net,
+            ))),
+            Learner::A2c => {
+                let shapes: Vec<(String, usize)> = net
+                    .params()
+                    .into_iter()
+                    .map(|(n, p)| (n, p.len()))
+                    .collect();
+                Optimizer::Rmsprop(Rmsprop::new(
+                    RmspropConfig {
+                        lr: config.a2c_lr,
+                        ..Default::default()
+                    },
+                    &shapes,
+                ))
+            }
+        };
+        let tools = config
+            .workers
+            .iter()
+            .map(|w| ToolChoice::parse(w))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut venv = VecEnv::new(tools, PAPER_STACK);
+        let first = venv.reset(config.seed.wrapping_mul(1000))?;
+        let n = first.len();
+        Ok(Trainer {
+            pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
+            proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
+            tools: first.iter().map(|(_, i)| i.tool).collect(),
+            episode_return: vec![0.0; n],
+            episode_grasped: vec![false; n],
+            config,
+            net,
+            opt,
+            norm: RunningNorm::new(PROPRIO_IN),
+            venv,
+            rng: Rng::new(0xC0FFEE),
+            updates_done: 0,
+            skipped: 0,
+        })
+    }
+
+    fn batch_inputs(&self, pixels: &[Vec<u8>], proprio: &[Vec<f32>]) -> (Vec<u8>, Vec<f32>) {
+        let px: Vec<u8> = pixels.iter().flatten().copied().collect();
+        let pr: Vec<f32> = proprio.iter().flatten().copied().collect();
+        (px, self.norm.normalize(&pr))
+    }
+
+    /// One update: a rollout of `num_steps` on every worker, then one learner step.
+    pub fn update(&mut self) -> Result<Metrics, EnvError> {
+        let t0 = std::time::Instant::now();
+        let n = self.venv.len();
+        let steps = self.config.num_steps;
+        // ── rollout ──
+        let mut buf_px: Vec<u8> = Vec::new();
+        let mut buf_pr: Vec<f32> = Vec::new();
+        let mut buf_act: Vec<f32> = Vec::new();
+        let mut trans: Vec<Vec<Transition>> = vec![Vec::with_capacity(steps); n];
+        let mut finished: Vec<Finished> = Vec::new();
+        for _ in 0..steps {
+            let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
+            self.norm.update(&raw);
+            let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
+            let f = self.net.forward(&px, &pr, n);
+            let actions = policy::sample(&f.mean, &f.std, &mut self.rng);
+            let acts: Vec<[f32; 4]> = actions
+                .chunks_exact(ACTION_DIM)
+                .map(|a| [a[0], a[1], a[2], a[3]])
+                .collect();
+            let out = self.venv.step(&acts)?;
+            // Values of the final observations of truncated episodes, for the bootstrap.
+            let trunc: Vec<usize> = (0..n).filter(|&i| out[i].truncated).collect();
+            let mut final_values = vec![0.0; n];
+            if !trunc.is_empty() {
+                let fp: Vec<Vec<u8>> = trunc
+                    .iter()
+                    .map(|&i| {
+                        out[i]
+                            .final_obs
+                            .as_ref()
+                            .map(|o| o.pixels.clone())
+                            .unwrap_or_default()
+                    })
+                    .collect();
+                let fr: Vec<Vec<f32>> = trunc
+                    .iter()
+                    .map(|&i| {
+                        out[i]
+                            .final_obs
+                            .as_ref()
+                            .map(|o| o.proprio.clone())
+                            .unwrap_or_default()
+                    })
+                    .collect();
+                let (fpx, fpr) = self.batch_inputs(&fp, &fr);
+                let ff = self.net.forward(&fpx, &fpr, trunc.len());
+                for (k, &i) in trunc.iter().enumerate() {
+                    final_values[i] = ff.value[k];
+                }
+            }
+            for (i, o) in out.into_iter().enumerate() {
+                trans[i].push(Transition {
+                    reward: o.reward,
+                    value: f.value[i],
+                    terminated: o.terminated,
+                    truncated: o.truncated,
+                    final_value: final_values[i],
+                });
+                self.episode_return[i] += o.reward;
+                self.episode_grasped[i] |= o.info.req.grasp_tool;
+                if o.terminated || o.truncated {
+                    finished.push(Finished {
+                        ret: self.episode_return[i],
+                        len: o.info.step,
+                        grasped: self.episode_grasped[i],
+                        success: o.terminated,
+                        tool: self.tools[i],
+                    });
+                    self.episode_return[i] = 0.0;
+                    self.episode_grasped[i] = false;
+                    self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
+                }
+                self.pixels[i] = o.obs.pixels;
+                self.proprio[i] = o.obs.proprio;
+            }
+            buf_px.extend_from_slice(&px);
+            buf_pr.extend_from_slice(&pr);
+            buf_act.extend_from_slice(&actions);
+        }
+        // ── returns ──
+        let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
+        let last = self.net.forward(&px, &pr, n);
+        // Rollout storage is step-major ([t][env]); GAE runs per env.
+        let total = n * steps;
+        let mut adv = vec![0.0; total];
+        let mut ret = vec![0.0; total];
+        for i in 0..n {
+            let (a, r) = gae(
+                &trans[i],
+                last.value[i],
+                self.config.gamma,
+                self.config.gae_lambda,
+            );
+            for t in 0..steps {
+                adv[t * n + i] = a[t];
+                ret[t * n + i] = r[t];
+            }
+        }
+        // ── update ──
+        let f = self.net.forward(&buf_px, &buf_pr, total);
+        let logp = policy::log_prob(&f.mean, &f.std, &buf_act, ACTION_DIM);
+        let ent = policy::entropy(&f.std, ACTION_DIM);
+        let nf = total as f32;
+        let policy_loss = -mean(adv.iter().zip(&logp).map(|(a, l)| a * l));
+        let value_loss = mean(ret.iter().zip(&f.value).map(|(r, v)| (r - v).powi(2)));
+        let entropy = mean(ent.iter().copied());
+        let mut kl_scale = 1.0;
+        let grads = {
+            let w: Vec<f32> = adv.iter().map(|a| -a / nf).collect();
+            let (dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &buf_act, &w, ACTION_DIM);
+            for (d, s) in ds.iter_mut().zip(&f.std) {
+                *d -= self.config.entropy_coef / (nf * s);
+            }
+            let dv: Vec<f32> = f
+                .value
+                .iter()
+                .zip(&ret)
+                .map(|(v, r)| self.config.value_coef * 2.0 * (v - r) / nf)
+                .collect();
+            self.net.backward(&f, &dm, &ds, &dv)
+        };
+        match &mut self.opt {
+            Optimizer::Kfac(kfac) => {
+                // Fisher pass: sampled actions and a noisy value target.
+                let sampled = policy::sample(&f.mean, &f.std, &mut self.rng);
+                let w = vec![-1.0 / nf; total];
+                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
+                let dv: Vec<f32> = (0..total)
+                    .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
+                    .collect();
+                let fisher: Grads = self.net.backward(&f, &dm, &ds, &dv);
+                let inputs = self.net.layer_inputs(&f);
+                kfac.update_stats(&inputs, &fisher, total);
+                let report = kfac.step(&mut self.net, &grads);
+                kl_scale = report.kl_scale;
+                if report.skipped.is_some() {
+                    self.skipped += 1;
+                }
+            }
+            Optimizer::Rmsprop(opt) => {
+                let net = &mut self.net;
+                opt.step(&grads.named, |name, delta| {
+                    if let Some(p) = net.param_mut(name) {
+                        for (p, d) in p.iter_mut().zip(delta) {
+                            *p += d;
+                        }
+                    }
+                });
+            }
+        }
+        self.updates_done += 1;
+        let rate = |pred: &dyn Fn(&Finished) -> bool| {
+            let sel: Vec<&Finished> = finished.iter().filter(|e| pred(e)).collect();
+            mean(sel.iter().map(|e| e.success as u8 as f32))
+        };
+        Ok(Metrics {
+            update: self.updates_done,
+            global_step: self.updates_done * total as u64,
+            mean_episode_reward: mean(finished.iter().map(|e| e.ret)),
+            mean_episode_length: mean(finished.iter().map(|e| e.len as f32)),
+            grasp_rate: mean(finished.iter().map(|e| e.grasped as u8 as f32)),
+            success_rate: mean(finished.iter().map(|e| e.success as u8 as f32)),
+            success_rate_t: rate(&|e| e.tool == Some(ToolKind::T)),
+            success_rate_l: rate(&|e| matches!(e.tool, Some(ToolKind::LLeft | ToolKind::LRight))),
+            success_rate_i: rate(&|e| e.tool == Some(ToolKind::I)),
+            episodes: finished.len() as u32,
+            policy_loss,
+            value_loss,
+            entropy,
+            kl_scale,
+            skipped_steps: self.skipped,
+            env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_few_updates_run_and_are_deterministic() {
+        for learner in [Learner::Acktr, Learner::A2c] {
+            let cfg = TrainConfig {
+                num_steps: 5,
+                workers: vec!["T".into(), "I".into()],
+                learner,
+                ..Default::default()
+            };
+            let run = || {
+                let mut t = Trainer::new(cfg.clone()).unwrap();
+                (0..3)
+                    .map(|_| t.update().unwrap())
+                    .map(|m| (m.policy_loss, m.value_loss, m.kl_scale))
+                    .collect::<Vec<_>>()
+            };
+            let a = run();
+            assert_eq!(a, run(), "{learner:?}: same seed, same run");
+            assert!(a.iter().all(|(p, v, _)| p.is_finite() && v.is_finite()));
+        }
+        assert!(TrainConfig {
+            workers: vec!["hammer".into()],
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        assert!(TrainConfig {
+            gamma: 1.5,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+    }
+}
