@@ -15,6 +15,7 @@ use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::render::Renderer;
 use corvid_env::vec_env::VecEnv;
 use corvid_env::world::World;
+use corvid_env::check::probe_action;
 use corvid_env::{check, sampler, video, Env, ToolChoice, ToolKind};
 
 #[derive(Parser)]
@@ -246,15 +247,6 @@ fn cmd_demo(tool: &str, seed: u64, out: &Path, scale: u32, strip: Option<&Path>)
     Ok(())
 }
 
-fn probe_action(t: usize) -> [f32; 4] {
-    let x = t as f32;
-    [
-        (x * 0.37).sin(),
-        (x * 0.23).cos(),
-        (x * 0.51).sin(),
-        if (t / 40) % 2 == 0 { -1.0 } else { 1.0 },
-    ]
-}
 
 fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
     let trials = trials.max(1);

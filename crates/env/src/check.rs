@@ -19,8 +19,9 @@ pub struct CheckResult {
     pub detail: String,
 }
 
-/// A fixed pseudo-random action sequence for the checks.
-fn probe_action(t: usize) -> [f32; 4] {
+/// A fixed pseudo-random action sequence for the checks and benchmarks: smooth torques, and a
+/// gripper that opens and closes every 40 steps.
+pub fn probe_action(t: usize) -> [f32; 4] {
     let x = t as f32;
     [
         (x * 0.37).sin(),
