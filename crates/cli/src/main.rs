@@ -10,12 +10,12 @@ use clap::{Parser, Subcommand};
 use rayon::prelude::*;
 use serde_json::json;
 
+use corvid_env::check::probe_action;
 use corvid_env::expert;
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::render::Renderer;
 use corvid_env::vec_env::VecEnv;
 use corvid_env::world::World;
-use corvid_env::check::probe_action;
 use corvid_env::{check, sampler, video, Env, ToolChoice, ToolKind};
 
 #[derive(Parser)]
@@ -96,6 +96,16 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchWhat {
+    /// Training throughput with the paper's config, "exact" (K-FAC as the reference computes it)
+    /// and "fast" (the speed options on): medians over the timed updates.
+    Train {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Timed updates per variant (after 2 warm-up updates).
+        #[arg(long, default_value_t = 24)]
+        updates: u64,
+    },
     /// Environment throughput: full steps (physics, 55×48 render, frame stack).
     Env {
         /// Print JSON.
@@ -246,7 +256,6 @@ fn cmd_demo(tool: &str, seed: u64, out: &Path, scale: u32, strip: Option<&Path>)
     }
     Ok(())
 }
-
 
 fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
     let trials = trials.max(1);
@@ -423,6 +432,54 @@ fn cmd_train(
     Ok(())
 }
 
+fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
+    use corvid_rl::trainer::{TrainConfig, Trainer};
+    let updates = updates.max(1);
+    let mut report = serde_json::Map::new();
+    for (name, fraction) in [("exact", 1.0f32), ("fast", 0.125)] {
+        let cfg = TrainConfig {
+            kfac_stat_rows_fraction: fraction,
+            ..TrainConfig::default()
+        };
+        let mut trainer = Trainer::new(cfg)?;
+        for _ in 0..2 {
+            trainer.update()?;
+        }
+        let mut rows = Vec::new();
+        for _ in 0..updates {
+            rows.push(trainer.update()?);
+        }
+        let med = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
+            median(rows.iter().map(|m| f(m) as f64).collect())
+        };
+        // Eigendecompositions happen every 10th update: report their mean per update.
+        let eig = rows.iter().map(|m| m.phases_ms.eig as f64).sum::<f64>() / rows.len() as f64;
+        let steps = med(&|m| m.env_steps_per_s);
+        report.insert(
+            name.into(),
+            json!({
+                "env_steps_per_s": steps,
+                "ms_per_update": 360.0 * 1e3 / steps,
+                "phases_ms": {
+                    "rollout": med(&|m| m.phases_ms.rollout),
+                    "forward_backward": med(&|m| m.phases_ms.forward_backward),
+                    "fisher": med(&|m| m.phases_ms.fisher),
+                    "factors": med(&|m| m.phases_ms.factors),
+                    "eig": eig,
+                    "precondition": med(&|m| m.phases_ms.precondition),
+                },
+            }),
+        );
+    }
+    let report = serde_json::Value::Object(report);
+    if as_json {
+        say!("{report}");
+    } else {
+        say!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::CheckEnv => cmd_check_env(),
@@ -449,6 +506,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),
+        Command::Bench {
+            what: BenchWhat::Train { json, updates },
+        } => cmd_bench_train(json, updates),
     }
 }
 

@@ -135,6 +135,10 @@ pub struct StepReport {
     pub kl_scale: f32,
     /// Why the step was skipped, if it was.
     pub skipped: Option<&'static str>,
+    /// Time spent eigendecomposing (ms; 0 on steps that reuse the eigenbases).
+    pub eig_ms: f32,
+    /// Time spent preconditioning and applying the step (ms).
+    pub precondition_ms: f32,
 }
 
 /// The K-FAC optimizer's state: factors, eigenbases, momentum buffers, step count.
@@ -294,7 +298,10 @@ impl Kfac {
         let skip = |why| StepReport {
             kl_scale: 0.0,
             skipped: Some(why),
+            eig_ms: 0.0,
+            precondition_ms: 0.0,
         };
+        let t_eig = std::time::Instant::now();
         self.steps += 1;
         if !self.stats_seen {
             return skip("no factor statistics yet");
@@ -308,6 +315,8 @@ impl Kfac {
                 }
             }
         }
+        let eig_ms = t_eig.elapsed().as_secs_f32() * 1e3;
+        let t_pre = std::time::Instant::now();
         let lambda = self.config.damping;
         let mut updates: Vec<(String, Vec<f32>)> = Vec::new();
         let mut vg = 0.0f64;
@@ -351,6 +360,8 @@ impl Kfac {
         StepReport {
             kl_scale: nu,
             skipped: None,
+            eig_ms,
+            precondition_ms: t_pre.elapsed().as_secs_f32() * 1e3,
         }
     }
 }

@@ -177,6 +177,26 @@ pub struct Metrics {
     pub skipped_steps: u64,
     /// Environment steps per second of this update (rollout and learning).
     pub env_steps_per_s: f32,
+    /// Where this update's time went (ms).
+    #[serde(skip)]
+    pub phases_ms: Phases,
+}
+
+/// Time of an update's phases (ms).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Phases {
+    /// Acting in the environments (forward passes of batch 12, env steps).
+    pub rollout: f32,
+    /// The update's forward pass and the loss's backward pass.
+    pub forward_backward: f32,
+    /// The Fisher loss's backward pass.
+    pub fisher: f32,
+    /// K-FAC's factor statistics.
+    pub factors: f32,
+    /// Eigendecompositions.
+    pub eig: f32,
+    /// Preconditioning and applying the step.
+    pub precondition: f32,
 }
 
 enum Optimizer {
@@ -369,6 +389,10 @@ impl Trainer {
             buf_pr.extend_from_slice(&pr);
             buf_act.extend_from_slice(&actions);
         }
+        let mut phases = Phases {
+            rollout: t0.elapsed().as_secs_f32() * 1e3,
+            ..Default::default()
+        };
         // ── returns ──
         let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
         let last = self.net.forward(&px, &pr, n);
@@ -389,6 +413,7 @@ impl Trainer {
             }
         }
         // ── update ──
+        let t_fb = std::time::Instant::now();
         let f = self.net.forward(&buf_px, &buf_pr, total);
         let logp = policy::log_prob(&f.mean, &f.std, &buf_act, ACTION_DIM);
         let ent = policy::entropy(&f.std, ACTION_DIM);
@@ -411,6 +436,7 @@ impl Trainer {
                 .collect();
             self.net.backward(&f, &dm, &ds, &dv)
         };
+        phases.forward_backward = t_fb.elapsed().as_secs_f32() * 1e3;
         match &mut self.opt {
             Optimizer::Kfac(kfac) => {
                 // Fisher pass: sampled actions and a noisy value target.
@@ -420,16 +446,23 @@ impl Trainer {
                 let dv: Vec<f32> = (0..total)
                     .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
                     .collect();
+                let t = std::time::Instant::now();
                 let fisher: Grads = self.net.backward(&f, &dm, &ds, &dv);
+                phases.fisher = t.elapsed().as_secs_f32() * 1e3;
+                let t = std::time::Instant::now();
                 let inputs = self.net.layer_inputs(&f);
                 kfac.update_stats(&inputs, &fisher, total);
+                phases.factors = t.elapsed().as_secs_f32() * 1e3;
                 let report = kfac.step(&mut self.net, &grads);
+                phases.eig = report.eig_ms;
+                phases.precondition = report.precondition_ms;
                 kl_scale = report.kl_scale;
                 if report.skipped.is_some() {
                     self.skipped += 1;
                 }
             }
             Optimizer::Rmsprop(opt) => {
+                let t = std::time::Instant::now();
                 let net = &mut self.net;
                 opt.step(&grads.named, |name, delta| {
                     if let Some(p) = net.param_mut(name) {
@@ -438,6 +471,7 @@ impl Trainer {
                         }
                     }
                 });
+                phases.precondition = t.elapsed().as_secs_f32() * 1e3;
             }
         }
         self.updates_done += 1;
@@ -462,6 +496,7 @@ impl Trainer {
             kl_scale,
             skipped_steps: self.skipped,
             env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
+            phases_ms: phases,
         })
     }
 }
