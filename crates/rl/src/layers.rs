@@ -2,6 +2,8 @@
 //! K-FAC needs: every layer's input (for conv layers, its im2col patches) and the gradient at
 //! its output. Tensors are row-major `f32` buffers; images are NHWC.
 
+use rayon::prelude::*;
+
 use crate::linalg::{matmul, Mat};
 use corvid_env::rng::Rng;
 
@@ -152,18 +154,20 @@ impl Conv2d {
         let (ho, wo) = self.out_hw(h, w);
         let (c, k, s, p) = (self.in_c, self.k, self.stride, self.patch_len());
         let mut out = vec![0.0; batch * ho * wo * p];
-        for (row, patch) in out.chunks_exact_mut(p).enumerate() {
+        // Rows are independent: gather them on all cores.
+        out.par_chunks_mut(p).enumerate().for_each(|(row, patch)| {
             let b = row / (ho * wo);
             let (oy, ox) = ((row / wo) % ho, row % wo);
-            for ci in 0..c {
-                for i in 0..k {
-                    for j in 0..k {
-                        let (y, xx) = (oy * s + i, ox * s + j);
-                        patch[(ci * k + i) * k + j] = x[((b * h + y) * w + xx) * c + ci];
+            for i in 0..k {
+                for j in 0..k {
+                    let (y, xx) = (oy * s + i, ox * s + j);
+                    let pixel = &x[((b * h + y) * w + xx) * c..((b * h + y) * w + xx + 1) * c];
+                    for (ci, v) in pixel.iter().enumerate() {
+                        patch[(ci * k + i) * k + j] = *v;
                     }
                 }
             }
-        }
+        });
         out
     }
 
@@ -204,6 +208,32 @@ impl Conv2d {
             true,
         );
         (y, patches)
+    }
+
+    /// Parameter gradients only: for the first layer, whose input gradient nobody needs.
+    ///
+    /// # Shapes
+    /// `patches`: `[rows, in_c·k·k]`, `dy`: `[rows, out_c]`.
+    pub fn backward_params(&self, patches: &[f32], dy: &[f32]) -> ParamGrads {
+        let p = self.patch_len();
+        let rows = patches.len() / p;
+        let mut dw = vec![0.0; self.out_c * p];
+        matmul(
+            &mut dw,
+            Mat::new(dy, rows, self.out_c).t(),
+            Mat::new(patches, rows, p),
+            false,
+        );
+        let mut db = vec![0.0; self.out_c];
+        for row in dy.chunks_exact(self.out_c) {
+            for (d, g) in db.iter_mut().zip(row) {
+                *d += g;
+            }
+        }
+        ParamGrads {
+            weight: dw,
+            bias: db,
+        }
     }
 
     /// Gradients from the forward patches and the output gradient.

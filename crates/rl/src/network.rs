@@ -408,6 +408,15 @@ impl Network {
         for i in (0..3).rev() {
             let dz = layers::leaky_relu_backward(&f.conv_pre[i], &d);
             let (hh, ww) = f.conv_in_hw[i];
+            if i == 0 {
+                // The pixels need no gradient: skip conv1's input gradient (a col2im).
+                conv_grads.push((
+                    "trunk.conv1".to_string(),
+                    convs[0].backward_params(&f.patches[0], &dz),
+                ));
+                layer_out.push(("trunk.conv1".to_string(), dz));
+                break;
+            }
             let (dx, g) = convs[i].backward(&f.patches[i], &dz, batch, hh, ww);
             conv_grads.push((format!("trunk.conv{}", i + 1), g));
             layer_out.push((format!("trunk.conv{}", i + 1), dz));
