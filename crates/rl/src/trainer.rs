@@ -285,6 +285,7 @@ impl Trainer {
         let mut venv = VecEnv::new(tools, PAPER_STACK);
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
         let n = first.len();
+        let config_seed = config.seed;
         Ok(Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
             proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
@@ -296,7 +297,7 @@ impl Trainer {
             opt,
             norm: RunningNorm::new(PROPRIO_IN),
             venv,
-            rng: Rng::new(0xC0FFEE),
+            rng: Rng::new(config_seed ^ 0xC0FFEE),
             updates_done: 0,
             skipped: 0,
         })
