@@ -210,7 +210,7 @@ impl Conv2d {
         (y, patches)
     }
 
-    /// Parameter gradients only: for the first layer, whose input gradient nobody needs.
+    /// Parameter gradients only (the first layer's input gradient is never needed).
     ///
     /// # Shapes
     /// `patches`: `[rows, in_c·k·k]`, `dy`: `[rows, out_c]`.
@@ -250,19 +250,7 @@ impl Conv2d {
     ) -> (Vec<f32>, ParamGrads) {
         let rows = patches.len() / self.patch_len();
         let p = self.patch_len();
-        let mut dw = vec![0.0; self.out_c * p];
-        matmul(
-            &mut dw,
-            Mat::new(dy, rows, self.out_c).t(),
-            Mat::new(patches, rows, p),
-            false,
-        );
-        let mut db = vec![0.0; self.out_c];
-        for row in dy.chunks_exact(self.out_c) {
-            for (d, g) in db.iter_mut().zip(row) {
-                *d += g;
-            }
-        }
+        let params = self.backward_params(patches, dy);
         let mut dpatches = vec![0.0; rows * p];
         matmul(
             &mut dpatches,
@@ -270,13 +258,7 @@ impl Conv2d {
             Mat::new(&self.weight, self.out_c, p),
             false,
         );
-        (
-            self.col2im(&dpatches, batch, h, w),
-            ParamGrads {
-                weight: dw,
-                bias: db,
-            },
-        )
+        (self.col2im(&dpatches, batch, h, w), params)
     }
 }
 
