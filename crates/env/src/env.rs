@@ -217,6 +217,11 @@ impl Env {
         &self.rng
     }
 
+    /// Replaces the env's random generator (to rebuild an env from a checkpoint's log).
+    pub fn set_rng(&mut self, rng: Rng) {
+        self.rng = rng;
+    }
+
     /// Starts an episode. `seed` re-seeds the env's generator (Gymnasium semantics: without a
     /// seed the stream continues, so consecutive episodes differ).
     pub fn reset(

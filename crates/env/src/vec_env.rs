@@ -4,8 +4,11 @@
 
 use rayon::prelude::*;
 
+use serde::{Deserialize, Serialize};
+
 use crate::env::{Env, Info, ToolChoice};
 use crate::frame_stack::{FrameStack, Stacked};
+use crate::rng::Rng;
 use crate::EnvError;
 
 /// The result of [`VecEnv::step`] for one env.
@@ -25,10 +28,23 @@ pub struct VecStep {
     pub final_obs: Option<Stacked>,
 }
 
+/// How one env reached its current state: the generator as it was when the current episode was
+/// reset, and every action since. Episodes are deterministic, so replaying this rebuilds the
+/// env, its frame stack and its physics bit for bit: a checkpoint stores this instead of
+/// serialising the physics engine's internals (at most 500 steps of replay per env).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeLog {
+    /// The env's generator just before the current episode's reset drew the placement.
+    pub rng_at_reset: Rng,
+    /// The actions applied since that reset, in order.
+    pub actions: Vec<[f32; 4]>,
+}
+
 /// A vector of environments with frame stacking.
 pub struct VecEnv {
     envs: Vec<Env>,
     stacks: Vec<FrameStack>,
+    logs: Vec<EpisodeLog>,
 }
 
 impl VecEnv {
@@ -38,7 +54,62 @@ impl VecEnv {
         VecEnv {
             envs: tools.into_iter().map(Env::new).collect(),
             stacks: (0..n).map(|_| FrameStack::new(stack)).collect(),
+            logs: (0..n)
+                .map(|_| EpisodeLog {
+                    rng_at_reset: Rng::new(0),
+                    actions: Vec::new(),
+                })
+                .collect(),
         }
+    }
+
+    /// Rebuilds envs from their logs (see [`EpisodeLog`]): each env is reset from its logged
+    /// generator and replays its logged actions. Returns the envs with each one's current
+    /// stacked observation and info. Fails if a log does not fit its env (an episode that ends
+    /// during the replay, or a bad action).
+    pub fn restore(
+        tools: Vec<ToolChoice>,
+        stack: usize,
+        logs: Vec<EpisodeLog>,
+    ) -> Result<(VecEnv, Vec<(Stacked, Info)>), EnvError> {
+        if logs.len() != tools.len() {
+            return Err(EnvError::BadAction(format!(
+                "{} episode logs for {} envs",
+                logs.len(),
+                tools.len()
+            )));
+        }
+        let mut venv = VecEnv::new(tools, stack);
+        let current = venv
+            .envs
+            .par_iter_mut()
+            .zip(venv.stacks.par_iter_mut())
+            .zip(logs.par_iter())
+            .map(|((env, stack), log)| {
+                env.set_rng(log.rng_at_reset.clone());
+                let (obs, mut info) = env.reset(None, None)?;
+                let mut stacked = stack.reset(&obs);
+                for (k, action) in log.actions.iter().enumerate() {
+                    let step = env.step(action)?;
+                    if (step.terminated || step.truncated) && k + 1 < log.actions.len() {
+                        return Err(EnvError::BadAction(format!(
+                            "episode log replay ended early at step {}",
+                            k + 1
+                        )));
+                    }
+                    stacked = stack.push(&step.obs);
+                    info = step.info;
+                }
+                Ok((stacked, info))
+            })
+            .collect::<Result<Vec<_>, EnvError>>()?;
+        venv.logs = logs;
+        Ok((venv, current))
+    }
+
+    /// Each env's log since its current episode began (what [`VecEnv::restore`] needs).
+    pub fn logs(&self) -> &[EpisodeLog] {
+        &self.logs
     }
 
     /// Number of environments.
@@ -57,9 +128,13 @@ impl VecEnv {
         self.envs
             .par_iter_mut()
             .zip(self.stacks.par_iter_mut())
+            .zip(self.logs.par_iter_mut())
             .enumerate()
-            .map(|(i, (env, stack))| {
-                let (obs, info) = env.reset(Some(seed.wrapping_add(i as u64)), None)?;
+            .map(|(i, ((env, stack), log))| {
+                let s = seed.wrapping_add(i as u64);
+                log.rng_at_reset = Rng::new(s);
+                log.actions.clear();
+                let (obs, info) = env.reset(Some(s), None)?;
                 Ok((stack.reset(&obs), info))
             })
             .collect()
@@ -77,8 +152,9 @@ impl VecEnv {
         self.envs
             .par_iter_mut()
             .zip(self.stacks.par_iter_mut())
+            .zip(self.logs.par_iter_mut())
             .zip(actions.par_iter())
-            .map(|((env, stack), action)| step_one(env, stack, action))
+            .map(|(((env, stack), log), action)| step_one(env, stack, log, action))
             .collect()
     }
 
@@ -88,10 +164,18 @@ impl VecEnv {
     }
 }
 
-fn step_one(env: &mut Env, stack: &mut FrameStack, action: &[f32; 4]) -> Result<VecStep, EnvError> {
+fn step_one(
+    env: &mut Env,
+    stack: &mut FrameStack,
+    log: &mut EpisodeLog,
+    action: &[f32; 4],
+) -> Result<VecStep, EnvError> {
     let step = env.step(action)?;
+    log.actions.push(*action);
     let stacked = stack.push(&step.obs);
     if step.terminated || step.truncated {
+        log.rng_at_reset = env.rng().clone();
+        log.actions.clear();
         let (obs, _) = env.reset(None, None)?;
         let first = stack.reset(&obs);
         Ok(VecStep {

@@ -158,3 +158,48 @@ fn a_tool_from_a_description_file_needs_no_code() {
     let s = env.step(&[0.1, 0.0, 0.0, 1.0]).unwrap();
     assert!(s.reward.is_finite());
 }
+
+#[test]
+fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
+    let tools = || {
+        vec![
+            ToolChoice::Random,
+            ToolChoice::Fixed(ToolKind::LLeft),
+            ToolChoice::Fixed(ToolKind::I),
+        ]
+    };
+    let mut venv = VecEnv::new(tools(), PAPER_STACK);
+    venv.reset(7).unwrap();
+    // Deterministic pseudo-random actions; 520 steps cross every env's autoreset.
+    let action = |t: usize, i: usize| {
+        let x = ((t * 31 + i * 17) % 97) as f32 / 48.0 - 1.0;
+        [x, -x, 0.5 * x, if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }]
+    };
+    for t in 0..520 {
+        let acts: Vec<[f32; 4]> = (0..3).map(|i| action(t, i)).collect();
+        venv.step(&acts).unwrap();
+    }
+    let logs = venv.logs().to_vec();
+    assert!(
+        logs.iter().all(|l| l.actions.len() == 20),
+        "autoreset cleared the logs"
+    );
+    let (mut rebuilt, current) = VecEnv::restore(tools(), PAPER_STACK, logs).unwrap();
+    for (env, (_, info)) in venv.envs().iter().zip(&current) {
+        assert_eq!(env.info().unwrap(), info);
+    }
+    for t in 520..1100 {
+        let acts: Vec<[f32; 4]> = (0..3).map(|i| action(t, i)).collect();
+        let a = venv.step(&acts).unwrap();
+        let b = rebuilt.step(&acts).unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.obs, y.obs, "step {t}");
+            assert_eq!(x.info, y.info, "step {t}");
+            assert_eq!(x.reward.to_bits(), y.reward.to_bits());
+        }
+    }
+    // A log that does not fit is an error.
+    let mut bad = venv.logs().to_vec();
+    bad.pop();
+    assert!(VecEnv::restore(tools(), PAPER_STACK, bad).is_err());
+}

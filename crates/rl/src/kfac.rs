@@ -152,7 +152,8 @@ pub struct Kfac {
     pub momentum: Vec<(String, Vec<f32>)>,
     /// Steps taken (including skipped ones).
     pub steps: u64,
-    stats_seen: bool,
+    /// Whether any statistics have been folded in (the first batch replaces the zero factors).
+    pub stats_seen: bool,
 }
 
 /// `(x/s)ᵀ(x/s) / b` for `x` of `rows × dim`.

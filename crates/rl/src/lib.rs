@@ -3,6 +3,7 @@
 //! K-FAC, ACKTR, A2C, GAE and the trainer are the rest of the learner issue.
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod gae;
 pub mod kfac;
 pub mod layers;
@@ -11,4 +12,5 @@ pub mod network;
 pub mod normalizer;
 pub mod policy;
 pub mod rmsprop;
+pub mod tensorboard;
 pub mod trainer;

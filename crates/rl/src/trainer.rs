@@ -73,6 +73,11 @@ pub struct TrainConfig {
     pub state_independent_std: bool,
     /// Leaky ReLU on the value output (the paper).
     pub value_output_leaky: bool,
+    /// Scale the rewards the learner sees by the running standard deviation of each worker's
+    /// discounted return, clipped to ±10 (Gymnasium's `NormalizeReward`, the reference's
+    /// `VecNormalize`). Off in the paper's config; metrics always report the raw rewards.
+    #[serde(default)]
+    pub normalize_rewards: bool,
 }
 
 impl Default for TrainConfig {
@@ -101,6 +106,7 @@ impl Default for TrainConfig {
             a2c_lr: 7e-4,
             state_independent_std: false,
             value_output_leaky: true,
+            normalize_rewards: false,
         }
     }
 }
@@ -199,7 +205,7 @@ pub struct Phases {
     pub precondition: f32,
 }
 
-enum Optimizer {
+pub(crate) enum Optimizer {
     Kfac(Box<Kfac>),
     Rmsprop(Rmsprop),
 }
@@ -210,18 +216,22 @@ pub struct Trainer {
     pub config: TrainConfig,
     /// The network.
     pub net: Network,
-    opt: Optimizer,
-    norm: RunningNorm,
-    venv: VecEnv,
-    rng: Rng,
-    pixels: Vec<Vec<u8>>,
-    proprio: Vec<Vec<f32>>,
-    episode_return: Vec<f32>,
-    episode_grasped: Vec<bool>,
-    tools: Vec<Option<ToolKind>>,
+    pub(crate) opt: Optimizer,
+    pub(crate) norm: RunningNorm,
+    pub(crate) venv: VecEnv,
+    pub(crate) rng: Rng,
+    pub(crate) pixels: Vec<Vec<u8>>,
+    pub(crate) proprio: Vec<Vec<f32>>,
+    pub(crate) episode_return: Vec<f32>,
+    pub(crate) episode_grasped: Vec<bool>,
+    pub(crate) tools: Vec<Option<ToolKind>>,
     /// Updates done.
     pub updates_done: u64,
-    skipped: u64,
+    pub(crate) skipped: u64,
+    /// Each worker's running discounted return (for `normalize_rewards`).
+    pub(crate) discounted_return: Vec<f64>,
+    /// Statistics of the discounted returns (for `normalize_rewards`).
+    pub(crate) return_norm: RunningNorm,
 }
 
 struct Finished {
@@ -300,6 +310,8 @@ impl Trainer {
             rng: Rng::new(config_seed ^ 0xC0FFEE),
             updates_done: 0,
             skipped: 0,
+            discounted_return: vec![0.0; n],
+            return_norm: RunningNorm::new(1),
         })
     }
 
@@ -361,9 +373,28 @@ impl Trainer {
                     final_values[i] = ff.value[k];
                 }
             }
+            let learn_reward: Vec<f32> = if self.config.normalize_rewards {
+                let gamma = self.config.gamma as f64;
+                for (g, o) in self.discounted_return.iter_mut().zip(&out) {
+                    *g = *g * gamma + o.reward as f64;
+                }
+                let rets: Vec<f32> = self.discounted_return.iter().map(|g| *g as f32).collect();
+                self.return_norm.update(&rets);
+                let sd = (self.return_norm.var[0] + 1e-8).sqrt();
+                for (g, o) in self.discounted_return.iter_mut().zip(&out) {
+                    if o.terminated || o.truncated {
+                        *g = 0.0;
+                    }
+                }
+                out.iter()
+                    .map(|o| ((o.reward as f64 / sd) as f32).clamp(-10.0, 10.0))
+                    .collect()
+            } else {
+                out.iter().map(|o| o.reward).collect()
+            };
             for (i, o) in out.into_iter().enumerate() {
                 trans[i].push(Transition {
-                    reward: o.reward,
+                    reward: learn_reward[i],
                     value: f.value[i],
                     terminated: o.terminated,
                     truncated: o.truncated,

@@ -1,0 +1,649 @@
+//! Checkpoints: everything a run needs to continue exactly as if it had never stopped.
+//!
+//! A checkpoint is a folder `checkpoints/update-NNNNNNN/` in the run folder with
+//! - `model.safetensors`: the network's parameters by path (`trunk.conv1.weight`, F32);
+//! - `state.safetensors`: the optimizer (K-FAC's running factors, eigenbases and momentum, or
+//!   RMSprop's averages), the proprioception normaliser (F64), the unfinished episodes' returns
+//!   and every env's actions since its current episode began;
+//! - `state.json`: format version, the resolved config, counters, RNG states, each env's
+//!   generator at its episode's reset, and an FNV-1a 64 digest of both tensor files.
+//!
+//! The envs are not serialised: each is rebuilt by replaying its episode from the logged
+//! generator and actions ([`corvid_env::vec_env::EpisodeLog`]), which the determinism contract
+//! makes exact. Writing is atomic: the folder is written as `…tmp`, synced, renamed, and then
+//! the file `checkpoints/latest` is replaced (write and rename) to name it. A killed run leaves
+//! either the previous checkpoint or the new one, never half of one.
+
+use std::collections::HashMap;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+
+use corvid_env::frame_stack::PAPER_STACK;
+use corvid_env::rng::Rng;
+use corvid_env::vec_env::{EpisodeLog, VecEnv};
+use corvid_env::{ToolChoice, ToolKind};
+
+use crate::trainer::{Optimizer, TrainConfig, Trainer};
+
+/// Version of the checkpoint layout; bumped on any change.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The checkpoint is damaged, incomplete or does not fit this version.
+    #[error("corrupted checkpoint {path}: {why}")]
+    Corrupt {
+        /// The checkpoint folder or file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+    /// There is no checkpoint to resume from.
+    #[error("no checkpoint in {0} (the file checkpoints/latest is missing): nothing to resume")]
+    Missing(PathBuf),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn corrupt(path: &Path, why: impl Into<String>) -> CheckpointError {
+    CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        why: why.into(),
+    }
+}
+
+/// FNV-1a 64 of a byte string (detects truncated or altered tensor files).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+#[derive(Serialize, Deserialize)]
+struct EnvState {
+    rng_at_reset: Rng,
+    steps: usize,
+    grasped: bool,
+    tool: Option<ToolKind>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct StateJson {
+    format: u32,
+    config: TrainConfig,
+    updates_done: u64,
+    skipped: u64,
+    policy_rng: Rng,
+    kfac_steps: u64,
+    kfac_stats_seen: bool,
+    envs: Vec<EnvState>,
+    model_fnv1a64: String,
+    state_fnv1a64: String,
+}
+
+/// Named tensors being gathered for one safetensors file.
+#[derive(Default)]
+struct TensorWriter {
+    tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+}
+
+impl TensorWriter {
+    fn f32(&mut self, name: &str, shape: Vec<usize>, v: &[f32]) {
+        let bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.tensors.push((name.into(), Dtype::F32, shape, bytes));
+    }
+    fn f64(&mut self, name: &str, v: &[f64]) {
+        let bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.tensors
+            .push((name.into(), Dtype::F64, vec![v.len()], bytes));
+    }
+    fn bytes(self) -> Result<Vec<u8>, String> {
+        let views = self
+            .tensors
+            .iter()
+            .map(|(n, d, s, b)| Ok((n.clone(), TensorView::new(*d, s.clone(), b)?)))
+            .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
+            .map_err(|e| e.to_string())?;
+        safetensors::serialize(views, None).map_err(|e| e.to_string())
+    }
+}
+
+/// A parsed safetensors file with checked, typed reads.
+struct TensorReader<'a> {
+    path: &'a Path,
+    map: HashMap<String, TensorView<'a>>,
+}
+
+impl<'a> TensorReader<'a> {
+    fn new(path: &'a Path, bytes: &'a [u8]) -> Result<Self, CheckpointError> {
+        let st = SafeTensors::deserialize(bytes).map_err(|e| corrupt(path, e.to_string()))?;
+        Ok(TensorReader {
+            path,
+            map: st.tensors().into_iter().collect(),
+        })
+    }
+    fn get(&self, name: &str, dtype: Dtype, len: usize) -> Result<&[u8], CheckpointError> {
+        let t = self
+            .map
+            .get(name)
+            .ok_or_else(|| corrupt(self.path, format!("tensor {name} is missing")))?;
+        let n: usize = t.shape().iter().product();
+        if t.dtype() != dtype || n != len {
+            return Err(corrupt(
+                self.path,
+                format!(
+                    "tensor {name}: expected {dtype:?} with {len} values, found {:?} {:?}",
+                    t.dtype(),
+                    t.shape()
+                ),
+            ));
+        }
+        Ok(t.data())
+    }
+    fn f32_into(&self, name: &str, out: &mut [f32]) -> Result<(), CheckpointError> {
+        let data = self.get(name, Dtype::F32, out.len())?;
+        for (o, c) in out.iter_mut().zip(data.chunks_exact(4)) {
+            *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        }
+        Ok(())
+    }
+    fn f32_any(&self, name: &str) -> Result<Vec<f32>, CheckpointError> {
+        let t = self
+            .map
+            .get(name)
+            .ok_or_else(|| corrupt(self.path, format!("tensor {name} is missing")))?;
+        if t.dtype() != Dtype::F32 {
+            return Err(corrupt(self.path, format!("tensor {name} is not F32")));
+        }
+        Ok(t.data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
+    }
+    fn f64_into(&self, name: &str, out: &mut [f64]) -> Result<(), CheckpointError> {
+        let data = self.get(name, Dtype::F64, out.len())?;
+        for (o, c) in out.iter_mut().zip(data.chunks_exact(8)) {
+            *o = f64::from_le_bytes(c.try_into().expect("chunks of 8"));
+        }
+        Ok(())
+    }
+}
+
+/// The shape a parameter is saved with: weights as [out, in], everything else flat.
+fn param_shape(name: &str, len: usize, params: &[(String, &Vec<f32>)]) -> Vec<usize> {
+    if let Some(layer) = name.strip_suffix(".weight") {
+        let bias = format!("{layer}.bias");
+        if let Some((_, b)) = params.iter().find(|(n, _)| *n == bias) {
+            if !b.is_empty() && len % b.len() == 0 {
+                return vec![b.len(), len / b.len()];
+            }
+        }
+    }
+    vec![len]
+}
+
+/// The network's parameters as safetensors bytes (what `model.safetensors` holds).
+pub fn model_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
+    let params = trainer.net.params();
+    let mut w = TensorWriter::default();
+    for (name, p) in &params {
+        w.f32(name, param_shape(name, p.len(), &params), p);
+    }
+    w.bytes()
+}
+
+fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
+    let mut w = TensorWriter::default();
+    match &trainer.opt {
+        Optimizer::Kfac(k) => {
+            for b in &k.blocks {
+                for (which, f) in [("a", &b.a), ("g", &b.g)] {
+                    let p = format!("kfac.{}.{which}", b.param);
+                    w.f32(&format!("{p}.running"), vec![f.dim, f.dim], &f.running);
+                    w.f32(&format!("{p}.eigenvectors"), vec![f.dim, f.dim], &f.q);
+                    w.f32(&format!("{p}.eigenvalues"), vec![f.dim], &f.d);
+                }
+            }
+            for (name, m) in &k.momentum {
+                w.f32(&format!("kfac.momentum.{name}"), vec![m.len()], m);
+            }
+        }
+        Optimizer::Rmsprop(r) => {
+            for (name, s) in &r.square_avg {
+                w.f32(&format!("rmsprop.square_avg.{name}"), vec![s.len()], s);
+            }
+        }
+    }
+    w.f64("normalizer.mean", &trainer.norm.mean);
+    w.f64("normalizer.var", &trainer.norm.var);
+    w.f64("normalizer.count", &[trainer.norm.count]);
+    let n = trainer.episode_return.len();
+    w.f32("episodes.return", vec![n], &trainer.episode_return);
+    w.f64("reward_norm.discounted_return", &trainer.discounted_return);
+    w.f64("reward_norm.mean", &trainer.return_norm.mean);
+    w.f64("reward_norm.var", &trainer.return_norm.var);
+    w.f64("reward_norm.count", &[trainer.return_norm.count]);
+    for (i, log) in trainer.venv.logs().iter().enumerate() {
+        let flat: Vec<f32> = log.actions.iter().flatten().copied().collect();
+        w.f32(
+            &format!("env.{i}.actions"),
+            vec![log.actions.len(), 4],
+            &flat,
+        );
+    }
+    w.bytes()
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let mut f = fs::File::create(path).map_err(io(path))?;
+    f.write_all(bytes).map_err(io(path))?;
+    f.sync_all().map_err(io(path))
+}
+
+/// The folder of the checkpoint after `update` updates.
+pub fn checkpoint_dir(run_dir: &Path, update: u64) -> PathBuf {
+    run_dir
+        .join("checkpoints")
+        .join(format!("update-{update:07}"))
+}
+
+/// Writes a checkpoint of `trainer` into `run_dir` atomically and points `latest` at it.
+/// Returns its folder.
+pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointError> {
+    let root = run_dir.join("checkpoints");
+    fs::create_dir_all(&root).map_err(io(&root))?;
+    let dir = checkpoint_dir(run_dir, trainer.updates_done);
+    let tmp = dir.with_extension("tmp");
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let model = model_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
+    let state = state_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
+    let (kfac_steps, kfac_stats_seen) = match &trainer.opt {
+        Optimizer::Kfac(k) => (k.steps, k.stats_seen),
+        Optimizer::Rmsprop(_) => (0, false),
+    };
+    let json = StateJson {
+        format: CHECKPOINT_FORMAT,
+        config: trainer.config.clone(),
+        updates_done: trainer.updates_done,
+        skipped: trainer.skipped,
+        policy_rng: trainer.rng.clone(),
+        kfac_steps,
+        kfac_stats_seen,
+        envs: trainer
+            .venv
+            .logs()
+            .iter()
+            .enumerate()
+            .map(|(i, log)| EnvState {
+                rng_at_reset: log.rng_at_reset.clone(),
+                steps: log.actions.len(),
+                grasped: trainer.episode_grasped[i],
+                tool: trainer.tools[i],
+            })
+            .collect(),
+        model_fnv1a64: format!("{:016x}", fnv1a64(&model)),
+        state_fnv1a64: format!("{:016x}", fnv1a64(&state)),
+    };
+    write_synced(&tmp.join("model.safetensors"), &model)?;
+    write_synced(&tmp.join("state.safetensors"), &state)?;
+    let text = serde_json::to_string_pretty(&json).map_err(|e| corrupt(&tmp, e.to_string()))?;
+    write_synced(&tmp.join("state.json"), text.as_bytes())?;
+    if dir.exists() {
+        fs::remove_dir_all(&dir).map_err(io(&dir))?;
+    }
+    fs::rename(&tmp, &dir).map_err(io(&dir))?;
+    let latest_tmp = root.join("latest.tmp");
+    let name = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .expect("the folder name is ASCII"); // built by checkpoint_dir
+    write_synced(&latest_tmp, name.as_bytes())?;
+    let latest = root.join("latest");
+    fs::rename(&latest_tmp, &latest).map_err(io(&latest))?;
+    Ok(dir)
+}
+
+/// Deletes all but the newest `keep` checkpoint folders of `run_dir` (never the one `latest`
+/// names). Returns how many were deleted.
+pub fn prune(run_dir: &Path, keep: usize) -> Result<usize, CheckpointError> {
+    let root = run_dir.join("checkpoints");
+    let current = latest(run_dir)?;
+    let mut dirs: Vec<PathBuf> = fs::read_dir(&root)
+        .map_err(io(&root))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("update-") && !n.ends_with(".tmp"))
+        })
+        .collect();
+    dirs.sort();
+    let mut deleted = 0;
+    let excess = dirs.len().saturating_sub(keep.max(1));
+    for d in dirs.into_iter().take(excess) {
+        if d != current {
+            fs::remove_dir_all(&d).map_err(io(&d))?;
+            deleted += 1;
+        }
+    }
+    Ok(deleted)
+}
+
+/// The folder `checkpoints/latest` names in `run_dir`.
+pub fn latest(run_dir: &Path) -> Result<PathBuf, CheckpointError> {
+    let root = run_dir.join("checkpoints");
+    let latest = root.join("latest");
+    let name = match fs::read_to_string(&latest) {
+        Ok(n) => n,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(CheckpointError::Missing(run_dir.to_path_buf()))
+        }
+        Err(e) => return Err(io(&latest)(e)),
+    };
+    let name = name.trim();
+    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+        return Err(corrupt(
+            &latest,
+            format!("names no checkpoint folder: {name:?}"),
+        ));
+    }
+    Ok(root.join(name))
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    fs::read(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            corrupt(path, "the file is missing")
+        } else {
+            io(path)(e)
+        }
+    })
+}
+
+/// The resolved config a checkpoint was written with.
+pub fn load_config(dir: &Path) -> Result<TrainConfig, CheckpointError> {
+    Ok(read_state_json(dir)?.config)
+}
+
+fn read_state_json(dir: &Path) -> Result<StateJson, CheckpointError> {
+    let path = dir.join("state.json");
+    let text = read(&path)?;
+    let json: StateJson =
+        serde_json::from_slice(&text).map_err(|e| corrupt(&path, e.to_string()))?;
+    if json.format != CHECKPOINT_FORMAT {
+        return Err(corrupt(
+            &path,
+            format!(
+                "format {} (this version reads {CHECKPOINT_FORMAT})",
+                json.format
+            ),
+        ));
+    }
+    Ok(json)
+}
+
+/// Loads only the network's parameters from a checkpoint folder (for evaluation).
+pub fn load_network(dir: &Path) -> Result<(TrainConfig, crate::network::Network), CheckpointError> {
+    let json = read_state_json(dir)?;
+    let path = dir.join("model.safetensors");
+    let bytes = read(&path)?;
+    if format!("{:016x}", fnv1a64(&bytes)) != json.model_fnv1a64 {
+        return Err(corrupt(&path, "its digest does not match state.json"));
+    }
+    let cfg = json.config;
+    let mut net = crate::network::Network::new(
+        crate::network::NetConfig {
+            state_independent_std: cfg.state_independent_std,
+            value_output_leaky: cfg.value_output_leaky,
+        },
+        cfg.seed,
+    );
+    fill_network(&mut net, &path, &bytes)?;
+    Ok((cfg, net))
+}
+
+fn fill_network(
+    net: &mut crate::network::Network,
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(), CheckpointError> {
+    let r = TensorReader::new(path, bytes)?;
+    let names: Vec<String> = net.params().into_iter().map(|(n, _)| n).collect();
+    for name in names {
+        let p = net.param_mut(&name).expect("a name from params()");
+        r.f32_into(&name, p)?;
+    }
+    Ok(())
+}
+
+/// Rebuilds the trainer saved in checkpoint folder `dir`: it continues exactly where the saved
+/// run was.
+pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
+    let json = read_state_json(dir)?;
+    let model_path = dir.join("model.safetensors");
+    let state_path = dir.join("state.safetensors");
+    let model = read(&model_path)?;
+    let state = read(&state_path)?;
+    for (path, bytes, want) in [
+        (&model_path, &model, &json.model_fnv1a64),
+        (&state_path, &state, &json.state_fnv1a64),
+    ] {
+        if &format!("{:016x}", fnv1a64(bytes)) != want {
+            return Err(corrupt(path, "its digest does not match state.json"));
+        }
+    }
+    let cfg = json.config.clone();
+    cfg.validate()
+        .map_err(|e| corrupt(&dir.join("state.json"), e))?;
+    let mut t = Trainer::new(cfg.clone()).map_err(|e| corrupt(dir, e.to_string()))?;
+    if json.envs.len() != t.venv.len() {
+        return Err(corrupt(
+            dir,
+            format!(
+                "{} envs saved, the config has {}",
+                json.envs.len(),
+                t.venv.len()
+            ),
+        ));
+    }
+    fill_network(&mut t.net, &model_path, &model)?;
+    let r = TensorReader::new(&state_path, &state)?;
+    match &mut t.opt {
+        Optimizer::Kfac(k) => {
+            for b in &mut k.blocks {
+                for (which, f) in [("a", &mut b.a), ("g", &mut b.g)] {
+                    let p = format!("kfac.{}.{which}", b.param);
+                    r.f32_into(&format!("{p}.running"), &mut f.running)?;
+                    r.f32_into(&format!("{p}.eigenvectors"), &mut f.q)?;
+                    r.f32_into(&format!("{p}.eigenvalues"), &mut f.d)?;
+                }
+            }
+            for (name, m) in &mut k.momentum {
+                r.f32_into(&format!("kfac.momentum.{name}"), m)?;
+            }
+            k.steps = json.kfac_steps;
+            k.stats_seen = json.kfac_stats_seen;
+        }
+        Optimizer::Rmsprop(o) => {
+            for (name, s) in &mut o.square_avg {
+                r.f32_into(&format!("rmsprop.square_avg.{name}"), s)?;
+            }
+        }
+    }
+    r.f64_into("normalizer.mean", &mut t.norm.mean)?;
+    r.f64_into("normalizer.var", &mut t.norm.var)?;
+    let mut count = [0.0];
+    r.f64_into("normalizer.count", &mut count)?;
+    t.norm.count = count[0];
+    r.f32_into("episodes.return", &mut t.episode_return)?;
+    r.f64_into("reward_norm.discounted_return", &mut t.discounted_return)?;
+    r.f64_into("reward_norm.mean", &mut t.return_norm.mean)?;
+    r.f64_into("reward_norm.var", &mut t.return_norm.var)?;
+    r.f64_into("reward_norm.count", &mut count)?;
+    t.return_norm.count = count[0];
+    let mut logs = Vec::with_capacity(json.envs.len());
+    for (i, e) in json.envs.iter().enumerate() {
+        let flat = r.f32_any(&format!("env.{i}.actions"))?;
+        if flat.len() != e.steps * 4 {
+            return Err(corrupt(
+                &state_path,
+                format!(
+                    "env {i}: {} action values for {} steps",
+                    flat.len(),
+                    e.steps
+                ),
+            ));
+        }
+        logs.push(EpisodeLog {
+            rng_at_reset: e.rng_at_reset.clone(),
+            actions: flat
+                .chunks_exact(4)
+                .map(|a| [a[0], a[1], a[2], a[3]])
+                .collect(),
+        });
+    }
+    let tools = cfg
+        .workers
+        .iter()
+        .map(|w| ToolChoice::parse(w))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| corrupt(dir, e.to_string()))?;
+    let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs)
+        .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
+    t.venv = venv;
+    for (i, (stacked, _)) in current.into_iter().enumerate() {
+        t.pixels[i] = stacked.pixels;
+        t.proprio[i] = stacked.proprio;
+        t.episode_grasped[i] = json.envs[i].grasped;
+        t.tools[i] = json.envs[i].tool;
+    }
+    t.rng = json.policy_rng;
+    t.updates_done = json.updates_done;
+    t.skipped = json.skipped;
+    Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(learner: crate::trainer::Learner) -> TrainConfig {
+        TrainConfig {
+            num_steps: 120,
+            workers: vec!["T".into(), "random".into()],
+            learner,
+            kfac_eig_every: 2,
+            normalize_rewards: learner == crate::trainer::Learner::A2c,
+            ..Default::default()
+        }
+    }
+
+    fn key(m: &crate::trainer::Metrics) -> Vec<u32> {
+        // Every column but the wall-clock one.
+        [
+            m.mean_episode_reward,
+            m.mean_episode_length,
+            m.grasp_rate,
+            m.policy_loss,
+            m.value_loss,
+            m.entropy,
+            m.kl_scale,
+        ]
+        .iter()
+        .map(|v| v.to_bits())
+        .chain([m.update as u32, m.skipped_steps as u32, m.episodes])
+        .collect()
+    }
+
+    #[test]
+    fn a_resumed_run_continues_exactly() {
+        for learner in [crate::trainer::Learner::Acktr, crate::trainer::Learner::A2c] {
+            let dir = std::env::temp_dir()
+                .join(format!("corvid-ckpt-{learner:?}-{}", std::process::id()));
+            let _ = fs::remove_dir_all(&dir);
+            let mut straight = Trainer::new(small(learner)).unwrap();
+            let want: Vec<_> = (0..5).map(|_| key(&straight.update().unwrap())).collect();
+            let mut first = Trainer::new(small(learner)).unwrap();
+            for _ in 0..2 {
+                first.update().unwrap();
+            }
+            let saved = save(&first, &dir).unwrap();
+            drop(first);
+            assert_eq!(latest(&dir).unwrap(), saved);
+            assert_eq!(prune(&dir, 1).unwrap(), 0);
+            let mut resumed = load(&saved).unwrap();
+            assert_eq!(resumed.updates_done, 2);
+            let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+            assert_eq!(&want[2..], &got[..], "{learner:?}");
+            assert_eq!(
+                model_bytes(&straight).unwrap(),
+                model_bytes(&resumed).unwrap()
+            );
+            let _ = fs::remove_dir_all(&dir);
+        }
+    }
+
+    #[test]
+    fn missing_and_corrupted_checkpoints_are_clear_errors() {
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-bad-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        assert!(matches!(latest(&dir), Err(CheckpointError::Missing(_))));
+        let mut t = Trainer::new(TrainConfig {
+            num_steps: 3,
+            workers: vec!["I".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        t.update().unwrap();
+        let saved = save(&t, &dir).unwrap();
+        // One flipped byte in the weights.
+        let model = saved.join("model.safetensors");
+        let mut bytes = fs::read(&model).unwrap();
+        let k = bytes.len() - 3;
+        bytes[k] ^= 0x40;
+        fs::write(&model, &bytes).unwrap();
+        let e = load(&saved).err().unwrap().to_string();
+        assert!(
+            e.contains("model.safetensors") && e.contains("digest"),
+            "{e}"
+        );
+        // A truncated state file.
+        save(&t, &dir).unwrap();
+        let state = saved.join("state.safetensors");
+        let bytes = fs::read(&state).unwrap();
+        fs::write(&state, &bytes[..bytes.len() / 2]).unwrap();
+        let e = load(&saved).err().unwrap().to_string();
+        assert!(e.contains("corrupted checkpoint"), "{e}");
+        // A missing file.
+        save(&t, &dir).unwrap();
+        fs::remove_file(saved.join("state.json")).unwrap();
+        let e = load(&saved).err().unwrap().to_string();
+        assert!(e.contains("state.json") && e.contains("missing"), "{e}");
+        let _ = fs::remove_dir_all(&dir);
+    }
+}
