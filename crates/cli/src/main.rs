@@ -91,6 +91,51 @@ enum Command {
         #[arg(long, default_value_t = 100)]
         checkpoint_every: u64,
     },
+    /// Evaluate a checkpoint (or the scripted expert) on N recorded episodes per tool and print
+    /// the paper's Table 1 with 95 % confidence intervals; traces go to OUT/traces.
+    Eval {
+        /// A checkpoint folder, or a run folder (its latest checkpoint).
+        #[arg(long, required_unless_present = "expert", conflicts_with = "expert")]
+        checkpoint: Option<PathBuf>,
+        /// Evaluate the scripted expert instead.
+        #[arg(long)]
+        expert: bool,
+        /// Episodes per tool (L alternates tip-left and tip-right).
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Tool groups, comma-separated: T, L, I (or L_left, L_right); empty for none.
+        #[arg(long, default_value = "T,L,I")]
+        tools: String,
+        /// Also evaluate on a tool from a description file (TOML; repeatable), e.g. one not
+        /// seen in training.
+        #[arg(long)]
+        tool_file: Vec<PathBuf>,
+        /// Network actions: the Gaussian's mean, or samples.
+        #[arg(long, default_value = "mean")]
+        policy: String,
+        /// Seed of episode 0 of each tool; episode k uses seed + k.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder (traces/ and eval.json).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Label every episode trace in a folder with behaviours and failure modes (with evidence)
+    /// and print the paper's Tables 2–4.
+    Analyze {
+        /// Folder of trace files (`corvid eval` writes OUT/traces).
+        #[arg(long)]
+        traces: PathBuf,
+        /// Also write the JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -586,6 +631,143 @@ fn cmd_train(
     Ok(())
 }
 
+/// A checkpoint folder from a path that is one, or a run folder holding checkpoints.
+fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
+    if path.join("state.json").exists() {
+        return Ok(path.to_path_buf());
+    }
+    if path.join("checkpoints").exists() {
+        return Ok(corvid_rl::checkpoint::latest(path)?);
+    }
+    bail!(
+        "{}: neither a checkpoint folder (state.json) nor a run folder (checkpoints/)",
+        path.display()
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cmd_eval(
+    checkpoint: Option<&Path>,
+    use_expert: bool,
+    episodes: usize,
+    tools: &str,
+    tool_files: &[PathBuf],
+    policy: &str,
+    seed: u64,
+    out: &Path,
+    as_json: bool,
+) -> Result<()> {
+    use corvid_analysis::eval::{self, ActionMode, Agent, ToolGroup};
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let mode = match policy {
+        "mean" => ActionMode::Mean,
+        "sample" => ActionMode::Sample,
+        other => bail!("--policy must be mean or sample, got {other:?}"),
+    };
+    let mut groups = Vec::new();
+    for t in tools.split(',').map(str::trim).filter(|t| !t.is_empty()) {
+        groups.push(ToolGroup::builtin(t, episodes).map_err(|e| anyhow::anyhow!("--tools: {e}"))?);
+    }
+    for f in tool_files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let shape = corvid_env::ToolShape::from_toml(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+        groups.push(ToolGroup::custom(shape, episodes));
+    }
+    if groups.is_empty() {
+        bail!("no tools to evaluate: give --tools or --tool-file");
+    }
+    let loaded;
+    let (agent, source) = if use_expert {
+        (Agent::Expert, "expert".to_string())
+    } else {
+        let dir = resolve_checkpoint(checkpoint.context("--checkpoint or --expert is needed")?)?;
+        loaded = corvid_rl::checkpoint::load_policy(&dir)?;
+        (
+            Agent::Network {
+                net: &loaded.1,
+                norm: &loaded.2,
+                mode,
+            },
+            dir.display().to_string(),
+        )
+    };
+    let t0 = Instant::now();
+    let eps = eval::evaluate(&agent, &groups, seed)?;
+    eval::save_traces(&eps, &out.join("traces"))?;
+    let table = eval::table1(&eps);
+    let report = json!({
+        "agent": source,
+        "policy": if use_expert { "expert" } else { policy },
+        "seed": seed,
+        "tools": table,
+    });
+    std::fs::write(
+        out.join("eval.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    if as_json {
+        say!("{report}");
+    } else {
+        say!(
+            "Table 1 — {source} ({policy} actions, seeds {seed}…)",
+            policy = if use_expert { "expert" } else { policy }
+        );
+        say!("{}", eval::table1_text(&table));
+        say!(
+            "{} episodes in {:.1} s; traces in {}, summary in {}",
+            eps.len(),
+            t0.elapsed().as_secs_f64(),
+            out.join("traces").display(),
+            out.join("eval.json").display()
+        );
+    }
+    Ok(())
+}
+
+fn cmd_analyze(traces: &Path, out: Option<&Path>, as_json: bool) -> Result<()> {
+    use corvid_analysis::{behaviour, tables};
+    let mut files: Vec<PathBuf> = std::fs::read_dir(traces)
+        .with_context(|| format!("reading {}", traces.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no trace files (*.json)", traces.display());
+    }
+    let labelled: Vec<behaviour::EpisodeLabels> = files
+        .par_iter()
+        .map(|f| {
+            let trace = corvid_env::trace::Trace::load(f)?;
+            let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("?");
+            Ok(behaviour::label(&trace, name))
+        })
+        .collect::<Result<_>>()?;
+    let t = tables::tables(&labelled);
+    let report = json!({"episodes": labelled, "tables": t});
+    if let Some(path) = out {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if as_json {
+        say!("{report}");
+    } else {
+        say!("{}", tables::tables_text(&t));
+        let mut counts = std::collections::BTreeMap::new();
+        for e in &labelled {
+            for l in &e.labels {
+                *counts.entry(l.label).or_insert(0usize) += 1;
+            }
+        }
+        say!("labels over {} episodes: {counts:?}", labelled.len());
+    }
+    Ok(())
+}
+
 fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
     use corvid_rl::trainer::{TrainConfig, Trainer};
     let updates = updates.max(1);
@@ -658,6 +840,28 @@ fn run(cli: Cli) -> Result<()> {
             resume,
             checkpoint_every,
         } => cmd_train(&config, &run_dir, updates, seed, resume, checkpoint_every),
+        Command::Eval {
+            checkpoint,
+            expert,
+            episodes,
+            tools,
+            tool_file,
+            policy,
+            seed,
+            out,
+            json,
+        } => cmd_eval(
+            checkpoint.as_deref(),
+            expert,
+            episodes,
+            &tools,
+            &tool_file,
+            &policy,
+            seed,
+            &out,
+            json,
+        ),
+        Command::Analyze { traces, out, json } => cmd_analyze(&traces, out.as_deref(), json),
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),

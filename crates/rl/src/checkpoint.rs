@@ -427,6 +427,35 @@ pub fn load_network(dir: &Path) -> Result<(TrainConfig, crate::network::Network)
     Ok((cfg, net))
 }
 
+/// Loads what acting needs from a checkpoint folder: the config, the network and the
+/// proprioception normaliser (for evaluation).
+pub fn load_policy(
+    dir: &Path,
+) -> Result<
+    (
+        TrainConfig,
+        crate::network::Network,
+        crate::normalizer::RunningNorm,
+    ),
+    CheckpointError,
+> {
+    let (cfg, net) = load_network(dir)?;
+    let json = read_state_json(dir)?;
+    let path = dir.join("state.safetensors");
+    let bytes = read(&path)?;
+    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
+        return Err(corrupt(&path, "its digest does not match state.json"));
+    }
+    let r = TensorReader::new(&path, &bytes)?;
+    let mut norm = crate::normalizer::RunningNorm::new(crate::network::PROPRIO_IN);
+    r.f64_into("normalizer.mean", &mut norm.mean)?;
+    r.f64_into("normalizer.var", &mut norm.var)?;
+    let mut count = [0.0];
+    r.f64_into("normalizer.count", &mut count)?;
+    norm.count = count[0];
+    Ok((cfg, net, norm))
+}
+
 fn fill_network(
     net: &mut crate::network::Network,
     path: &Path,
