@@ -9,22 +9,26 @@ use corvid_env::params::{ARM_REACH_M, BASE_X_M, BASE_Y_M, OBJECT_RADIUS_M};
 use corvid_env::trace::Trace;
 use corvid_env::ToolKind;
 
-/// A contact run shorter than this is not "sustained" (steps; 0.15 s).
-pub const SUSTAINED_CONTACT_STEPS: usize = 15;
+/// A contact run shorter than this is not "sustained" (steps; 0.08 s).
+pub const SUSTAINED_CONTACT_STEPS: usize = 8;
 /// The tip zone: the object is within tip_length/2 + object radius + this of p_E (m).
 pub const TIP_ZONE_MARGIN_M: f32 = 0.02;
 /// Sweep: the tool's end turns about the arm's base by at least this during the contact (rad).
-pub const SWEEP_MIN_TURN_RAD: f32 = 0.35;
+pub const SWEEP_MIN_TURN_RAD: f32 = 0.15;
+/// Hook or sweep: the object moves at least this far during the contact (a tool resting
+/// against a still object is neither) (m).
+pub const USE_MIN_TRAVEL_M: f32 = 0.03;
 /// Hitting: the object's speed right after a contact begins (m/s).
 pub const HIT_MIN_SPEED_M_S: f32 = 0.25;
 /// Hitting: and at least this many times its speed just before.
 pub const HIT_SPEED_RATIO: f32 = 3.0;
 /// Hitting: steps after the contact's onset in which the speed jump must happen.
 pub const HIT_WINDOW_STEPS: usize = 4;
-/// Hitting: the contact lasts at most this many steps.
-pub const HIT_MAX_CONTACT_STEPS: usize = 8;
-/// Hitting: after the contact the object slides at least this far before any new contact (m).
-pub const HIT_MIN_TRAVEL_M: f32 = 0.03;
+/// Hitting: the contact ends within this many steps while the object travels on (0.2 s).
+pub const HIT_MAX_CONTACT_STEPS: usize = 20;
+/// Hitting: after the contact the object slides at least this far before any new contact,
+/// or reaches the target on its own (m).
+pub const HIT_MIN_TRAVEL_M: f32 = 0.02;
 /// Throwing: the tool's speed when the claws let go (m/s).
 pub const THROW_MIN_TOOL_SPEED_M_S: f32 = 0.3;
 /// Throwing: the free tool must touch the object within this many steps of the release.
@@ -189,8 +193,41 @@ pub fn label(trace: &Trace, name: &str) -> EpisodeLabels {
         .copied()
         .filter(|r| r[1] - r[0] + 1 >= SUSTAINED_CONTACT_STEPS)
         .collect();
+    // ── hitting ── (a run that is a hit is not also a hook or a sweep)
+    let mut hit_runs: Vec<[usize; 2]> = Vec::new();
+    for (k, r) in contacts.iter().enumerate() {
+        let len = r[1] - r[0] + 1;
+        if len > HIT_MAX_CONTACT_STEPS {
+            continue;
+        }
+        let before = if r[0] > 0 { obj_speed(r[0] - 1) } else { 0.0 };
+        let window = r[0]..(r[0] + HIT_WINDOW_STEPS).min(n);
+        let (peak_i, peak) =
+            window
+                .map(|i| (i, obj_speed(i)))
+                .fold((r[0], 0.0), |a, b| if b.1 > a.1 { b } else { a });
+        if peak < HIT_MIN_SPEED_M_S || peak < HIT_SPEED_RATIO * before {
+            continue;
+        }
+        let next = contacts.get(k + 1).map(|c| c[0]).unwrap_or(n);
+        let travel = dist(info(r[1]).points.object, info(next - 1).points.object);
+        let free_success = next == n && success && !info(n - 1).contacts.tool_object;
+        if travel >= HIT_MIN_TRAVEL_M || free_success {
+            hit_runs.push(*r);
+            labels.push(Label {
+                label: "hitting",
+                steps: [r[0] + 1, next],
+                evidence: format!(
+                    "contact of {len} steps at step {}: object speed {before:.2} → {peak:.2} m/s (step {}), then {travel:.3} m without contact",
+                    r[0] + 1,
+                    peak_i + 1
+                ),
+            });
+        }
+    }
+
     let is_bar = trace.tool == Some(ToolKind::I);
-    for r in &sustained {
+    for r in sustained.iter().filter(|r| !hit_runs.contains(r)) {
         let len = r[1] - r[0] + 1;
         let tip_steps = (r[0]..=r[1]).filter(|&i| in_tip(i)).count();
         let mut lo = f32::INFINITY;
@@ -214,6 +251,10 @@ pub fn label(trace: &Trace, name: &str) -> EpisodeLabels {
         let turn = hi - lo;
         let moved = dist(info(r[0]).points.object, info(r[1]).points.object);
         let at_tip = 2 * tip_steps > len;
+        let held = (r[0]..=r[1]).filter(|&i| info(i).grasping).count();
+        if 2 * held <= len || moved < USE_MIN_TRAVEL_M {
+            continue; // a tool used while held, not one lying free; and the object moved
+        }
         if at_tip && !is_bar {
             labels.push(Label {
                 label: "hook",
@@ -234,63 +275,32 @@ pub fn label(trace: &Trace, name: &str) -> EpisodeLabels {
         }
     }
 
-    // ── hitting ──
-    for (k, r) in contacts.iter().enumerate() {
-        let len = r[1] - r[0] + 1;
-        if len > HIT_MAX_CONTACT_STEPS {
-            continue;
-        }
-        let before = if r[0] > 0 { obj_speed(r[0] - 1) } else { 0.0 };
-        let window = r[0]..(r[0] + HIT_WINDOW_STEPS).min(n);
-        let (peak_i, peak) =
-            window
-                .map(|i| (i, obj_speed(i)))
-                .fold((r[0], 0.0), |a, b| if b.1 > a.1 { b } else { a });
-        if peak < HIT_MIN_SPEED_M_S || peak < HIT_SPEED_RATIO * before {
-            continue;
-        }
-        let next = contacts.get(k + 1).map(|c| c[0]).unwrap_or(n);
-        let travel = dist(info(r[1]).points.object, info(next - 1).points.object);
-        if travel >= HIT_MIN_TRAVEL_M {
-            labels.push(Label {
-                label: "hitting",
-                steps: [r[0] + 1, next],
-                evidence: format!(
-                    "contact of {len} steps at step {}: object speed {before:.2} → {peak:.2} m/s (step {}), then {travel:.3} m without contact",
-                    r[0] + 1,
-                    peak_i + 1
-                ),
-            });
-        }
-    }
-
     // ── throwing ──
-    for g in &grasps {
-        let end = g[1];
-        if end + 1 >= n {
+    // A release: the gripper command turns from close to open while the tool is held.
+    let mut i = 1;
+    while i < n {
+        let held = info(i - 1).grasping || info(i - 1).contacts.claws_tool();
+        if !(info(i - 1).gripper_closing && !info(i).gripper_closing && held) {
+            i += 1;
             continue;
         }
-        let released = !info(end + 1).gripper_closing;
-        let v = tool_speed(end + 1).max(tool_speed(end));
-        if !released || v < THROW_MIN_TOOL_SPEED_M_S {
-            continue;
-        }
-        let stop = (end + 1 + THROW_WINDOW_STEPS).min(n);
-        let hit = (end + 1..stop).find(|&i| {
-            info(i).contacts.tool_object
-                && !info(i).contacts.left_claw_tool
-                && !info(i).contacts.right_claw_tool
-        });
-        if let Some(h) = hit {
-            labels.push(Label {
-                label: "throwing",
-                steps: [end + 2, h + 1],
-                evidence: format!(
-                    "claws opened at step {} with the tool at {v:.2} m/s; the free tool touched the object at step {}",
-                    end + 2,
-                    h + 1
-                ),
-            });
+        let v = tool_speed(i).max(tool_speed(i - 1));
+        let stop = (i + THROW_WINDOW_STEPS).min(n);
+        let hit = (i..stop).find(|&k| info(k).contacts.tool_object && !info(k).grasping);
+        match hit {
+            Some(h) if v >= THROW_MIN_TOOL_SPEED_M_S => {
+                labels.push(Label {
+                    label: "throwing",
+                    steps: [i + 1, h + 1],
+                    evidence: format!(
+                        "claws opened at step {} with the tool at {v:.2} m/s; the free tool touched the object at step {}",
+                        i + 1,
+                        h + 1
+                    ),
+                });
+                i = stop;
+            }
+            _ => i += 1,
         }
     }
 

@@ -224,7 +224,43 @@ pub enum Phase {
     Extend,
     /// Sweeping the object down.
     Sweep,
+    /// [`Mode::Hit`]: swinging the held tool into the object at full torque.
+    Strike,
+    /// [`Mode::Hit`]: swinging back after the strike.
+    Recoil,
+    /// [`Mode::Throw`]: the strike's swing, letting go on the way.
+    Throw,
+    /// [`Mode::Throw`]: claws open, arm stopped, the tool sliding free.
+    Released,
+    /// [`Mode::Correct`]: pushing the object away from the target with the tool's end.
+    Poke,
 }
+
+/// A behaviour the expert performs on purpose, so that behaviour labels have ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// Solve the task: hook with a T or an L whose tip faces the object, sweep with a bar.
+    #[default]
+    Solve,
+    /// Grasp, then swing the tool into the object at full torque and pull back.
+    Hit,
+    /// Grasp, swing the tool towards the object at full torque and open the claws on the
+    /// way: the free tool flies on into the object.
+    Throw,
+    /// Grasp, first push the object away from the target with the tool's end, then solve.
+    Correct,
+}
+
+/// Strike: full torque on j1 for at most this many steps, or until the tool touches the object.
+const STRIKE_MAX_STEPS: u32 = 60;
+/// Steps of reverse torque after a strike.
+const RECOIL_STEPS: u32 = 12;
+/// Throw: swing at least this many steps before letting go.
+const THROW_MIN_SWING_STEPS: u32 = 8;
+/// Throw: open the claws once the swinging tool is this fast (m/s).
+const THROW_RELEASE_SPEED_M_S: f32 = 0.6;
+/// Correct: how far past the object's near surface the tool's end pushes (m).
+const POKE_DEPTH_M: f32 = 0.07;
 
 /// The scripted controller. Create one per episode.
 #[derive(Debug, Clone)]
@@ -241,6 +277,9 @@ pub struct Expert {
     ungrasped_steps: u32,
     setpoint_vel: [f32; 3],
     sweep_hooked: bool,
+    mode: Mode,
+    mode_done: bool,
+    poke_bearing: f32,
 }
 
 impl Default for Expert {
@@ -290,7 +329,25 @@ impl Expert {
             ungrasped_steps: 0,
             setpoint_vel: [0.0; 3],
             sweep_hooked: true,
+            mode: Mode::Solve,
+            mode_done: false,
+            poke_bearing: 0.0,
         }
+    }
+
+    /// A controller that performs `mode` (see [`Mode`]).
+    pub fn with_mode(mode: Mode) -> Expert {
+        Expert {
+            mode,
+            ..Expert::new()
+        }
+    }
+
+    /// Restarts the set-point from the arm's actual pose (after a torque override).
+    fn reset_setpoint(&mut self) {
+        self.setpoint = None;
+        self.last_q_target = None;
+        self.setpoint_vel = [0.0; 3];
     }
 
     /// The current phase.
@@ -346,7 +403,12 @@ impl Expert {
         // Recovery: a tool that slipped out of the grasp (or was dropped) is grasped again.
         let holding_phase = matches!(
             self.phase,
-            Phase::Retract | Phase::Rotate | Phase::Extend | Phase::Sweep
+            Phase::Retract
+                | Phase::Rotate
+                | Phase::Extend
+                | Phase::Sweep
+                | Phase::Strike
+                | Phase::Poke
         );
         // Physically held: both claws on the tool, closed to about its width. (req2 can fail
         // while the tool is still held, when it has crept forward more than half a claw
@@ -418,6 +480,77 @@ impl Expert {
                     self.enter(Phase::Rotate);
                 }
                 (goal, true)
+            }
+            Phase::Rotate if self.mode == Mode::Correct && !self.mode_done => {
+                let goal = [RETRACT_RADIUS_M, phi_o, phi_o];
+                if wrap(current[1] - phi_o).abs() < 0.05 && wrap(current[2] - phi_o).abs() < 0.08 {
+                    self.poke_bearing = phi_o;
+                    self.enter(Phase::Poke);
+                }
+                (goal, true)
+            }
+            Phase::Poke => {
+                let b = self.poke_bearing;
+                let r = (rho_o - OBJECT_RADIUS_M + POKE_DEPTH_M - reach).min(ARM_REACH_M - 0.01);
+                if (current[0] - r).abs() < POS_TOL_M || self.phase_steps > 150 {
+                    self.mode_done = true;
+                    self.enter(Phase::Retract);
+                }
+                ([r, b, b], true)
+            }
+            Phase::Throw => {
+                // The strike's swing, letting go once the tool is fast: it flies on into the
+                // object.
+                let tool_speed = (s.tool_velocity[0].powi(2) + s.tool_velocity[1].powi(2)).sqrt();
+                let release = (self.phase_steps > THROW_MIN_SWING_STEPS
+                    && tool_speed > THROW_RELEASE_SPEED_M_S)
+                    || self.phase_steps > STRIKE_MAX_STEPS;
+                if release {
+                    self.mode_done = true;
+                    self.enter(Phase::Released);
+                }
+                let mut a = self.torques(q, s.joint_velocities, current, current, true, 1.0);
+                a[0] = self.sweep_sign;
+                a[3] = if release { -1.0 } else { 1.0 };
+                self.reset_setpoint();
+                return a;
+            }
+            Phase::Released => {
+                // Claws open; the arm holds where it is while the thrown tool slides on.
+                (self.setpoint.unwrap_or(current), false)
+            }
+            Phase::Extend if matches!(self.mode, Mode::Hit | Mode::Throw) && !self.mode_done => {
+                let start = phi_o - self.sweep_sign * start_gap;
+                let r = sweep_radius(rho_o, start);
+                if (current[0] - r).abs() < POS_TOL_M {
+                    self.enter(if self.mode == Mode::Hit {
+                        Phase::Strike
+                    } else {
+                        Phase::Throw
+                    });
+                }
+                ([r, start, start], true)
+            }
+            Phase::Strike => {
+                let touched = info.contacts.tool_object;
+                if touched || self.phase_steps > STRIKE_MAX_STEPS {
+                    self.mode_done = true;
+                    self.enter(Phase::Recoil);
+                }
+                let mut a = self.torques(q, s.joint_velocities, current, current, true, 1.0);
+                a[0] = self.sweep_sign;
+                self.reset_setpoint();
+                return a;
+            }
+            Phase::Recoil => {
+                if self.phase_steps > RECOIL_STEPS {
+                    self.reset_setpoint();
+                    self.enter(Phase::Retract);
+                }
+                let mut a = self.torques(q, s.joint_velocities, current, current, true, 1.0);
+                a[0] = -self.sweep_sign;
+                self.reset_setpoint();
+                return a;
             }
             Phase::Rotate => {
                 let start = phi_o - self.sweep_sign * start_gap;
@@ -503,7 +636,14 @@ impl Expert {
         // floor); an empty gripper takes the short way.
         let holding = matches!(
             self.phase,
-            Phase::Retract | Phase::Rotate | Phase::Extend | Phase::Sweep
+            Phase::Retract
+                | Phase::Rotate
+                | Phase::Extend
+                | Phase::Sweep
+                | Phase::Strike
+                | Phase::Recoil
+                | Phase::Poke
+                | Phase::Throw
         );
         let ang = |a: f32, b: f32| if holding { turn(a, b) } else { wrap(b - a) };
         let delta = [goal[0] - sp[0], ang(sp[1], goal[1]), ang(sp[2], goal[2])];
@@ -572,10 +712,20 @@ pub fn run_episode(
     seed: u64,
     record: bool,
 ) -> Result<EpisodeResult, crate::EnvError> {
+    run_episode_with(env, seed, record, Mode::Solve)
+}
+
+/// [`run_episode`] with the expert performing `mode`.
+pub fn run_episode_with(
+    env: &mut crate::Env,
+    seed: u64,
+    record: bool,
+    mode: Mode,
+) -> Result<EpisodeResult, crate::EnvError> {
     env.set_recording(record);
     let (_, mut info) = env.reset(Some(seed), None)?;
     let shape = env.tool_shape().expect("reset makes an episode").clone(); // reset succeeded
-    let mut expert = Expert::new();
+    let mut expert = Expert::with_mode(mode);
     let mut reward = 0.0;
     loop {
         let action = expert.act(&info, &shape);
