@@ -117,7 +117,7 @@ pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, 
     let mut stacked = stack.reset(&obs);
     let mut expert = Expert::new();
     // The sampling stream is the episode's own, so episodes run in any order give the same.
-    let mut rng = Rng::new(seed ^ 0x5EED_0F_AC71);
+    let mut rng = Rng::new(seed ^ 0x005E_ED0F_AC71);
     loop {
         let action: [f32; 4] = match agent {
             Agent::Expert => expert.act(&info, &shape),

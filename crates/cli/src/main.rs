@@ -136,6 +136,58 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Render a trace as an animated GIF and/or a strip of frames with ghosts of the preceding
+    /// frames (the paper's figures).
+    Render {
+        /// The trace file.
+        #[arg(long)]
+        trace: PathBuf,
+        /// Output GIF.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Pixels per observation pixel.
+        #[arg(long, default_value_t = 8)]
+        scale: u32,
+        /// Output strip (PNG).
+        #[arg(long, requires = "frames")]
+        strip: Option<PathBuf>,
+        /// Steps shown in the strip, comma-separated (0 = the reset).
+        #[arg(long)]
+        frames: Option<String>,
+    },
+    /// Plot training curves (the paper's Figure 2): reward, episode length and grasp rate
+    /// against updates, raw and running average, one column per run.
+    Plot {
+        /// Run folders (each with metrics.csv).
+        #[arg(long, num_args = 1.., required = true)]
+        run_dir: Vec<PathBuf>,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        /// Running-average window (rows).
+        #[arg(long, default_value_t = 100)]
+        window: usize,
+    },
+    /// Write one self-contained HTML page for a run: training curves, Tables 1–4 and a gallery
+    /// of GIFs per behaviour label. Evaluates the run's latest checkpoint first unless the
+    /// evaluation folder already holds traces.
+    Report {
+        /// The run folder.
+        #[arg(long)]
+        run_dir: PathBuf,
+        /// Evaluation folder (traces/); default RUN_DIR/eval.
+        #[arg(long)]
+        eval_dir: Option<PathBuf>,
+        /// Episodes per tool when the report has to evaluate.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// GIFs per label in the gallery.
+        #[arg(long, default_value_t = 3)]
+        per_label: usize,
+        /// Output page; default RUN_DIR/report.html.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -768,6 +820,171 @@ fn cmd_analyze(traces: &Path, out: Option<&Path>, as_json: bool) -> Result<()> {
     Ok(())
 }
 
+fn cmd_render(
+    trace: &Path,
+    out: Option<&Path>,
+    scale: u32,
+    strip: Option<&Path>,
+    frames: Option<&str>,
+) -> Result<()> {
+    use corvid_analysis::pictures;
+    if !(1..=16).contains(&scale) {
+        bail!("--scale must be between 1 and 16, got {scale}");
+    }
+    if out.is_none() && strip.is_none() {
+        bail!("nothing to do: give --out X.gif and/or --strip X.png --frames …");
+    }
+    let t = corvid_env::trace::Trace::load(trace)?;
+    if let Some(path) = out {
+        pictures::gif(&t, scale, path)?;
+        say!("{} steps -> {}", t.steps.len(), path.display());
+    }
+    if let Some(path) = strip {
+        let steps: Vec<usize> = frames
+            .unwrap_or_default()
+            .split(',')
+            .map(|f| {
+                f.trim()
+                    .parse::<usize>()
+                    .map_err(|_| anyhow::anyhow!("--frames: {f:?} is not a step number"))
+            })
+            .collect::<Result<_>>()?;
+        pictures::strip(&t, &steps, scale, path)?;
+        say!("strip of {} frames -> {}", steps.len(), path.display());
+    }
+    Ok(())
+}
+
+fn cmd_plot(run_dirs: &[PathBuf], out: &Path, window: usize) -> Result<()> {
+    use corvid_analysis::pictures;
+    let runs = run_dirs
+        .iter()
+        .map(|d| pictures::read_metrics(d).map_err(|e| anyhow::anyhow!(e)))
+        .collect::<Result<Vec<_>>>()?;
+    let png = pictures::figure2(&runs, window.max(1)).map_err(|e| anyhow::anyhow!(e))?;
+    std::fs::write(out, png).with_context(|| format!("writing {}", out.display()))?;
+    say!("{} run(s) -> {}", runs.len(), out.display());
+    Ok(())
+}
+
+fn load_traces(dir: &Path) -> Result<Vec<(String, corvid_env::trace::Trace)>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    files
+        .par_iter()
+        .map(|f| {
+            let name = f
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("?")
+                .to_string();
+            Ok((name, corvid_env::trace::Trace::load(f)?))
+        })
+        .collect()
+}
+
+fn cmd_report(
+    run_dir: &Path,
+    eval_dir: Option<&Path>,
+    episodes: usize,
+    per_label: usize,
+    out: Option<&Path>,
+) -> Result<()> {
+    use corvid_analysis::{behaviour, eval, pictures, report, tables};
+    let eval_dir = eval_dir
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run_dir.join("eval"));
+    let traces_dir = eval_dir.join("traces");
+    if !traces_dir.exists() {
+        say!(
+            "no traces in {}: evaluating the latest checkpoint ({episodes} episodes per tool)",
+            traces_dir.display()
+        );
+        cmd_eval(
+            Some(run_dir),
+            false,
+            episodes,
+            "T,L,I",
+            &[],
+            "mean",
+            0,
+            &eval_dir,
+            false,
+        )?;
+    }
+    let traces = load_traces(&traces_dir)?;
+    if traces.is_empty() {
+        bail!("{}: no trace files", traces_dir.display());
+    }
+    let eps: Vec<eval::Episode> = traces
+        .iter()
+        .enumerate()
+        .map(|(k, (_, t))| eval::Episode {
+            group: behaviour::tool_group(t),
+            index: k,
+            seed: t.seed.unwrap_or(0),
+            trace: t.clone(),
+        })
+        .collect();
+    let table1 = eval::table1(&eps);
+    let labelled: Vec<behaviour::EpisodeLabels> =
+        traces.iter().map(|(n, t)| behaviour::label(t, n)).collect();
+    let t = tables::tables(&labelled);
+    let curves = pictures::read_metrics(run_dir).map_err(|e| anyhow::anyhow!(e))?;
+    let figure = pictures::figure2(&[curves], 100).map_err(|e| anyhow::anyhow!(e))?;
+    let gif_dir = run_dir.join("report_gifs");
+    std::fs::create_dir_all(&gif_dir)?;
+    let gallery: Vec<report::GalleryItem> = report::pick_gallery(&labelled, per_label)
+        .into_par_iter()
+        .map(|(e, l)| {
+            let ep = &labelled[e];
+            let lab = &ep.labels[l];
+            let path = gif_dir.join(format!(
+                "{}_{}.gif",
+                lab.label,
+                ep.trace.trim_end_matches(".json")
+            ));
+            let (frames, w, h) = pictures::frames(&traces[e].1, 2, 3);
+            corvid_env::video::write_gif(&path, &frames, w, h, 3)?;
+            Ok(report::GalleryItem {
+                label: lab.label.to_string(),
+                trace: ep.trace.clone(),
+                evidence: lab.evidence.clone(),
+                steps: lab.steps,
+                success: ep.success,
+                gif: std::fs::read(&path)?,
+            })
+        })
+        .collect::<Result<_>>()?;
+    let note = format!(
+        "Run folder {}; {} evaluated episodes from {}.",
+        run_dir.display(),
+        eps.len(),
+        traces_dir.display()
+    );
+    let page = report::html(
+        "Corvid report",
+        &note,
+        &figure,
+        &table1,
+        &labelled,
+        &t,
+        &gallery,
+    );
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run_dir.join("report.html"));
+    std::fs::write(&out, page).with_context(|| format!("writing {}", out.display()))?;
+    say!("{}", eval::table1_text(&table1));
+    say!("{}", tables::tables_text(&t));
+    say!("report with {} GIFs -> {}", gallery.len(), out.display());
+    Ok(())
+}
+
 fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
     use corvid_rl::trainer::{TrainConfig, Trainer};
     let updates = updates.max(1);
@@ -862,6 +1079,37 @@ fn run(cli: Cli) -> Result<()> {
             json,
         ),
         Command::Analyze { traces, out, json } => cmd_analyze(&traces, out.as_deref(), json),
+        Command::Render {
+            trace,
+            out,
+            scale,
+            strip,
+            frames,
+        } => cmd_render(
+            &trace,
+            out.as_deref(),
+            scale,
+            strip.as_deref(),
+            frames.as_deref(),
+        ),
+        Command::Plot {
+            run_dir,
+            out,
+            window,
+        } => cmd_plot(&run_dir, &out, window),
+        Command::Report {
+            run_dir,
+            eval_dir,
+            episodes,
+            per_label,
+            out,
+        } => cmd_report(
+            &run_dir,
+            eval_dir.as_deref(),
+            episodes,
+            per_label,
+            out.as_deref(),
+        ),
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),

@@ -1,0 +1,390 @@
+//! Pictures: episode GIFs and ghosted frame strips from traces, and the training-curve figure
+//! (the paper's Figure 2) as a PNG. Text is drawn with the 8×8 bitmap font of `font8x8`, so no
+//! font file is needed.
+
+use std::path::{Path, PathBuf};
+
+use font8x8::{UnicodeFonts, BASIC_FONTS};
+use tiny_skia::{Color, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
+
+use corvid_env::render::Renderer;
+use corvid_env::trace::Trace;
+use corvid_env::{video, EnvError};
+
+/// Frames of a trace at `scale`: every `every`-th state (the reset's first).
+pub fn frames(trace: &Trace, scale: u32, every: usize) -> (Vec<Vec<u8>>, u32, u32) {
+    let states = trace.states();
+    let mut r = Renderer::new(scale);
+    let f = states
+        .iter()
+        .step_by(every.max(1))
+        .map(|s| r.render(&trace.tool_shape, s))
+        .collect();
+    (f, r.width(), r.height())
+}
+
+/// GIF bytes of a trace: every second step at 2/100 s per frame (real time).
+pub fn gif(trace: &Trace, scale: u32, path: &Path) -> Result<(), EnvError> {
+    let (f, w, h) = frames(trace, scale, 2);
+    video::write_gif(path, &f, w, h, 2)
+}
+
+/// Ghosts behind each strip frame: this many preceding states…
+pub const GHOSTS: usize = 3;
+/// …this many steps apart.
+pub const GHOST_SPACING: usize = 6;
+
+/// A strip of the frames at `steps` (0 = the reset), each with semi-transparent ghosts of the
+/// preceding states, as in the paper's figures. A step past the episode's end is an error.
+pub fn strip(trace: &Trace, steps: &[usize], scale: u32, path: &Path) -> Result<(), EnvError> {
+    let states = trace.states();
+    if steps.is_empty() {
+        return Err(EnvError::BadAction("--frames: no frames given".into()));
+    }
+    if let Some(bad) = steps.iter().find(|&&s| s >= states.len()) {
+        return Err(EnvError::BadAction(format!(
+            "--frames: step {bad} is past the episode's end (it has {} steps)",
+            states.len() - 1
+        )));
+    }
+    let mut r = Renderer::new(scale);
+    let panels: Vec<Vec<u8>> = steps
+        .iter()
+        .map(|&i| {
+            let ghosts: Vec<_> = (1..=GHOSTS)
+                .rev()
+                .filter_map(|g| i.checked_sub(g * GHOST_SPACING))
+                .map(|j| states[j])
+                .collect();
+            r.render_with_ghosts(&trace.tool_shape, &ghosts, &states[i])
+        })
+        .collect();
+    let (img, w) = video::strip(&panels, r.width(), r.height(), 4);
+    video::write_png(path, &img, w, r.height())
+}
+
+/// One training run's curves.
+#[derive(Debug, Clone)]
+pub struct RunCurves {
+    /// A name for the column title.
+    pub name: String,
+    /// (update, mean episode reward) of the rows that finished episodes.
+    pub reward: Vec<(f64, f64)>,
+    /// (update, mean episode length).
+    pub length: Vec<(f64, f64)>,
+    /// (update, grasp rate).
+    pub grasp: Vec<(f64, f64)>,
+}
+
+/// Reads `metrics.csv` of a run folder (rows without finished episodes are skipped).
+pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
+    let path: PathBuf = run_dir.join("metrics.csv");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| format!("{}: no column {name}", path.display()))
+    };
+    let (cu, cr, cl, cg) = (
+        col("update")?,
+        col("mean_episode_reward")?,
+        col("mean_episode_length")?,
+        col("grasp_rate")?,
+    );
+    let mut c = RunCurves {
+        name: run_dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        reward: vec![],
+        length: vec![],
+        grasp: vec![],
+    };
+    for (k, line) in lines.enumerate() {
+        let v: Vec<&str> = line.split(',').collect();
+        let get = |i: usize| -> Result<f64, String> {
+            v.get(i)
+                .ok_or_else(|| format!("{} line {}: too few columns", path.display(), k + 2))?
+                .parse::<f64>()
+                .map_err(|e| format!("{} line {}: {e}", path.display(), k + 2))
+        };
+        let u = get(cu)?;
+        let r = get(cr)?;
+        if r.is_finite() {
+            c.reward.push((u, r));
+            c.length.push((u, get(cl)?));
+            c.grasp.push((u, get(cg)?));
+        }
+    }
+    Ok(c)
+}
+
+/// Running average over the last `window` points.
+pub fn running_average(xs: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(xs.len());
+    let mut sum = 0.0;
+    for (i, &(x, y)) in xs.iter().enumerate() {
+        sum += y;
+        if i >= window {
+            sum -= xs[i - window].1;
+        }
+        out.push((x, sum / (i + 1).min(window) as f64));
+    }
+    out
+}
+
+fn colour(r: u8, g: u8, b: u8, a: u8) -> Paint<'static> {
+    let mut p = Paint::default();
+    p.set_color(Color::from_rgba8(r, g, b, a));
+    p.anti_alias = true;
+    p
+}
+
+/// Draws `text` with the 8×8 font at (x, y) (top-left), `size` pixels per font pixel.
+pub fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, size: f32, paint: &Paint) {
+    for (k, ch) in s.chars().enumerate() {
+        let Some(glyph) = BASIC_FONTS.get(ch) else {
+            continue;
+        };
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8 {
+                if bits & (1 << col) != 0 {
+                    if let Some(r) = Rect::from_xywh(
+                        x + (k as f32 * 8.0 + col as f32) * size,
+                        y + row as f32 * size,
+                        size,
+                        size,
+                    ) {
+                        pm.fill_rect(r, paint, Transform::identity(), None);
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    let span = (hi - lo).max(1e-9);
+    let raw = span / n as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let mut t = (lo / step).ceil() * step;
+    let mut out = Vec::new();
+    while t <= hi + 1e-9 {
+        out.push(t);
+        t += step;
+    }
+    out
+}
+
+fn fmt_tick(v: f64) -> String {
+    if v.abs() >= 1000.0 {
+        format!("{:.0}k", v / 1000.0)
+    } else if v.fract().abs() < 1e-9 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// One panel: raw series (light) and its running average (dark).
+#[allow(clippy::too_many_arguments)]
+fn panel(
+    pm: &mut Pixmap,
+    x0: f32,
+    y0: f32,
+    w: f32,
+    h: f32,
+    title: &str,
+    data: &[(f64, f64)],
+    window: usize,
+) {
+    let ink = colour(30, 30, 30, 255);
+    let (px, py, pw, ph) = (x0 + 56.0, y0 + 22.0, w - 70.0, h - 50.0);
+    text(pm, x0 + 56.0, y0 + 4.0, title, 1.5, &ink);
+    let frame = Rect::from_xywh(px, py, pw, ph).expect("positive size"); // sizes are constants
+    let mut pb = PathBuilder::new();
+    pb.push_rect(frame);
+    let border = pb.finish().expect("a rectangle");
+    pm.stroke_path(
+        &border,
+        &ink,
+        &Stroke::default(),
+        Transform::identity(),
+        None,
+    );
+    if data.is_empty() {
+        text(
+            pm,
+            px + 10.0,
+            py + ph / 2.0,
+            "no finished episodes",
+            1.0,
+            &ink,
+        );
+        return;
+    }
+    let (xlo, xhi) = (
+        data[0].0.min(0.0),
+        data.last().map(|d| d.0).unwrap_or(1.0).max(1.0),
+    );
+    let ylo = data.iter().map(|d| d.1).fold(f64::INFINITY, f64::min);
+    let yhi = data.iter().map(|d| d.1).fold(f64::NEG_INFINITY, f64::max);
+    // A flat series gets a visible band around it.
+    let pad = if yhi - ylo < 1e-6 {
+        yhi.abs().max(1.0) * 0.1
+    } else {
+        (yhi - ylo) * 0.05
+    };
+    let (ylo, yhi) = (ylo - pad, yhi + pad);
+    let sx = |x: f64| px + ((x - xlo) / (xhi - xlo)) as f32 * pw;
+    let sy = |y: f64| py + ph - ((y - ylo) / (yhi - ylo)) as f32 * ph;
+    for t in nice_ticks(ylo, yhi, 5) {
+        text(pm, x0 + 2.0, sy(t) - 4.0, &fmt_tick(t), 1.0, &ink);
+        if let Some(r) = Rect::from_xywh(px - 4.0, sy(t), 4.0, 1.0) {
+            pm.fill_rect(r, &ink, Transform::identity(), None);
+        }
+    }
+    for t in nice_ticks(xlo, xhi, 5) {
+        let s = fmt_tick(t);
+        text(
+            pm,
+            sx(t) - 4.0 * s.len() as f32,
+            py + ph + 6.0,
+            &s,
+            1.0,
+            &ink,
+        );
+    }
+    text(pm, px + pw - 56.0, py + ph + 18.0, "updates", 1.0, &ink);
+    for (series, paint, width) in [
+        (data.to_vec(), colour(120, 160, 220, 140), 1.0),
+        (running_average(data, window), colour(20, 60, 160, 255), 2.0),
+    ] {
+        let mut pb = PathBuilder::new();
+        for (k, &(x, y)) in series.iter().enumerate() {
+            if k == 0 {
+                pb.move_to(sx(x), sy(y));
+            } else {
+                pb.line_to(sx(x), sy(y));
+            }
+        }
+        if series.len() == 1 {
+            pb.line_to(sx(series[0].0) + 1.0, sy(series[0].1));
+        }
+        if let Some(p) = pb.finish() {
+            let stroke = Stroke {
+                width,
+                ..Stroke::default()
+            };
+            pm.stroke_path(&p, &paint, &stroke, Transform::identity(), None);
+        }
+    }
+}
+
+/// The paper's Figure 2 for `runs`: reward, episode length and grasp rate against updates, raw
+/// and running average over `window` rows, one column per run. Returns PNG bytes.
+pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
+    let (cw, ch) = (420.0f32, 230.0f32);
+    let w = (cw * runs.len().max(1) as f32) as u32;
+    let h = (ch * 3.0 + 30.0) as u32;
+    let mut pm = Pixmap::new(w, h).ok_or("empty figure")?;
+    pm.fill(Color::WHITE);
+    let ink = colour(30, 30, 30, 255);
+    for (k, run) in runs.iter().enumerate() {
+        let x0 = k as f32 * cw;
+        text(&mut pm, x0 + 56.0, 6.0, &run.name, 2.0, &ink);
+        panel(
+            &mut pm,
+            x0,
+            30.0,
+            cw,
+            ch,
+            "mean episode reward",
+            &run.reward,
+            window,
+        );
+        panel(
+            &mut pm,
+            x0,
+            30.0 + ch,
+            cw,
+            ch,
+            "mean episode length",
+            &run.length,
+            window,
+        );
+        panel(
+            &mut pm,
+            x0,
+            30.0 + 2.0 * ch,
+            cw,
+            ch,
+            "grasp rate",
+            &run.grasp,
+            window,
+        );
+    }
+    encode_png(&pm)
+}
+
+/// PNG bytes (RGB) of an opaque pixmap.
+fn encode_png(pm: &Pixmap) -> Result<Vec<u8>, String> {
+    let rgb: Vec<u8> = pm
+        .data()
+        .chunks_exact(4)
+        .flat_map(|p| [p[0], p[1], p[2]])
+        .collect();
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, pm.width(), pm.height());
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(|e| e.to_string())?;
+    w.write_image_data(&rgb).map_err(|e| e.to_string())?;
+    w.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_average_and_ticks() {
+        let xs: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, i as f64)).collect();
+        let r = running_average(&xs, 2);
+        assert_eq!(
+            r.iter().map(|p| p.1).collect::<Vec<_>>(),
+            [0.0, 0.5, 1.5, 2.5, 3.5]
+        );
+        assert_eq!(nice_ticks(0.0, 10.0, 5), [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+    }
+
+    #[test]
+    fn the_figure_draws_text_and_curves() {
+        let run = RunCurves {
+            name: "test".into(),
+            reward: (0..50).map(|i| (i as f64, 50.0 + i as f64)).collect(),
+            length: (0..50).map(|i| (i as f64, 500.0 - i as f64)).collect(),
+            grasp: vec![],
+        };
+        let png = figure2(&[run.clone(), run], 10).unwrap();
+        let mut dec = png::Decoder::new(std::io::Cursor::new(png))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; dec.output_buffer_size().unwrap()];
+        let info = dec.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (840, 720));
+        // The dark running-average blue appears, and so does the text's ink.
+        let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks_exact(3).collect();
+        assert!(px.iter().any(|p| p[2] > 120 && p[0] < 60));
+        assert!(px.iter().any(|p| p[0] == 30 && p[1] == 30));
+    }
+}
