@@ -17,7 +17,7 @@
 
 use faer::{Mat, Side};
 
-use crate::linalg::{matmul, Mat as MatView};
+use crate::linalg::{gram, matmul, Mat as MatView};
 use crate::network::{Grads, Network};
 
 /// K-FAC's settings (the paper's values by default).
@@ -156,18 +156,10 @@ pub struct Kfac {
     pub stats_seen: bool,
 }
 
-/// `(x/s)ᵀ(x/s) / b` for `x` of `rows × dim`.
+/// `scale · xᵀx` for `x` of `rows × dim`, by a symmetric rank-k product.
 fn covariance(x: &[f32], rows: usize, dim: usize, scale: f32) -> Vec<f32> {
     let mut out = vec![0.0; dim * dim];
-    matmul(
-        &mut out,
-        MatView::new(x, rows, dim).t(),
-        MatView::new(x, rows, dim),
-        false,
-    );
-    for v in &mut out {
-        *v *= scale;
-    }
+    gram(&mut out, x, rows, dim, scale);
     out
 }
 
@@ -264,8 +256,13 @@ impl Kfac {
                     // expectations stay unbiased.
                     let picked: Vec<usize> = (0..rows).step_by(stride).collect();
                     let w = rows as f32 / picked.len() as f32;
-                    let (xs, gs): (Vec<f32>, Vec<f32>) = if stride == 1 {
-                        (x.to_vec(), g.iter().map(|v| v * b * s).collect())
+                    // The exact statistics read the layer's inputs in place (conv1's patches
+                    // are 146 MB a batch); only the subsample is copied.
+                    let (xs, gs): (std::borrow::Cow<[f32]>, Vec<f32>) = if stride == 1 {
+                        (
+                            std::borrow::Cow::Borrowed(x),
+                            g.iter().map(|v| v * b * s).collect(),
+                        )
                     } else {
                         (
                             picked

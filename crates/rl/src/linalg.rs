@@ -114,9 +114,94 @@ pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     }
 }
 
+/// Output tile edge of [`gram`]: small enough that the triangle's tiles spread over the cores
+/// and skip most of the upper half, large enough for gemm to run at speed.
+const GRAM_TILE: usize = 96;
+
+struct SendPtr(*mut f32);
+// SAFETY: the pointer is only used to write disjoint tiles of one output buffer (see `gram`).
+unsafe impl Send for SendPtr {}
+// SAFETY: as above; no two threads touch the same element.
+unsafe impl Sync for SendPtr {}
+
+/// `out = scale · xᵀx` for row-major `x` of `rows × dim` (a symmetric rank-k update): only the
+/// tiles on and below the diagonal are multiplied, in parallel, and the upper triangle is
+/// mirrored from the lower, so it costs a little over half of `matmul(xᵀ, x)`.
+pub fn gram(out: &mut [f32], x: &[f32], rows: usize, dim: usize, scale: f32) {
+    use rayon::prelude::*;
+    assert_eq!(
+        x.len(),
+        rows * dim,
+        "matrix buffer does not match its shape"
+    ); // caller bug
+    assert_eq!(out.len(), dim * dim, "output is not dim × dim"); // caller bug
+    let tiles = dim.div_ceil(GRAM_TILE);
+    let pairs: Vec<(usize, usize)> = (0..tiles)
+        .flat_map(|i| (0..=i).map(move |j| (i, j)))
+        .collect();
+    let dst = SendPtr(out.as_mut_ptr());
+    let dst = &dst;
+    pairs.par_iter().for_each(|&(ti, tj)| {
+        let (i0, j0) = (ti * GRAM_TILE, tj * GRAM_TILE);
+        let (m, n) = (GRAM_TILE.min(dim - i0), GRAM_TILE.min(dim - j0));
+        // SAFETY: tile (ti, tj) writes rows i0..i0+m, columns j0..j0+n of the dim × dim
+        // output, which no other tile writes; the reads stay inside `x` (columns i0..i0+m and
+        // j0..j0+n of every row); `out` does not alias `x`.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                rows,
+                dst.0.add(i0 * dim + j0),
+                1,
+                dim as isize,
+                false,
+                x.as_ptr().add(i0),
+                dim as isize,
+                1,
+                x.as_ptr().add(j0),
+                1,
+                dim as isize,
+                1.0,
+                scale,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            );
+        }
+    });
+    for i in 0..dim {
+        for j in i + 1..dim {
+            out[i * dim + j] = out[j * dim + i];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gram_equals_the_full_product() {
+        for &(rows, dim) in &[(7, 5), (300, 200), (50, 96), (33, 97)] {
+            let x: Vec<f32> = (0..rows * dim)
+                .map(|i| ((i * 7 % 23) as f32 - 11.0) / 9.0)
+                .collect();
+            let mut want = vec![0.0; dim * dim];
+            matmul(
+                &mut want,
+                Mat::new(&x, rows, dim).t(),
+                Mat::new(&x, rows, dim),
+                false,
+            );
+            let mut got = vec![f32::NAN; dim * dim];
+            gram(&mut got, &x, rows, dim, 0.5);
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - 0.5 * w).abs() <= 1e-4 * w.abs().max(1.0), "{g} vs {w}");
+            }
+        }
+    }
 
     fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
         let mut c = vec![0.0; m * n];

@@ -107,6 +107,42 @@ pub struct Forward {
     pub value: Vec<f32>,
 }
 
+impl Forward {
+    /// The forward pass of the concatenated batches `parts` (in order): every buffer is
+    /// batch-major, so this is concatenation. The trainer keeps the rollout's passes and joins
+    /// them instead of recomputing the update's forward pass (the parameters do not change
+    /// during a rollout, so it is the same computation, grouped differently).
+    pub fn concat(parts: Vec<Forward>) -> Forward {
+        let mut it = parts.into_iter();
+        let mut out = it.next().expect("at least one forward pass"); // callers pass ≥ 1
+        for p in it {
+            assert_eq!(
+                p.conv_in_hw, out.conv_in_hw,
+                "forward passes of different shapes"
+            ); // caller bug
+            out.batch += p.batch;
+            out.x.extend(p.x);
+            for i in 0..3 {
+                out.patches[i].extend_from_slice(&p.patches[i]);
+                out.conv_pre[i].extend_from_slice(&p.conv_pre[i]);
+                out.pi_in[i].extend_from_slice(&p.pi_in[i]);
+                out.pi_out[i].extend_from_slice(&p.pi_out[i]);
+                out.v_in[i].extend_from_slice(&p.v_in[i]);
+                out.v_pre[i].extend_from_slice(&p.v_pre[i]);
+            }
+            out.flat.extend(p.flat);
+            out.fc_pre.extend(p.fc_pre);
+            out.trunk.0.extend(p.trunk.0);
+            out.trunk.1.extend(p.trunk.1);
+            out.head_in.extend(p.head_in);
+            out.mean.extend(p.mean);
+            out.std.extend(p.std);
+            out.value.extend(p.value);
+        }
+        out
+    }
+}
+
 /// Gradients of every parameter, in the order and with the names of [`Network::params`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grads {
@@ -445,6 +481,42 @@ impl Network {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn joined_forward_passes_equal_one_pass_over_the_whole_batch() {
+        let net = Network::new(NetConfig::default(), 3);
+        let mut rng = Rng::new(4);
+        let frame = IMAGE_HW.0 * IMAGE_HW.1 * 3;
+        let px: Vec<u8> = (0..5 * STACK * frame)
+            .map(|_| rng.below(256) as u8)
+            .collect();
+        let pr: Vec<f32> = (0..5 * PROPRIO_IN)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let whole = net.forward(&px, &pr, 5);
+        let parts = vec![
+            net.forward(&px[..2 * STACK * frame], &pr[..2 * PROPRIO_IN], 2),
+            net.forward(&px[2 * STACK * frame..], &pr[2 * PROPRIO_IN..], 3),
+        ];
+        let joined = Forward::concat(parts);
+        let close = |a: &[f32], b: &[f32]| {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-5 * x.abs().max(1.0))
+        };
+        assert_eq!(joined.batch, 5);
+        assert!(close(&joined.patches[0], &whole.patches[0]));
+        assert!(close(&joined.head_in, &whole.head_in));
+        assert!(close(&joined.mean, &whole.mean) && close(&joined.std, &whole.std));
+        assert!(close(&joined.value, &whole.value));
+        let d = vec![0.1; 5 * ACTION_DIM];
+        let g1 = net.backward(&joined, &d, &d, &[0.2; 5]);
+        let g2 = net.backward(&whole, &d, &d, &[0.2; 5]);
+        for ((n, a), (_, b)) in g1.named.iter().zip(&g2.named) {
+            assert!(close(a, b), "{n}");
+        }
+    }
     use crate::layers::tests::rel_err;
 
     fn inputs(batch: usize, seed: u64) -> (Vec<u8>, Vec<f32>) {

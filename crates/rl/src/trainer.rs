@@ -14,7 +14,7 @@ use corvid_env::{EnvError, ToolChoice, ToolKind};
 
 use crate::gae::{gae, Transition};
 use crate::kfac::{Kfac, KfacConfig};
-use crate::network::{Grads, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
+use crate::network::{Forward, Grads, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
 use crate::rmsprop::{Rmsprop, RmspropConfig};
@@ -78,6 +78,10 @@ pub struct TrainConfig {
     /// `VecNormalize`). Off in the paper's config; metrics always report the raw rewards.
     #[serde(default)]
     pub normalize_rewards: bool,
+    /// Standardise the advantages of each update's batch to mean 0 and standard deviation 1
+    /// before the policy loss (as PPO implementations do). Off in the paper's config.
+    #[serde(default)]
+    pub normalize_advantages: bool,
 }
 
 impl Default for TrainConfig {
@@ -107,6 +111,7 @@ impl Default for TrainConfig {
             state_independent_std: false,
             value_output_leaky: true,
             normalize_rewards: false,
+            normalize_advantages: false,
         }
     }
 }
@@ -327,9 +332,9 @@ impl Trainer {
         let n = self.venv.len();
         let steps = self.config.num_steps;
         // ── rollout ──
-        let mut buf_px: Vec<u8> = Vec::new();
-        let mut buf_pr: Vec<f32> = Vec::new();
         let mut buf_act: Vec<f32> = Vec::new();
+        // The rollout's forward passes, joined for the update (see `Forward::concat`).
+        let mut passes: Vec<Forward> = Vec::with_capacity(steps);
         let mut trans: Vec<Vec<Transition>> = vec![Vec::with_capacity(steps); n];
         let mut finished: Vec<Finished> = Vec::new();
         for _ in 0..steps {
@@ -417,9 +422,8 @@ impl Trainer {
                 self.pixels[i] = o.obs.pixels;
                 self.proprio[i] = o.obs.proprio;
             }
-            buf_px.extend_from_slice(&px);
-            buf_pr.extend_from_slice(&pr);
             buf_act.extend_from_slice(&actions);
+            passes.push(f);
         }
         let mut phases = Phases {
             rollout: t0.elapsed().as_secs_f32() * 1e3,
@@ -446,10 +450,17 @@ impl Trainer {
         }
         // ── update ──
         let t_fb = std::time::Instant::now();
-        let f = self.net.forward(&buf_px, &buf_pr, total);
+        let f = Forward::concat(passes);
         let logp = policy::log_prob(&f.mean, &f.std, &buf_act, ACTION_DIM);
         let ent = policy::entropy(&f.std, ACTION_DIM);
         let nf = total as f32;
+        if self.config.normalize_advantages && adv.len() > 1 {
+            let m = mean(adv.iter().copied());
+            let sd = mean(adv.iter().map(|a| (a - m).powi(2))).sqrt();
+            for a in &mut adv {
+                *a = (*a - m) / (sd + 1e-8);
+            }
+        }
         let policy_loss = -mean(adv.iter().zip(&logp).map(|(a, l)| a * l));
         let value_loss = mean(ret.iter().zip(&f.value).map(|(r, v)| (r - v).powi(2)));
         let entropy = mean(ent.iter().copied());
