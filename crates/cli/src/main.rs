@@ -989,9 +989,12 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
     use corvid_rl::trainer::{TrainConfig, Trainer};
     let updates = updates.max(1);
     let mut report = serde_json::Map::new();
-    for (name, fraction) in [("exact", 1.0f32), ("fast", 0.125)] {
+    // "fast": configs/fast.toml's speed options (every 8th conv patch row, statistics every
+    // second update).
+    for (name, fraction, every) in [("exact", 1.0f32, 1u64), ("fast", 0.125, 2)] {
         let cfg = TrainConfig {
             kfac_stat_rows_fraction: fraction,
+            kfac_stats_every: every,
             ..TrainConfig::default()
         };
         let mut trainer = Trainer::new(cfg)?;
@@ -1002,24 +1005,24 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
         for _ in 0..updates {
             rows.push(trainer.update()?);
         }
-        let med = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
-            median(rows.iter().map(|m| f(m) as f64).collect())
+        // Means over the timed updates: with `kfac_stats_every` > 1 the updates alternate
+        // between two costs, and the mean is the run's throughput (a median would pick one).
+        let avg = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
+            rows.iter().map(|m| f(m) as f64).sum::<f64>() / rows.len() as f64
         };
-        // Eigendecompositions happen every 10th update: report their mean per update.
-        let eig = rows.iter().map(|m| m.phases_ms.eig as f64).sum::<f64>() / rows.len() as f64;
-        let steps = med(&|m| m.env_steps_per_s);
+        let ms = avg(&|m| 360.0 * 1e3 / m.env_steps_per_s);
         report.insert(
             name.into(),
             json!({
-                "env_steps_per_s": steps,
-                "ms_per_update": 360.0 * 1e3 / steps,
+                "env_steps_per_s": 360.0 * 1e3 / ms,
+                "ms_per_update": ms,
                 "phases_ms": {
-                    "rollout": med(&|m| m.phases_ms.rollout),
-                    "forward_backward": med(&|m| m.phases_ms.forward_backward),
-                    "fisher": med(&|m| m.phases_ms.fisher),
-                    "factors": med(&|m| m.phases_ms.factors),
-                    "eig": eig,
-                    "precondition": med(&|m| m.phases_ms.precondition),
+                    "rollout": avg(&|m| m.phases_ms.rollout),
+                    "forward_backward": avg(&|m| m.phases_ms.forward_backward),
+                    "fisher": avg(&|m| m.phases_ms.fisher),
+                    "factors": avg(&|m| m.phases_ms.factors),
+                    "eig": avg(&|m| m.phases_ms.eig),
+                    "precondition": avg(&|m| m.phases_ms.precondition),
                 },
             }),
         );

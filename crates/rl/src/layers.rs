@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use crate::linalg::{matmul, Mat};
+use crate::linalg::{matmul, matmul_tn_rows, Mat};
 use corvid_env::rng::Rng;
 
 /// Slope of the Leaky ReLU for negative inputs.
@@ -152,9 +152,21 @@ impl Conv2d {
     /// `x`: `[batch, h, w, in_c]` → patches `[batch·ho·wo, in_c·k·k]`.
     pub fn im2col(&self, x: &[f32], batch: usize, h: usize, w: usize) -> Vec<f32> {
         let (ho, wo) = self.out_hw(h, w);
+        let mut out = vec![0.0; batch * ho * wo * self.patch_len()];
+        self.im2col_into(x, batch, h, w, &mut out);
+        out
+    }
+
+    /// [`Conv2d::im2col`] into `out` (`[batch·ho·wo, in_c·k·k]`).
+    pub fn im2col_into(&self, x: &[f32], batch: usize, h: usize, w: usize, out: &mut [f32]) {
+        let (ho, wo) = self.out_hw(h, w);
         let (c, k, s, p) = (self.in_c, self.k, self.stride, self.patch_len());
-        let mut out = vec![0.0; batch * ho * wo * p];
-        // Rows are independent: gather them on all cores.
+        assert_eq!(
+            out.len(),
+            batch * ho * wo * p,
+            "patch buffer does not match"
+        ); // caller bug
+           // Rows are independent: gather them on all cores.
         out.par_chunks_mut(p).enumerate().for_each(|(row, patch)| {
             let b = row / (ho * wo);
             let (oy, ox) = ((row / wo) % ho, row % wo);
@@ -168,7 +180,6 @@ impl Conv2d {
                 }
             }
         });
-        out
     }
 
     fn col2im(&self, dpatches: &[f32], batch: usize, h: usize, w: usize) -> Vec<f32> {
@@ -196,6 +207,12 @@ impl Conv2d {
     /// `x`: `[batch, h, w, in_c]` → y `[batch, ho, wo, out_c]`, patches `[batch·ho·wo, in_c·k·k]`.
     pub fn forward(&self, x: &[f32], batch: usize, h: usize, w: usize) -> (Vec<f32>, Vec<f32>) {
         let patches = self.im2col(x, batch, h, w);
+        let y = self.forward_patches(&patches);
+        (y, patches)
+    }
+
+    /// The output from patches already gathered (by [`Conv2d::im2col_into`]).
+    pub fn forward_patches(&self, patches: &[f32]) -> Vec<f32> {
         let rows = patches.len() / self.patch_len();
         let mut y = vec![0.0; rows * self.out_c];
         for r in y.chunks_exact_mut(self.out_c) {
@@ -207,7 +224,7 @@ impl Conv2d {
             Mat::new(&self.weight, self.out_c, self.patch_len()).t(),
             true,
         );
-        (y, patches)
+        y
     }
 
     /// Parameter gradients only (the first layer's input gradient is never needed).
@@ -218,12 +235,7 @@ impl Conv2d {
         let p = self.patch_len();
         let rows = patches.len() / p;
         let mut dw = vec![0.0; self.out_c * p];
-        matmul(
-            &mut dw,
-            Mat::new(dy, rows, self.out_c).t(),
-            Mat::new(patches, rows, p),
-            false,
-        );
+        matmul_tn_rows(&mut dw, dy, patches, rows, self.out_c, p);
         let mut db = vec![0.0; self.out_c];
         for row in dy.chunks_exact(self.out_c) {
             for (d, g) in db.iter_mut().zip(row) {
@@ -234,6 +246,20 @@ impl Conv2d {
             weight: dw,
             bias: db,
         }
+    }
+
+    /// Only the input gradient (`dy`: `[batch, ho, wo, out_c]` → dx `[batch, h, w, in_c]`).
+    pub fn backward_input(&self, dy: &[f32], batch: usize, h: usize, w: usize) -> Vec<f32> {
+        let p = self.patch_len();
+        let rows = dy.len() / self.out_c;
+        let mut dpatches = vec![0.0; rows * p];
+        matmul(
+            &mut dpatches,
+            Mat::new(dy, rows, self.out_c),
+            Mat::new(&self.weight, self.out_c, p),
+            false,
+        );
+        self.col2im(&dpatches, batch, h, w)
     }
 
     /// Gradients from the forward patches and the output gradient.
@@ -250,15 +276,9 @@ impl Conv2d {
     ) -> (Vec<f32>, ParamGrads) {
         let rows = patches.len() / self.patch_len();
         let p = self.patch_len();
+        debug_assert_eq!(rows * p, patches.len());
         let params = self.backward_params(patches, dy);
-        let mut dpatches = vec![0.0; rows * p];
-        matmul(
-            &mut dpatches,
-            Mat::new(dy, rows, self.out_c),
-            Mat::new(&self.weight, self.out_c, p),
-            false,
-        );
-        (self.col2im(&dpatches, batch, h, w), params)
+        (self.backward_input(dy, batch, h, w), params)
     }
 }
 

@@ -114,6 +114,67 @@ pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
     }
 }
 
+/// Row chunks of [`matmul_tn_rows`]: fixed (not the core count), so the summation order, and
+/// with it every rounding, is the same on every machine.
+const ROW_CHUNKS: usize = 8;
+
+/// `out = aᵀ·b` for row-major `a` (`rows × m`) and `b` (`rows × n`), with the long `rows`
+/// dimension split into [`ROW_CHUNKS`] chunks multiplied in parallel and summed in order. For
+/// weight gradients (`dyᵀ·patches`), whose small output gives gemm too few blocks to spread
+/// over the cores.
+pub fn matmul_tn_rows(out: &mut [f32], a: &[f32], b: &[f32], rows: usize, m: usize, n: usize) {
+    use rayon::prelude::*;
+    assert_eq!(a.len(), rows * m, "a does not match its shape"); // caller bug
+    assert_eq!(b.len(), rows * n, "b does not match its shape"); // caller bug
+    assert_eq!(out.len(), m * n, "output is not m × n"); // caller bug
+    if rows < 4 * ROW_CHUNKS * 64 {
+        return matmul(out, Mat::new(a, rows, m).t(), Mat::new(b, rows, n), false);
+    }
+    let per = rows.div_ceil(ROW_CHUNKS);
+    let parts: Vec<Vec<f32>> = (0..ROW_CHUNKS)
+        .into_par_iter()
+        .map(|c| {
+            let (r0, r1) = (c * per, ((c + 1) * per).min(rows));
+            let mut part = vec![0.0; m * n];
+            if r1 > r0 {
+                let k = r1 - r0;
+                // SAFETY: rows r0..r1 of `a` and `b` are in bounds (checked above), `part` is
+                // m × n and owned here.
+                unsafe {
+                    gemm::gemm(
+                        m,
+                        n,
+                        k,
+                        part.as_mut_ptr(),
+                        1,
+                        n as isize,
+                        false,
+                        a.as_ptr().add(r0 * m),
+                        m as isize,
+                        1,
+                        b.as_ptr().add(r0 * n),
+                        1,
+                        n as isize,
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        Parallelism::None,
+                    );
+                }
+            }
+            part
+        })
+        .collect();
+    out.fill(0.0);
+    for part in parts {
+        for (o, p) in out.iter_mut().zip(part) {
+            *o += p;
+        }
+    }
+}
+
 /// Output tile edge of [`gram`]: small enough that the triangle's tiles spread over the cores
 /// and skip most of the upper half, large enough for gemm to run at speed.
 const GRAM_TILE: usize = 96;
@@ -181,6 +242,30 @@ pub fn gram(out: &mut [f32], x: &[f32], rows: usize, dim: usize, scale: f32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn chunked_transposed_product_equals_the_plain_one() {
+        for &(rows, m, n) in &[(10, 3, 4), (5000, 32, 70), (4099, 7, 9)] {
+            let a: Vec<f32> = (0..rows * m)
+                .map(|i| ((i * 7 % 23) as f32 - 11.0) / 9.0)
+                .collect();
+            let b: Vec<f32> = (0..rows * n)
+                .map(|i| ((i * 5 % 17) as f32 - 8.0) / 7.0)
+                .collect();
+            let mut want = vec![0.0; m * n];
+            matmul(
+                &mut want,
+                Mat::new(&a, rows, m).t(),
+                Mat::new(&b, rows, n),
+                false,
+            );
+            let mut got = vec![f32::NAN; m * n];
+            matmul_tn_rows(&mut got, &a, &b, rows, m, n);
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - w).abs() <= 1e-3 * w.abs().max(1.0), "{g} vs {w}");
+            }
+        }
+    }
 
     #[test]
     fn gram_equals_the_full_product() {

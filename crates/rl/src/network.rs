@@ -75,9 +75,8 @@ pub struct Network {
 pub struct Forward {
     /// Batch size.
     pub batch: usize,
-    /// Input images / 255, `[batch, 55, 48, 12]`.
-    pub x: Vec<f32>,
-    /// conv1..3 patches and pre-activations; conv outputs after Leaky ReLU.
+    /// conv1..3 patches (conv1's is empty when the caller gave its own buffer, see
+    /// [`Network::forward_into`]).
     pub patches: [Vec<f32>; 3],
     /// Pre-activations of conv1..3, NHWC.
     pub conv_pre: [Vec<f32>; 3],
@@ -113,15 +112,38 @@ impl Forward {
     /// them instead of recomputing the update's forward pass (the parameters do not change
     /// during a rollout, so it is the same computation, grouped differently).
     pub fn concat(parts: Vec<Forward>) -> Forward {
+        // Reserve every buffer's whole length first: growing by doubling would copy the
+        // conv1 patches (≈ 146 MB for the paper's batch) several times over.
+        let n = parts.len();
         let mut it = parts.into_iter();
         let mut out = it.next().expect("at least one forward pass"); // callers pass ≥ 1
+        let more = n - 1;
+        for i in 0..3 {
+            out.patches[i].reserve(out.patches[i].len() * more);
+            out.conv_pre[i].reserve(out.conv_pre[i].len() * more);
+            out.pi_in[i].reserve(out.pi_in[i].len() * more);
+            out.pi_out[i].reserve(out.pi_out[i].len() * more);
+            out.v_in[i].reserve(out.v_in[i].len() * more);
+            out.v_pre[i].reserve(out.v_pre[i].len() * more);
+        }
+        for v in [
+            &mut out.flat,
+            &mut out.fc_pre,
+            &mut out.trunk.0,
+            &mut out.trunk.1,
+            &mut out.head_in,
+            &mut out.mean,
+            &mut out.std,
+            &mut out.value,
+        ] {
+            v.reserve(v.len() * more);
+        }
         for p in it {
             assert_eq!(
                 p.conv_in_hw, out.conv_in_hw,
                 "forward passes of different shapes"
             ); // caller bug
             out.batch += p.batch;
-            out.x.extend(p.x);
             for i in 0..3 {
                 out.patches[i].extend_from_slice(&p.patches[i]);
                 out.conv_pre[i].extend_from_slice(&p.conv_pre[i]);
@@ -274,6 +296,35 @@ impl Network {
     /// `pixels`: `[batch, 4, 55, 48, 3]` u8 (the frame stack's layout), `proprio`: `[batch, 32]`
     /// (already normalised).
     pub fn forward(&self, pixels: &[u8], proprio: &[f32], batch: usize) -> Forward {
+        self.forward_impl(pixels, proprio, batch, None)
+    }
+
+    /// Rows × columns of conv1's patches for `batch` samples.
+    pub fn conv1_patches_len(&self, batch: usize) -> usize {
+        let (ho, wo) = self.conv1.out_hw(IMAGE_HW.0, IMAGE_HW.1);
+        batch * ho * wo * self.conv1.patch_len()
+    }
+
+    /// [`Network::forward`], writing conv1's patches into `conv1_patches` (of
+    /// [`Network::conv1_patches_len`]) instead of the result, whose `patches[0]` stays empty:
+    /// the trainer gathers a whole rollout's patches in one buffer without copying.
+    pub fn forward_into(
+        &self,
+        pixels: &[u8],
+        proprio: &[f32],
+        batch: usize,
+        conv1_patches: &mut [f32],
+    ) -> Forward {
+        self.forward_impl(pixels, proprio, batch, Some(conv1_patches))
+    }
+
+    fn forward_impl(
+        &self,
+        pixels: &[u8],
+        proprio: &[f32],
+        batch: usize,
+        mut conv1_patches: Option<&mut [f32]>,
+    ) -> Forward {
         let (h, w) = IMAGE_HW;
         let frame = h * w * 3;
         assert_eq!(
@@ -300,15 +351,24 @@ impl Network {
         }
         let convs = [&self.conv1, &self.conv2, &self.conv3];
         let mut hw = (h, w);
-        let mut input = x.clone();
+        let mut input = x;
         let mut patches: [Vec<f32>; 3] = Default::default();
         let mut pre: [Vec<f32>; 3] = Default::default();
         let mut in_hw = [(0, 0); 3];
         for (i, conv) in convs.iter().enumerate() {
             in_hw[i] = hw;
-            let (z, p) = conv.forward(&input, batch, hw.0, hw.1);
+            let z = match (i, conv1_patches.as_deref_mut()) {
+                (0, Some(buf)) => {
+                    conv.im2col_into(&input, batch, hw.0, hw.1, buf);
+                    conv.forward_patches(buf)
+                }
+                _ => {
+                    let (z, p) = conv.forward(&input, batch, hw.0, hw.1);
+                    patches[i] = p;
+                    z
+                }
+            };
             input = layers::leaky_relu(&z);
-            patches[i] = p;
             pre[i] = z;
             hw = conv.out_hw(hw.0, hw.1);
         }
@@ -363,7 +423,6 @@ impl Network {
         }
         Forward {
             batch,
-            x,
             patches,
             conv_pre: pre,
             conv_in_hw: in_hw,
@@ -386,6 +445,30 @@ impl Network {
     /// # Shapes
     /// `d_mean`, `d_std`: `[batch, 4]`; `d_value`: `[batch]`.
     pub fn backward(&self, f: &Forward, d_mean: &[f32], d_std: &[f32], d_value: &[f32]) -> Grads {
+        self.backward_impl(f, d_mean, d_std, d_value, true)
+    }
+
+    /// [`Network::backward`] for K-FAC's Fisher pass, which needs only the layers' output
+    /// gradients (`layer_out`): the conv layers' parameter gradients (the costliest products
+    /// of the pass) are not computed and come back empty.
+    pub fn backward_layer_outputs(
+        &self,
+        f: &Forward,
+        d_mean: &[f32],
+        d_std: &[f32],
+        d_value: &[f32],
+    ) -> Grads {
+        self.backward_impl(f, d_mean, d_std, d_value, false)
+    }
+
+    fn backward_impl(
+        &self,
+        f: &Forward,
+        d_mean: &[f32],
+        d_std: &[f32],
+        d_value: &[f32],
+        conv_params: bool,
+    ) -> Grads {
         let batch = f.batch;
         let head = TRUNK_OUT + PROPRIO_IN;
         let mut named: Vec<(String, ParamGrads)> = Vec::new();
@@ -444,16 +527,26 @@ impl Network {
         for i in (0..3).rev() {
             let dz = layers::leaky_relu_backward(&f.conv_pre[i], &d);
             let (hh, ww) = f.conv_in_hw[i];
+            let none = || ParamGrads {
+                weight: Vec::new(),
+                bias: Vec::new(),
+            };
             if i == 0 {
                 // The pixels need no gradient: skip conv1's input gradient (a col2im).
-                conv_grads.push((
-                    "trunk.conv1".to_string(),
-                    convs[0].backward_params(&f.patches[0], &dz),
-                ));
+                let g = if conv_params {
+                    convs[0].backward_params(&f.patches[0], &dz)
+                } else {
+                    none()
+                };
+                conv_grads.push(("trunk.conv1".to_string(), g));
                 layer_out.push(("trunk.conv1".to_string(), dz));
                 break;
             }
-            let (dx, g) = convs[i].backward(&f.patches[i], &dz, batch, hh, ww);
+            let (dx, g) = if conv_params {
+                convs[i].backward(&f.patches[i], &dz, batch, hh, ww)
+            } else {
+                (convs[i].backward_input(&dz, batch, hh, ww), none())
+            };
             conv_grads.push((format!("trunk.conv{}", i + 1), g));
             layer_out.push((format!("trunk.conv{}", i + 1), dz));
             d = dx;
@@ -514,6 +607,13 @@ mod tests {
         let g1 = net.backward(&joined, &d, &d, &[0.2; 5]);
         let g2 = net.backward(&whole, &d, &d, &[0.2; 5]);
         for ((n, a), (_, b)) in g1.named.iter().zip(&g2.named) {
+            assert!(close(a, b), "{n}");
+        }
+        // The Fisher pass's cheaper backward gives the same layer-output gradients.
+        let g3 = net.backward_layer_outputs(&whole, &d, &d, &[0.2; 5]);
+        assert_eq!(g3.layer_out.len(), g2.layer_out.len());
+        for ((n, a), (m, b)) in g3.layer_out.iter().zip(&g2.layer_out) {
+            assert_eq!(n, m);
             assert!(close(a, b), "{n}");
         }
     }

@@ -66,6 +66,10 @@ pub struct TrainConfig {
     /// "Fast" K-FAC option: share of conv patch rows used for the factor statistics (1.0 = all,
     /// the reference's exact computation).
     pub kfac_stat_rows_fraction: f32,
+    /// "Fast" K-FAC option: fold in new factor statistics (and run the Fisher pass they need)
+    /// only every this many updates (1 = every update, the reference's exact computation).
+    #[serde(default = "one")]
+    pub kfac_stats_every: u64,
     /// RMSprop learning rate (A2C).
     pub a2c_lr: f32,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
@@ -82,6 +86,10 @@ pub struct TrainConfig {
     /// before the policy loss (as PPO implementations do). Off in the paper's config.
     #[serde(default)]
     pub normalize_advantages: bool,
+}
+
+fn one() -> u64 {
+    1
 }
 
 impl Default for TrainConfig {
@@ -107,6 +115,7 @@ impl Default for TrainConfig {
             kfac_kl_clip: 1e-3,
             kfac_eig_every: 10,
             kfac_stat_rows_fraction: 1.0,
+            kfac_stats_every: 1,
             a2c_lr: 7e-4,
             state_independent_std: false,
             value_output_leaky: true,
@@ -132,6 +141,7 @@ impl TrainConfig {
             ("kfac_damping", self.kfac_damping),
             ("a2c_lr", self.a2c_lr),
             ("kfac_eig_every", self.kfac_eig_every as f32),
+            ("kfac_stats_every", self.kfac_stats_every as f32),
             ("kfac_stat_rows_fraction", self.kfac_stat_rows_fraction),
         ];
         for (name, v) in positive {
@@ -237,6 +247,8 @@ pub struct Trainer {
     pub(crate) discounted_return: Vec<f64>,
     /// Statistics of the discounted returns (for `normalize_rewards`).
     pub(crate) return_norm: RunningNorm,
+    /// conv1's patches of the last rollout, reused as the next one's buffer.
+    patch_buffer: Vec<f32>,
 }
 
 struct Finished {
@@ -317,6 +329,7 @@ impl Trainer {
             skipped: 0,
             discounted_return: vec![0.0; n],
             return_norm: RunningNorm::new(1),
+            patch_buffer: Vec::new(),
         })
     }
 
@@ -335,13 +348,24 @@ impl Trainer {
         let mut buf_act: Vec<f32> = Vec::new();
         // The rollout's forward passes, joined for the update (see `Forward::concat`).
         let mut passes: Vec<Forward> = Vec::with_capacity(steps);
+        // conv1's patches of the whole rollout (≈ 146 MB for the paper's batch), written in
+        // place by each step's forward pass rather than copied together afterwards.
+        // The buffer is kept between updates: a fresh 146 MB each time costs ~36k page faults.
+        let step_patches = self.net.conv1_patches_len(n);
+        let mut conv1_patches = std::mem::take(&mut self.patch_buffer);
+        conv1_patches.resize(step_patches * steps, 0.0);
         let mut trans: Vec<Vec<Transition>> = vec![Vec::with_capacity(steps); n];
         let mut finished: Vec<Finished> = Vec::new();
-        for _ in 0..steps {
+        for t in 0..steps {
             let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
             self.norm.update(&raw);
             let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
-            let f = self.net.forward(&px, &pr, n);
+            let f = self.net.forward_into(
+                &px,
+                &pr,
+                n,
+                &mut conv1_patches[t * step_patches..(t + 1) * step_patches],
+            );
             let actions = policy::sample(&f.mean, &f.std, &mut self.rng);
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
@@ -450,7 +474,8 @@ impl Trainer {
         }
         // ── update ──
         let t_fb = std::time::Instant::now();
-        let f = Forward::concat(passes);
+        let mut f = Forward::concat(passes);
+        f.patches[0] = conv1_patches;
         let logp = policy::log_prob(&f.mean, &f.std, &buf_act, ACTION_DIM);
         let ent = policy::entropy(&f.std, ACTION_DIM);
         let nf = total as f32;
@@ -480,8 +505,11 @@ impl Trainer {
             self.net.backward(&f, &dm, &ds, &dv)
         };
         phases.forward_backward = t_fb.elapsed().as_secs_f32() * 1e3;
+
         match &mut self.opt {
-            Optimizer::Kfac(kfac) => {
+            Optimizer::Kfac(kfac)
+                if self.updates_done % self.config.kfac_stats_every.max(1) == 0 =>
+            {
                 // Fisher pass: sampled actions and a noisy value target.
                 let sampled = policy::sample(&f.mean, &f.std, &mut self.rng);
                 let w = vec![-1.0 / nf; total];
@@ -490,12 +518,22 @@ impl Trainer {
                     .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
                     .collect();
                 let t = std::time::Instant::now();
-                let fisher: Grads = self.net.backward(&f, &dm, &ds, &dv);
+                let fisher: Grads = self.net.backward_layer_outputs(&f, &dm, &ds, &dv);
                 phases.fisher = t.elapsed().as_secs_f32() * 1e3;
                 let t = std::time::Instant::now();
                 let inputs = self.net.layer_inputs(&f);
                 kfac.update_stats(&inputs, &fisher, total);
                 phases.factors = t.elapsed().as_secs_f32() * 1e3;
+                let report = kfac.step(&mut self.net, &grads);
+                phases.eig = report.eig_ms;
+                phases.precondition = report.precondition_ms;
+                kl_scale = report.kl_scale;
+                if report.skipped.is_some() {
+                    self.skipped += 1;
+                }
+            }
+            Optimizer::Kfac(kfac) => {
+                // A step on the running factors without new statistics (`kfac_stats_every`).
                 let report = kfac.step(&mut self.net, &grads);
                 phases.eig = report.eig_ms;
                 phases.precondition = report.precondition_ms;
@@ -517,6 +555,7 @@ impl Trainer {
                 phases.precondition = t.elapsed().as_secs_f32() * 1e3;
             }
         }
+        self.patch_buffer = std::mem::take(&mut f.patches[0]);
         self.updates_done += 1;
         let rate = |pred: &dyn Fn(&Finished) -> bool| {
             let sel: Vec<&Finished> = finished.iter().filter(|e| pred(e)).collect();
