@@ -220,7 +220,7 @@ impl Conv2d {
         }
         matmul(
             &mut y,
-            Mat::new(&patches, rows, self.patch_len()),
+            Mat::new(patches, rows, self.patch_len()),
             Mat::new(&self.weight, self.out_c, self.patch_len()).t(),
             true,
         );
