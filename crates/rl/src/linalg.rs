@@ -116,7 +116,7 @@ pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
 
 /// Row chunks of [`matmul_tn_rows`]: fixed (not the core count), so the summation order, and
 /// with it every rounding, is the same on every machine.
-const ROW_CHUNKS: usize = 8;
+pub const ROW_CHUNKS: usize = 8;
 
 /// `out = aᵀ·b` for row-major `a` (`rows × m`) and `b` (`rows × n`), with the long `rows`
 /// dimension split into [`ROW_CHUNKS`] chunks multiplied in parallel and summed in order. For
