@@ -34,18 +34,37 @@ pub const GHOSTS: usize = 3;
 /// …this many steps apart.
 pub const GHOST_SPACING: usize = 6;
 
+/// Why a strip could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum StripError {
+    /// No frames were asked for.
+    #[error("no frames given")]
+    NoFrames,
+    /// A frame past the episode's end.
+    #[error("step {step} is past the episode's end (it has {last} steps)")]
+    PastEnd {
+        /// The step asked for.
+        step: usize,
+        /// The episode's last step.
+        last: usize,
+    },
+    /// Writing the image failed.
+    #[error(transparent)]
+    Write(#[from] EnvError),
+}
+
 /// A strip of the frames at `steps` (0 = the reset), each with semi-transparent ghosts of the
 /// preceding states, as in the paper's figures. A step past the episode's end is an error.
-pub fn strip(trace: &Trace, steps: &[usize], scale: u32, path: &Path) -> Result<(), EnvError> {
+pub fn strip(trace: &Trace, steps: &[usize], scale: u32, path: &Path) -> Result<(), StripError> {
     let states = trace.states();
     if steps.is_empty() {
-        return Err(EnvError::BadAction("--frames: no frames given".into()));
+        return Err(StripError::NoFrames);
     }
-    if let Some(bad) = steps.iter().find(|&&s| s >= states.len()) {
-        return Err(EnvError::BadAction(format!(
-            "--frames: step {bad} is past the episode's end (it has {} steps)",
-            states.len() - 1
-        )));
+    if let Some(&step) = steps.iter().find(|&&s| s >= states.len()) {
+        return Err(StripError::PastEnd {
+            step,
+            last: states.len() - 1,
+        });
     }
     let mut r = Renderer::new(scale);
     let panels: Vec<Vec<u8>> = steps
@@ -60,7 +79,7 @@ pub fn strip(trace: &Trace, steps: &[usize], scale: u32, path: &Path) -> Result<
         })
         .collect();
     let (img, w) = video::strip(&panels, r.width(), r.height(), 4);
-    video::write_png(path, &img, w, r.height())
+    Ok(video::write_png(path, &img, w, r.height())?)
 }
 
 /// One training run's curves.

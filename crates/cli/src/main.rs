@@ -849,7 +849,7 @@ fn cmd_render(
                     .map_err(|_| anyhow::anyhow!("--frames: {f:?} is not a step number"))
             })
             .collect::<Result<_>>()?;
-        pictures::strip(&t, &steps, scale, path)?;
+        pictures::strip(&t, &steps, scale, path).map_err(|e| anyhow::anyhow!("--frames: {e}"))?;
         say!("strip of {} frames -> {}", steps.len(), path.display());
     }
     Ok(())
