@@ -204,6 +204,7 @@ fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
 }
 
 fn fmt_tick(v: f64) -> String {
+    let v = if v.abs() < 1e-9 { 0.0 } else { v }; // no "-0"
     if v.abs() >= 1000.0 {
         format!("{:.0}k", v / 1000.0)
     } else if v.fract().abs() < 1e-9 {
