@@ -507,33 +507,26 @@ impl Trainer {
         phases.forward_backward = t_fb.elapsed().as_secs_f32() * 1e3;
 
         match &mut self.opt {
-            Optimizer::Kfac(kfac)
-                if self.updates_done % self.config.kfac_stats_every.max(1) == 0 =>
-            {
-                // Fisher pass: sampled actions and a noisy value target.
-                let sampled = policy::sample(&f.mean, &f.std, &mut self.rng);
-                let w = vec![-1.0 / nf; total];
-                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
-                let dv: Vec<f32> = (0..total)
-                    .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
-                    .collect();
-                let t = std::time::Instant::now();
-                let fisher: Grads = self.net.backward_layer_outputs(&f, &dm, &ds, &dv);
-                phases.fisher = t.elapsed().as_secs_f32() * 1e3;
-                let t = std::time::Instant::now();
-                let inputs = self.net.layer_inputs(&f);
-                kfac.update_stats(&inputs, &fisher, total);
-                phases.factors = t.elapsed().as_secs_f32() * 1e3;
-                let report = kfac.step(&mut self.net, &grads);
-                phases.eig = report.eig_ms;
-                phases.precondition = report.precondition_ms;
-                kl_scale = report.kl_scale;
-                if report.skipped.is_some() {
-                    self.skipped += 1;
-                }
-            }
             Optimizer::Kfac(kfac) => {
-                // A step on the running factors without new statistics (`kfac_stats_every`).
+                // New factor statistics on every `kfac_stats_every`-th update (every update in
+                // the paper's config); the step itself always runs on the running factors.
+                if self.updates_done % self.config.kfac_stats_every.max(1) == 0 {
+                    // Fisher pass: sampled actions and a noisy value target.
+                    let sampled = policy::sample(&f.mean, &f.std, &mut self.rng);
+                    let w = vec![-1.0 / nf; total];
+                    let (dm, ds) =
+                        policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
+                    let dv: Vec<f32> = (0..total)
+                        .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
+                        .collect();
+                    let t = std::time::Instant::now();
+                    let fisher: Grads = self.net.backward_layer_outputs(&f, &dm, &ds, &dv);
+                    phases.fisher = t.elapsed().as_secs_f32() * 1e3;
+                    let t = std::time::Instant::now();
+                    let inputs = self.net.layer_inputs(&f);
+                    kfac.update_stats(&inputs, &fisher, total);
+                    phases.factors = t.elapsed().as_secs_f32() * 1e3;
+                }
                 let report = kfac.step(&mut self.net, &grads);
                 phases.eig = report.eig_ms;
                 phases.precondition = report.precondition_ms;
