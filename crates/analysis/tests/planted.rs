@@ -2,7 +2,7 @@
 //! (the expert's modes): each planted behaviour is labelled as planted.
 
 use corvid_analysis::behaviour::{label, EpisodeLabels};
-use corvid_env::expert::{run_episode_with, Mode};
+use corvid_env::expert::{run_episode_with, Expert, Mode, Phase};
 use corvid_env::{Env, ToolChoice, ToolKind};
 
 fn episode(kind: ToolKind, mode: Mode, seed: u64) -> EpisodeLabels {
@@ -14,23 +14,53 @@ fn episode(kind: ToolKind, mode: Mode, seed: u64) -> EpisodeLabels {
     )
 }
 
+/// A solving episode, and whether it ended during the expert's sweep (the planted hook or
+/// sweep; an episode can also succeed by luck earlier, when the held tool drags the object
+/// along on its way to the sweep's start).
+fn solve_episode(kind: ToolKind, seed: u64) -> (EpisodeLabels, bool) {
+    let mut env = Env::new(ToolChoice::Fixed(kind));
+    env.set_recording(true);
+    let (_, mut info) = env.reset(Some(seed), None).unwrap();
+    let shape = env.tool_shape().unwrap().clone();
+    let mut expert = Expert::new();
+    let in_sweep = loop {
+        let a = expert.act(&info, &shape);
+        let step = env.step(&a).unwrap();
+        info = step.info;
+        if step.terminated || step.truncated {
+            break step.terminated && expert.phase() == Phase::Sweep;
+        }
+    };
+    let e = label(
+        env.trace().unwrap(),
+        &format!("Solve_{}_{seed}", kind.name()),
+    );
+    (e, in_sweep)
+}
+
 fn names(e: &EpisodeLabels) -> Vec<&'static str> {
     e.labels.iter().map(|l| l.label).collect()
 }
 
 #[test]
 fn hooks_and_sweeps_of_the_solving_expert() {
+    let mut planted = 0;
     for seed in 0..5 {
-        let t = episode(ToolKind::T, Mode::Solve, seed);
-        let i = episode(ToolKind::I, Mode::Solve, seed);
-        for (e, want) in [(&t, "hook"), (&i, "sweep")] {
-            if e.success {
+        let t = solve_episode(ToolKind::T, seed);
+        let i = solve_episode(ToolKind::I, seed);
+        for ((e, in_sweep), want) in [(&t, "hook"), (&i, "sweep")] {
+            if *in_sweep {
                 assert!(e.has(want), "{}: {:?}", e.trace, names(e));
+                planted += 1;
             }
             assert!(!e.has("throwing"), "{}: {:?}", e.trace, names(e));
             assert!(!e.has("never_grasped") || !e.success);
         }
     }
+    assert!(
+        planted >= 7,
+        "only {planted} of 10 episodes succeeded by sweeping"
+    );
 }
 
 #[test]

@@ -444,7 +444,7 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
 const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-const METRIC_COLUMNS: [&str; 16] = [
+const METRIC_COLUMNS: [&str; 18] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -461,9 +461,11 @@ const METRIC_COLUMNS: [&str; 16] = [
     "kl_scale",
     "skipped_steps",
     "env_steps_per_s",
+    "reach_rate",
+    "mean_episode_reward_paper",
 ];
 
-fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 16] {
+fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 18] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -481,6 +483,8 @@ fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 16] {
         m.kl_scale as f64,
         m.skipped_steps as f64,
         m.env_steps_per_s as f64,
+        m.reach_rate as f64,
+        m.mean_episode_reward_paper as f64,
     ]
 }
 
@@ -504,6 +508,8 @@ fn metric_row(m: &corvid_rl::trainer::Metrics) -> String {
         f(m.kl_scale),
         m.skipped_steps.to_string(),
         f(m.env_steps_per_s),
+        f(m.reach_rate),
+        f(m.mean_episode_reward_paper),
     ]
     .join(",")
 }

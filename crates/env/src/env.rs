@@ -187,6 +187,8 @@ pub struct Env {
     episode: Option<Episode>,
     record: bool,
     seed: Option<u64>,
+    /// k_w of the reward's shaping terms (m); the paper's [`task::K_W_M`] unless set.
+    shaping_scale_m: f32,
 }
 
 impl Env {
@@ -199,7 +201,26 @@ impl Env {
             episode: None,
             record: false,
             seed: None,
+            shaping_scale_m: task::K_W_M,
         }
+    }
+
+    /// Sets k_w, the distance scale of the reward's shaping terms (m); the default is the
+    /// paper's, the arena width [`task::K_W_M`]. Only the reward changes, never the dynamics.
+    /// Not finite or not positive is an error.
+    pub fn set_shaping_scale(&mut self, metres: f32) -> Result<(), EnvError> {
+        if !metres.is_finite() || metres <= 0.0 {
+            return Err(EnvError::BadSetting(format!(
+                "reward shaping scale must be a positive number of metres, got {metres}"
+            )));
+        }
+        self.shaping_scale_m = metres;
+        Ok(())
+    }
+
+    /// k_w of the reward's shaping terms (m).
+    pub fn shaping_scale(&self) -> f32 {
+        self.shaping_scale_m
     }
 
     /// Record every step of each episode in a [`Trace`] (see [`Env::trace`]).
@@ -283,7 +304,12 @@ impl Env {
         episode.world.step(command.torques, command.close);
         episode.steps += 1;
         let probe = make_info(episode, RewardTerms::default(), command.close, false);
-        let terms = task::reward(&probe.points, &probe.req, episode.steps);
+        let terms = task::reward_with_scale(
+            &probe.points,
+            &probe.req,
+            episode.steps,
+            self.shaping_scale_m,
+        );
         let terminated = probe.req.object_reach_target;
         let truncated = !terminated && episode.steps >= MAX_EPISODE_STEPS;
         episode.done = terminated || truncated;

@@ -59,12 +59,19 @@ const ANGLE_TOL: f32 = 0.12;
 /// Rate at which a hooked sweep draws the object in (m/s).
 const SWEEP_PULL_M_S: f32 = 0.04;
 
-/// Room kept between the tool's far end and a wall during the sweep (m): the crossbar or tip
-/// sticks out sideways up to 6 cm.
+/// Room kept between the far end of a tool with a crossbar or tip and a wall during the sweep
+/// (m): they stick out sideways up to 6 cm.
 const WALL_MARGIN_M: f32 = 0.06;
 
-/// A sweep draws in when any part of the tool is closer than this to a wall (m).
+/// A sweep with such a tool draws in when any part of it is closer than this to a wall (m).
 const WALL_GUARD_M: f32 = 0.03;
+
+/// A straight bar sticks out sideways only by its half width: it may run this close to a wall
+/// beyond that (m), so that it can still push an object that has been swept against the wall.
+const BAR_WALL_MARGIN_M: f32 = 0.01;
+
+/// A sweep with a straight bar draws in when any part of it is closer than this to a wall (m).
+const BAR_WALL_GUARD_M: f32 = 0.005;
 
 /// Smallest distance from any corner of the tool to a wall (m).
 fn tool_wall_clearance(shape: &ToolShape, pose: [f32; 3]) -> f32 {
@@ -280,6 +287,11 @@ pub struct Expert {
     mode: Mode,
     mode_done: bool,
     poke_bearing: f32,
+    /// The elbow side the whole episode keeps (see [`kinematics::inverse_with_elbow`]): chosen
+    /// once, from the sweep's direction, so that link 1 trails the pinch's bearing through the
+    /// sweep and j1 stays clear of its limits (which bracket straight down). Changing sides
+    /// while holding the tool would swing the arm through a large motion and shake it loose.
+    elbow: Option<f32>,
 }
 
 impl Default for Expert {
@@ -332,6 +344,7 @@ impl Expert {
             mode: Mode::Solve,
             mode_done: false,
             poke_bearing: 0.0,
+            elbow: None,
         }
     }
 
@@ -378,10 +391,21 @@ impl Expert {
 
         // Which way to sweep, how far the tool reaches past the pinch, and where to hold it.
         let sign = if pts.object[0] < BASE_X_M { 1.0 } else { -1.0 };
+        // Counter-clockwise sweeps (left of the base) raise the bearing towards j1's upper
+        // limit: keep j1 below the wrist's bearing (j2 ≥ 0); clockwise ones the other way.
+        if self.elbow.is_none() {
+            self.elbow = Some(sign);
+        }
         let (left, right) = shape.lateral_extent();
         let toward = if sign > 0.0 { left } else { right };
         let hooked = toward > TOOL_BAR_WIDTH_M;
         let reach = shape.reach_beyond_handle();
+        let lateral = left.max(right);
+        let (wall_margin, wall_guard) = if lateral > TOOL_BAR_WIDTH_M {
+            (WALL_MARGIN_M, WALL_GUARD_M)
+        } else {
+            (lateral + BAR_WALL_MARGIN_M, BAR_WALL_GUARD_M)
+        };
         // Radius of the pinch during the sweep: for a hook, the hook's inner face just past the
         // object; for a straight bar, the object at 60 % of the bar.
         let hook_inner = reach - TOOL_BAR_WIDTH_M;
@@ -389,7 +413,7 @@ impl Expert {
             let bar = rho_obj - 0.45 * reach;
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
             // Keep the tool's far end off the walls along this bearing.
-            let max = distance_to_walls(bearing) - reach - WALL_MARGIN_M;
+            let max = distance_to_walls(bearing) - reach - wall_margin;
             let r = if hooked && hook <= max {
                 hook
             } else {
@@ -601,8 +625,8 @@ impl Expert {
                 // Feedback from the real tool: if any part of it nears a wall (the stem need not
                 // be radial: the wrist lags under load), draw in by the shortfall.
                 let clearance = tool_wall_clearance(shape, s.tool_pose);
-                let r = if clearance < WALL_GUARD_M {
-                    r.min(current[0] - (WALL_GUARD_M - clearance) - 0.005)
+                let r = if clearance < wall_guard {
+                    r.min(current[0] - (wall_guard - clearance) - 0.005)
                 } else {
                     r
                 };
@@ -671,12 +695,17 @@ impl Expert {
         self.setpoint_vel = vel;
         self.setpoint = Some(sp);
         let near = self.last_q_target.unwrap_or(q);
-        let target = kinematics::inverse(from_polar(sp[0], sp[1]), sp[2], near)
+        let ik = |pinch: P2, angle: f32| match self.elbow {
+            Some(e) => kinematics::inverse_with_elbow(pinch, angle, near, e)
+                .or_else(|| kinematics::inverse(pinch, angle, near)),
+            None => kinematics::inverse(pinch, angle, near),
+        };
+        let target = ik(from_polar(sp[0], sp[1]), sp[2])
             .or_else(|| {
                 // Out of reach: aim at the nearest reachable radius on the same bearing.
                 (1..40).find_map(|k| {
                     let dr = 0.005 * ((k + 1) / 2) as f32 * if k % 2 == 0 { -1.0 } else { 1.0 };
-                    kinematics::inverse(from_polar(sp[0] + dr, sp[1]), sp[2], near)
+                    ik(from_polar(sp[0] + dr, sp[1]), sp[2])
                 })
             })
             .unwrap_or(near);

@@ -35,6 +35,28 @@ pub fn inverse_with_margin(
     near: [f32; 3],
     margin: f32,
 ) -> Option<[f32; 3]> {
+    inverse_solutions(pinch, angle, near, margin, &[1.0, -1.0])
+}
+
+/// As [`inverse`], with the elbow's side fixed: `elbow` > 0 takes the solution with j2 ≥ 0
+/// (link 1 turned clockwise of the wrist's bearing), < 0 the one with j2 ≤ 0. `None` if that
+/// solution is out of reach or outside the limits.
+pub fn inverse_with_elbow(
+    pinch: [f32; 2],
+    angle: f32,
+    near: [f32; 3],
+    elbow: f32,
+) -> Option<[f32; 3]> {
+    inverse_solutions(pinch, angle, near, 0.0, &[elbow.signum()])
+}
+
+fn inverse_solutions(
+    pinch: [f32; 2],
+    angle: f32,
+    near: [f32; 3],
+    margin: f32,
+    elbows: &[f32],
+) -> Option<[f32; 3]> {
     let j1 = [J1_LIMITS_RAD[0] + margin, J1_LIMITS_RAD[1] - margin];
     let j23 = [J23_LIMITS_RAD[0] + margin, J23_LIMITS_RAD[1] - margin];
     let wx = pinch[0] - J3_TO_PINCH_M * angle.cos() - BASE_X_M;
@@ -48,7 +70,7 @@ pub fn inverse_with_margin(
     }
     let c2 = c2.clamp(-1.0, 1.0);
     let mut best: Option<([f32; 3], f32)> = None;
-    for elbow in [1.0f32, -1.0] {
+    for &elbow in elbows {
         let q2 = elbow * c2.acos();
         let q1_raw = wy.atan2(wx) - (l2 * q2.sin()).atan2(l1 + l2 * q2.cos());
         // j1 may take any equivalent angle inside its limits: pick the one nearest `near`.

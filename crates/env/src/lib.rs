@@ -49,6 +49,9 @@ pub enum EnvError {
     /// A trace file that is not valid.
     #[error("bad trace: {0}")]
     Trace(String),
+    /// An environment setting out of its range.
+    #[error("bad setting: {0}")]
+    BadSetting(String),
     /// A file could not be read or written.
     #[error("{0}: {1}")]
     Io(String, #[source] std::io::Error),

@@ -8,6 +8,12 @@
 //!   = 0.125·r_c1              otherwise,
 //! with r_c1 = 1 − tanh²(‖p_G − p_H‖/k_w), r_c2 = 1 − tanh²(‖p_E − p_O‖/k_w),
 //! r_c3 = 1 − tanh²(‖p_O − p_T‖/k_w), k_s = 3, s_max = 500 and k_w the arena width.
+//!
+//! [`reward`] is the paper's. [`reward_with_scale`] takes k_w as an argument: with the arena's
+//! width (1.15 m) the reaching term is nearly flat over the distances that matter (r_c1 is 0.98
+//! at 16 cm from the handle and 0.9993 at the 3 cm of req1), so a learner may opt into a
+//! shorter scale ([`Env::set_shaping_scale`](crate::Env::set_shaping_scale)); it is reported as
+//! a deviation wherever it is used.
 
 use serde::{Deserialize, Serialize};
 
@@ -72,8 +78,8 @@ fn dist(a: P2, b: P2) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-fn closeness(d: f32) -> f32 {
-    let t = (d / K_W_M).tanh();
+fn closeness(d: f32, k_w: f32) -> f32 {
+    let t = (d / k_w).tanh();
     1.0 - t * t
 }
 
@@ -97,11 +103,18 @@ pub fn requirements(pts: &TaskPoints, tip_length: f32) -> Requirements {
     }
 }
 
-/// The staged reward at step `step` (1-based: the number of steps taken including this one).
+/// The paper's staged reward at step `step` (1-based: the number of steps taken including this
+/// one), with k_w = [`K_W_M`].
 pub fn reward(pts: &TaskPoints, req: &Requirements, step: u32) -> RewardTerms {
-    let r_c1 = closeness(dist(pts.gripper, pts.handle));
-    let r_c2 = closeness(dist(pts.tool_end, pts.object));
-    let r_c3 = closeness(dist(pts.object, pts.target));
+    reward_with_scale(pts, req, step, K_W_M)
+}
+
+/// The staged reward with the shaping terms' distance scale `k_w` (m) given; the paper's is
+/// [`K_W_M`]. Only r_c1, r_c2 and r_c3 depend on it.
+pub fn reward_with_scale(pts: &TaskPoints, req: &Requirements, step: u32, k_w: f32) -> RewardTerms {
+    let r_c1 = closeness(dist(pts.gripper, pts.handle), k_w);
+    let r_c2 = closeness(dist(pts.tool_end, pts.object), k_w);
+    let r_c3 = closeness(dist(pts.object, pts.target), k_w);
     let steps_left = MAX_EPISODE_STEPS.saturating_sub(step) as f32;
     let (reward, stage) = if req.object_reach_target {
         (SUCCESS_REWARD + K_S * steps_left, 4)
@@ -166,6 +179,27 @@ mod tests {
     }
 
     #[test]
+    fn shaping_scale_changes_only_the_shaping_terms() {
+        let p = far();
+        let req = requirements(&p, 0.12);
+        let r = reward_with_scale(&p, &req, 1, 0.2);
+        assert!((r.r_c1 - (1.0 - (0.3f32 / 0.2).tanh().powi(2))).abs() < 1e-6);
+        assert!((r.reward - 0.125 * r.r_c1).abs() < 1e-6);
+        assert_eq!(reward_with_scale(&p, &req, 1, K_W_M), reward(&p, &req, 1));
+        // Stage rewards that do not use a shaping term are the paper's at any scale.
+        let g = grasped();
+        let mut req = requirements(&g, 0.12);
+        req.grasp_tool = false;
+        assert_eq!(reward_with_scale(&g, &req, 5, 0.05).reward, 0.125);
+        let mut done = req;
+        done.object_reach_target = true;
+        assert_eq!(
+            reward_with_scale(&g, &done, 100, 0.05).reward,
+            reward(&g, &done, 100).reward
+        );
+    }
+
+    #[test]
     fn branch_reach_tool_only_with_open_claws() {
         let mut p = grasped();
         p.left_claw = [0.3, 0.64];
@@ -190,7 +224,7 @@ mod tests {
         let r = reward(&p, &req, 10);
         let d = ((0.1f32).powi(2) + (0.3f32).powi(2)).sqrt();
         assert_eq!(r.stage, 2);
-        assert!((r.reward - (0.25 + 1.25 * closeness(d))).abs() < 1e-6);
+        assert!((r.reward - (0.25 + 1.25 * closeness(d, K_W_M))).abs() < 1e-6);
     }
 
     #[test]
@@ -202,7 +236,7 @@ mod tests {
         assert!(req.tool_reach_object);
         let r = reward(&p, &req, 10);
         assert_eq!(r.stage, 3);
-        assert!((r.reward - (1.5 + 1.5 * closeness(0.64 - TARGET_LINE_Y_M))).abs() < 1e-6);
+        assert!((r.reward - (1.5 + 1.5 * closeness(0.64 - TARGET_LINE_Y_M, K_W_M))).abs() < 1e-6);
         // Without the grasp, the tip touching the object is not req3.
         let mut q = p;
         q.gripper = [0.0, 0.0];

@@ -63,14 +63,22 @@ impl VecEnv {
         }
     }
 
-    /// Rebuilds envs from their logs (see [`EpisodeLog`]): each env is reset from its logged
-    /// generator and replays its logged actions. Returns the envs with each one's current
-    /// stacked observation and info. Fails if a log does not fit its env (an episode that ends
-    /// during the replay, or a bad action).
+    /// Sets k_w of every env's reward shaping (see [`Env::set_shaping_scale`]).
+    pub fn set_shaping_scale(&mut self, metres: f32) -> Result<(), EnvError> {
+        self.envs
+            .iter_mut()
+            .try_for_each(|e| e.set_shaping_scale(metres))
+    }
+
+    /// Rebuilds envs from their logs (see [`EpisodeLog`]): each env gets the reward shaping
+    /// scale `shaping_scale_m`, is reset from its logged generator and replays its logged
+    /// actions. Returns the envs with each one's current stacked observation and info. Fails if
+    /// a log does not fit its env (an episode that ends during the replay, or a bad action).
     pub fn restore(
         tools: Vec<ToolChoice>,
         stack: usize,
         logs: Vec<EpisodeLog>,
+        shaping_scale_m: f32,
     ) -> Result<(VecEnv, Vec<(Stacked, Info)>), EnvError> {
         if logs.len() != tools.len() {
             return Err(EnvError::BadAction(format!(
@@ -80,6 +88,7 @@ impl VecEnv {
             )));
         }
         let mut venv = VecEnv::new(tools, stack);
+        venv.set_shaping_scale(shaping_scale_m)?;
         let current = venv
             .envs
             .par_iter_mut()

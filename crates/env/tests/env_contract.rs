@@ -33,6 +33,37 @@ fn bad_actions_and_calls_are_errors_not_panics() {
         env.reset(Some(1), Some(opts)),
         Err(EnvError::BadToolShape(_))
     ));
+    for bad in [0.0, -0.2, f32::NAN, f32::INFINITY] {
+        let e = env.set_shaping_scale(bad).unwrap_err();
+        assert!(e.to_string().contains("reward shaping scale"), "{e}");
+    }
+    assert_eq!(env.shaping_scale(), corvid_env::task::K_W_M);
+}
+
+#[test]
+fn the_shaping_scale_changes_rewards_not_dynamics() {
+    let run = |scale: Option<f32>| {
+        let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+        if let Some(k) = scale {
+            env.set_shaping_scale(k).unwrap();
+        }
+        env.reset(Some(3), None).unwrap();
+        let mut out = Vec::new();
+        for t in 0..40 {
+            let a = [(t as f32 * 0.1).sin(), 0.5, -0.3, 1.0];
+            let s = env.step(&a).unwrap();
+            out.push((s.info.state.joints, s.reward));
+        }
+        out
+    };
+    let (paper, short) = (run(None), run(Some(0.2)));
+    for ((qa, ra), (qb, rb)) in paper.iter().zip(&short) {
+        assert_eq!(qa, qb);
+        assert!(
+            rb < ra,
+            "a shorter scale lowers r_c1 away from the handle: {ra} vs {rb}"
+        );
+    }
 }
 
 #[test]
@@ -184,7 +215,8 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
         logs.iter().all(|l| l.actions.len() == 20),
         "autoreset cleared the logs"
     );
-    let (mut rebuilt, current) = VecEnv::restore(tools(), PAPER_STACK, logs).unwrap();
+    let (mut rebuilt, current) =
+        VecEnv::restore(tools(), PAPER_STACK, logs, corvid_env::task::K_W_M).unwrap();
     for (env, (_, info)) in venv.envs().iter().zip(&current) {
         assert_eq!(env.info().unwrap(), info);
     }
@@ -201,5 +233,5 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
     // A log that does not fit is an error.
     let mut bad = venv.logs().to_vec();
     bad.pop();
-    assert!(VecEnv::restore(tools(), PAPER_STACK, bad).is_err());
+    assert!(VecEnv::restore(tools(), PAPER_STACK, bad, corvid_env::task::K_W_M).is_err());
 }

@@ -85,6 +85,13 @@ struct EnvState {
     rng_at_reset: Rng,
     steps: usize,
     grasped: bool,
+    /// req1 reached in the unfinished episode (absent in older checkpoints: false).
+    #[serde(default)]
+    reached: bool,
+    /// The unfinished episode's return under the paper's reward (absent in older
+    /// checkpoints: the trained-on return, which is the same under the paper's config).
+    #[serde(default)]
+    return_paper: Option<f32>,
     tool: Option<ToolKind>,
 }
 
@@ -302,6 +309,8 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 rng_at_reset: log.rng_at_reset.clone(),
                 steps: log.actions.len(),
                 grasped: trainer.episode_grasped[i],
+                reached: trainer.episode_reached[i],
+                return_paper: Some(trainer.episode_return_paper[i]),
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -562,13 +571,15 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         .map(|w| ToolChoice::parse(w))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| corrupt(dir, e.to_string()))?;
-    let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs)
+    let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs, cfg.reward_shaping_scale_m)
         .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
     for (i, (stacked, _)) in current.into_iter().enumerate() {
         t.pixels[i] = stacked.pixels;
         t.proprio[i] = stacked.proprio;
         t.episode_grasped[i] = json.envs[i].grasped;
+        t.episode_reached[i] = json.envs[i].reached;
+        t.episode_return_paper[i] = json.envs[i].return_paper.unwrap_or(t.episode_return[i]);
         t.tools[i] = json.envs[i].tool;
     }
     t.rng = json.policy_rng;
@@ -588,6 +599,12 @@ mod tests {
             learner,
             kfac_eig_every: 2,
             normalize_rewards: learner == crate::trainer::Learner::A2c,
+            // A shaping scale of its own for ACKTR: the restored envs must get it too.
+            reward_shaping_scale_m: if learner == crate::trainer::Learner::Acktr {
+                0.2
+            } else {
+                corvid_env::task::K_W_M
+            },
             ..Default::default()
         }
     }
@@ -598,6 +615,8 @@ mod tests {
             m.mean_episode_reward,
             m.mean_episode_length,
             m.grasp_rate,
+            m.reach_rate,
+            m.mean_episode_reward_paper,
             m.policy_loss,
             m.value_loss,
             m.entropy,

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use corvid_env::frame_stack::PAPER_STACK;
 use corvid_env::rng::Rng;
+use corvid_env::task;
 use corvid_env::vec_env::VecEnv;
 use corvid_env::{EnvError, ToolChoice, ToolKind};
 
@@ -86,10 +87,20 @@ pub struct TrainConfig {
     /// before the policy loss (as PPO implementations do). Off in the paper's config.
     #[serde(default)]
     pub normalize_advantages: bool,
+    /// k_w, the distance scale of the reward's shaping terms (m). The paper's is the arena
+    /// width, 1.15 m (`corvid_env::task::K_W_M`, the default), over which the reaching term is
+    /// nearly flat; a shorter scale is a deviation from the paper, and the metrics then report
+    /// the paper's reward beside the one trained on (`mean_episode_reward_paper`).
+    #[serde(default = "paper_shaping_scale")]
+    pub reward_shaping_scale_m: f32,
 }
 
 fn one() -> u64 {
     1
+}
+
+fn paper_shaping_scale() -> f32 {
+    task::K_W_M
 }
 
 impl Default for TrainConfig {
@@ -121,6 +132,7 @@ impl Default for TrainConfig {
             value_output_leaky: true,
             normalize_rewards: false,
             normalize_advantages: false,
+            reward_shaping_scale_m: task::K_W_M,
         }
     }
 }
@@ -143,6 +155,7 @@ impl TrainConfig {
             ("kfac_eig_every", self.kfac_eig_every as f32),
             ("kfac_stats_every", self.kfac_stats_every as f32),
             ("kfac_stat_rows_fraction", self.kfac_stat_rows_fraction),
+            ("reward_shaping_scale_m", self.reward_shaping_scale_m),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -176,6 +189,11 @@ pub struct Metrics {
     pub mean_episode_length: f32,
     /// Share of them that reached req2 (grasp) at some step.
     pub grasp_rate: f32,
+    /// Share of them that reached req1 (the gripper at the handle) at some step.
+    pub reach_rate: f32,
+    /// Their mean return under the paper's reward (k_w = arena width); equal to
+    /// `mean_episode_reward` unless `reward_shaping_scale_m` is set.
+    pub mean_episode_reward_paper: f32,
     /// Share that succeeded.
     pub success_rate: f32,
     /// Success rate of T episodes.
@@ -239,6 +257,9 @@ pub struct Trainer {
     pub(crate) proprio: Vec<Vec<f32>>,
     pub(crate) episode_return: Vec<f32>,
     pub(crate) episode_grasped: Vec<bool>,
+    pub(crate) episode_reached: Vec<bool>,
+    /// Each worker's unfinished return under the paper's reward.
+    pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
     /// Updates done.
     pub updates_done: u64,
@@ -253,8 +274,10 @@ pub struct Trainer {
 
 struct Finished {
     ret: f32,
+    ret_paper: f32,
     len: u32,
     grasped: bool,
+    reached: bool,
     success: bool,
     tool: Option<ToolKind>,
 }
@@ -310,6 +333,7 @@ impl Trainer {
             .map(|w| ToolChoice::parse(w))
             .collect::<Result<Vec<_>, _>>()?;
         let mut venv = VecEnv::new(tools, PAPER_STACK);
+        venv.set_shaping_scale(config.reward_shaping_scale_m)?;
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
         let n = first.len();
         let config_seed = config.seed;
@@ -319,6 +343,8 @@ impl Trainer {
             tools: first.iter().map(|(_, i)| i.tool).collect(),
             episode_return: vec![0.0; n],
             episode_grasped: vec![false; n],
+            episode_reached: vec![false; n],
+            episode_return_paper: vec![0.0; n],
             config,
             net,
             opt,
@@ -430,17 +456,24 @@ impl Trainer {
                     final_value: final_values[i],
                 });
                 self.episode_return[i] += o.reward;
+                self.episode_return_paper[i] +=
+                    task::reward(&o.info.points, &o.info.req, o.info.step).reward;
                 self.episode_grasped[i] |= o.info.req.grasp_tool;
+                self.episode_reached[i] |= o.info.req.reach_tool;
                 if o.terminated || o.truncated {
                     finished.push(Finished {
                         ret: self.episode_return[i],
+                        ret_paper: self.episode_return_paper[i],
                         len: o.info.step,
                         grasped: self.episode_grasped[i],
+                        reached: self.episode_reached[i],
                         success: o.terminated,
                         tool: self.tools[i],
                     });
                     self.episode_return[i] = 0.0;
+                    self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
+                    self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
                 }
                 self.pixels[i] = o.obs.pixels;
@@ -560,6 +593,8 @@ impl Trainer {
             mean_episode_reward: mean(finished.iter().map(|e| e.ret)),
             mean_episode_length: mean(finished.iter().map(|e| e.len as f32)),
             grasp_rate: mean(finished.iter().map(|e| e.grasped as u8 as f32)),
+            reach_rate: mean(finished.iter().map(|e| e.reached as u8 as f32)),
+            mean_episode_reward_paper: mean(finished.iter().map(|e| e.ret_paper)),
             success_rate: mean(finished.iter().map(|e| e.success as u8 as f32)),
             success_rate_t: rate(&|e| e.tool == Some(ToolKind::T)),
             success_rate_l: rate(&|e| matches!(e.tool, Some(ToolKind::LLeft | ToolKind::LRight))),
