@@ -107,6 +107,11 @@ const REGRASP_AFTER_STEPS: u32 = 5;
 /// Re-plan the approach when the handle has moved this much since the plan (m).
 const REPLAN_M: f32 = 0.02;
 
+/// An approach route is taken when its set-point path keeps the open gripper this far from
+/// the tool and the object (m). (0.03 changed nothing on seeds 0–199: when the first route
+/// fails, usually every route does.)
+const ROUTE_CLEARANCE_M: f32 = 0.01;
+
 /// Circles covering the open gripper, as (offset along the gripper's axis from the pinch, radius).
 const GRIPPER_CIRCLES: [(f32, f32); 3] = [(-0.04, 0.055), (0.0, 0.05), (0.02, 0.05)];
 
@@ -198,7 +203,7 @@ fn plan_approach(
             clear = clear.min(path_clearance(from, to, tool, tool_pose, object));
             from = *w;
         }
-        if clear > 0.01 {
+        if clear > ROUTE_CLEARANCE_M {
             return route.clone();
         }
         if clear > best.0 {
@@ -400,11 +405,13 @@ impl Expert {
         let toward = if sign > 0.0 { left } else { right };
         let hooked = toward > TOOL_BAR_WIDTH_M;
         let reach = shape.reach_beyond_handle();
-        let lateral = left.max(right);
-        let (wall_margin, wall_guard) = if lateral > TOOL_BAR_WIDTH_M {
+        let (wall_margin, wall_guard) = if hooked {
             (WALL_MARGIN_M, WALL_GUARD_M)
         } else {
-            (lateral + BAR_WALL_MARGIN_M, BAR_WALL_GUARD_M)
+            (
+                toward.max(TOOL_BAR_WIDTH_M / 2.0) + BAR_WALL_MARGIN_M,
+                BAR_WALL_GUARD_M,
+            )
         };
         // Radius of the pinch during the sweep: for a hook, the hook's inner face just past the
         // object; for a straight bar, the object at 60 % of the bar.
