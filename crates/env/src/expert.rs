@@ -112,6 +112,9 @@ const REPLAN_M: f32 = 0.02;
 /// fails, usually every route does.)
 const ROUTE_CLEARANCE_M: f32 = 0.01;
 
+/// A held tool turns through straight down only if it would stay this far above the floor (m).
+const FLOOR_CLEARANCE_M: f32 = 0.02;
+
 /// Circles covering the open gripper, as (offset along the gripper's axis from the pinch, radius).
 const GRIPPER_CIRCLES: [(f32, f32); 3] = [(-0.04, 0.055), (0.0, 0.05), (0.02, 0.05)];
 
@@ -297,6 +300,8 @@ pub struct Expert {
     /// sweep and j1 stays clear of its limits (which bracket straight down). Changing sides
     /// while holding the tool would swing the arm through a large motion and shake it loose.
     elbow: Option<f32>,
+    /// The tool's largest distance from its handle (m).
+    tool_radius: f32,
 }
 
 impl Default for Expert {
@@ -350,6 +355,7 @@ impl Expert {
             mode_done: false,
             poke_bearing: 0.0,
             elbow: None,
+            tool_radius: f32::MAX,
         }
     }
 
@@ -401,6 +407,7 @@ impl Expert {
         if self.elbow.is_none() {
             self.elbow = Some(sign);
         }
+        self.tool_radius = shape.radius_about_handle();
         let (left, right) = shape.lateral_extent();
         let toward = if sign > 0.0 { left } else { right };
         let hooked = toward > TOOL_BAR_WIDTH_M;
@@ -677,7 +684,16 @@ impl Expert {
                 | Phase::Throw
         );
         let ang = |a: f32, b: f32| if holding { turn(a, b) } else { wrap(b - a) };
-        let delta = [goal[0] - sp[0], ang(sp[1], goal[1]), ang(sp[2], goal[2])];
+        // The held tool may still turn the short way through straight down when it clears the
+        // floor in every orientation: the long way round can run j3 into its limit.
+        let lowest = from_polar(sp[0], sp[1])[1].min(from_polar(goal[0], goal[1])[1]);
+        let tool_clears_floor = lowest - self.tool_radius > FLOOR_CLEARANCE_M;
+        let turn_angle = if holding && tool_clears_floor {
+            wrap(goal[2] - sp[2])
+        } else {
+            ang(sp[2], goal[2])
+        };
+        let delta = [goal[0] - sp[0], ang(sp[1], goal[1]), turn_angle];
         // Speed: a trapezoid (bounded speed, bounded acceleration, braking in time to stop at
         // the goal), all coordinates scaled together so the path stays straight. Sudden
         // set-point accelerations shake the tool out of the claws.
