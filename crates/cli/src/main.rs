@@ -90,6 +90,11 @@ enum Command {
         /// Write a checkpoint every this many updates (and always at the end).
         #[arg(long, default_value_t = 100)]
         checkpoint_every: u64,
+        /// Override the config's `reward_shaping_scale_m` (k_w of the shaping terms, m). With
+        /// --resume it changes a running schedule from the checkpoint on (a curriculum); the
+        /// change is appended to RUN/config_changes.txt.
+        #[arg(long)]
+        reward_shaping_scale: Option<f32>,
     },
     /// Evaluate a checkpoint (or the scripted expert) on N recorded episodes per tool and print
     /// the paper's Table 1 with 95 % confidence intervals; traces go to OUT/traces.
@@ -571,6 +576,7 @@ fn cmd_train(
     seed: Option<u64>,
     resume: bool,
     checkpoint_every: u64,
+    reward_shaping_scale: Option<f32>,
 ) -> Result<()> {
     use corvid_rl::checkpoint;
     use corvid_rl::tensorboard::EventWriter;
@@ -588,6 +594,22 @@ fn cmd_train(
         let mut trainer = checkpoint::load(&dir)?;
         if let Some(u) = updates {
             trainer.config.updates = u;
+        }
+        if let Some(k) = reward_shaping_scale {
+            let was = trainer.config.reward_shaping_scale_m;
+            trainer
+                .set_reward_shaping_scale(k)
+                .map_err(|e| anyhow::anyhow!("--reward-shaping-scale: {e}"))?;
+            let line = format!(
+                "update {}: reward_shaping_scale_m {was} -> {k}\n",
+                trainer.updates_done
+            );
+            let mut log = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(run_dir.join("config_changes.txt"))?;
+            log.write_all(line.as_bytes())?;
+            say!("{}", line.trim_end());
         }
         let cfg = trainer.config.clone();
         let rows = trim_metrics(run_dir, trainer.updates_done)?;
@@ -607,6 +629,9 @@ fn cmd_train(
         }
         if let Some(s) = seed {
             cfg.seed = s;
+        }
+        if let Some(k) = reward_shaping_scale {
+            cfg.reward_shaping_scale_m = k;
         }
         cfg.validate()
             .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
@@ -1065,7 +1090,16 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             resume,
             checkpoint_every,
-        } => cmd_train(&config, &run_dir, updates, seed, resume, checkpoint_every),
+            reward_shaping_scale,
+        } => cmd_train(
+            &config,
+            &run_dir,
+            updates,
+            seed,
+            resume,
+            checkpoint_every,
+            reward_shaping_scale,
+        ),
         Command::Eval {
             checkpoint,
             expert,

@@ -657,6 +657,30 @@ mod tests {
     }
 
     #[test]
+    fn a_changed_shaping_scale_travels_with_the_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-kw-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut t = Trainer::new(TrainConfig {
+            num_steps: 3,
+            workers: vec!["T".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        t.update().unwrap();
+        assert!(t.set_reward_shaping_scale(-1.0).is_err());
+        t.set_reward_shaping_scale(0.1).unwrap();
+        let saved = save(&t, &dir).unwrap();
+        let mut back = load(&saved).unwrap();
+        assert_eq!(back.config.reward_shaping_scale_m, 0.1);
+        assert!(back.venv.envs().iter().all(|e| e.shaping_scale() == 0.1));
+        // The resumed run goes on exactly as the one that changed the scale.
+        let (a, b) = (t.update().unwrap(), back.update().unwrap());
+        assert_eq!(a.policy_loss.to_bits(), b.policy_loss.to_bits());
+        assert_eq!(a.value_loss.to_bits(), b.value_loss.to_bits());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn missing_and_corrupted_checkpoints_are_clear_errors() {
         let dir = std::env::temp_dir().join(format!("corvid-ckpt-bad-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);

@@ -292,6 +292,14 @@ fn mean(v: impl Iterator<Item = f32>) -> f32 {
 }
 
 impl Trainer {
+    /// Changes k_w of the reward's shaping terms from the next step on (the config records
+    /// it, so checkpoints carry it). Not finite or not positive is an error.
+    pub fn set_reward_shaping_scale(&mut self, metres: f32) -> Result<(), EnvError> {
+        self.venv.set_shaping_scale(metres)?;
+        self.config.reward_shaping_scale_m = metres;
+        Ok(())
+    }
+
     /// A new run: network, optimizer, environments reset from the seed.
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
         let net_cfg = NetConfig {
