@@ -93,6 +93,10 @@ pub struct RunCurves {
     pub length: Vec<(f64, f64)>,
     /// (update, grasp rate).
     pub grasp: Vec<(f64, f64)>,
+    /// (update, reach rate: req1 reached), for runs whose metrics have the column.
+    pub reach: Vec<(f64, f64)>,
+    /// Whether `reward` is the paper's reward of a run trained with another shaping scale.
+    pub reward_is_paper: bool,
 }
 
 /// Reads `metrics.csv` of a run folder (rows without finished episodes are skipped).
@@ -107,12 +111,26 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
             .position(|h| *h == name)
             .ok_or_else(|| format!("{}: no column {name}", path.display()))
     };
+    // A run trained with its own shaping scale is plotted with the paper's reward, so that
+    // runs compare; older runs have neither that column nor the reach rate.
+    let paper = col("mean_episode_reward_paper").ok();
+    let trained = col("mean_episode_reward")?;
+    let shaped = paper.is_some_and(|p| {
+        text.lines().skip(1).any(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            v.get(p) != v.get(trained)
+        })
+    });
     let (cu, cr, cl, cg) = (
         col("update")?,
-        col("mean_episode_reward")?,
+        match paper {
+            Some(p) if shaped => p,
+            _ => trained,
+        },
         col("mean_episode_length")?,
         col("grasp_rate")?,
     );
+    let creach = col("reach_rate").ok();
     let mut c = RunCurves {
         name: run_dir
             .file_name()
@@ -121,6 +139,8 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
         reward: vec![],
         length: vec![],
         grasp: vec![],
+        reach: vec![],
+        reward_is_paper: shaped,
     };
     for (k, line) in lines.enumerate() {
         let v: Vec<&str> = line.split(',').collect();
@@ -136,6 +156,9 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
             c.reward.push((u, r));
             c.length.push((u, get(cl)?));
             c.grasp.push((u, get(cg)?));
+            if let Some(cr) = creach {
+                c.reach.push((u, get(cr)?));
+            }
         }
     }
     Ok(c)
@@ -225,6 +248,7 @@ fn panel(
     title: &str,
     data: &[(f64, f64)],
     window: usize,
+    empty_note: &str,
 ) {
     let ink = colour(30, 30, 30, 255);
     let (px, py, pw, ph) = (x0 + 56.0, y0 + 22.0, w - 70.0, h - 50.0);
@@ -241,14 +265,7 @@ fn panel(
         None,
     );
     if data.is_empty() {
-        text(
-            pm,
-            px + 10.0,
-            py + ph / 2.0,
-            "no finished episodes",
-            1.0,
-            &ink,
-        );
+        text(pm, px + 10.0, py + ph / 2.0, empty_note, 1.0, &ink);
         return;
     }
     let (xlo, xhi) = (
@@ -309,12 +326,13 @@ fn panel(
     }
 }
 
-/// The paper's Figure 2 for `runs`: reward, episode length and grasp rate against updates, raw
+/// The paper's Figure 2 for `runs`: reward, episode length and grasp rate against updates (and
+/// the reach rate, req1, below them), raw
 /// and running average over `window` rows, one column per run. Returns PNG bytes.
 pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
     let (cw, ch) = (420.0f32, 230.0f32);
     let w = (cw * runs.len().max(1) as f32) as u32;
-    let h = (ch * 3.0 + 30.0) as u32;
+    let h = (ch * 4.0 + 30.0) as u32;
     let mut pm = Pixmap::new(w, h).ok_or("empty figure")?;
     pm.fill(Color::WHITE);
     let ink = colour(30, 30, 30, 255);
@@ -327,9 +345,14 @@ pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
             30.0,
             cw,
             ch,
-            "mean episode reward",
+            if run.reward_is_paper {
+                "mean episode reward (paper's)"
+            } else {
+                "mean episode reward"
+            },
             &run.reward,
             window,
+            "no finished episodes",
         );
         panel(
             &mut pm,
@@ -340,6 +363,7 @@ pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
             "mean episode length",
             &run.length,
             window,
+            "no finished episodes",
         );
         panel(
             &mut pm,
@@ -350,6 +374,22 @@ pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
             "grasp rate",
             &run.grasp,
             window,
+            "no finished episodes",
+        );
+        panel(
+            &mut pm,
+            x0,
+            30.0 + 3.0 * ch,
+            cw,
+            ch,
+            "reach rate (req1)",
+            &run.reach,
+            window,
+            if run.reward.is_empty() {
+                "no finished episodes"
+            } else {
+                "not recorded by this run"
+            },
         );
     }
     encode_png(&pm)
@@ -394,6 +434,8 @@ mod tests {
             reward: (0..50).map(|i| (i as f64, 50.0 + i as f64)).collect(),
             length: (0..50).map(|i| (i as f64, 500.0 - i as f64)).collect(),
             grasp: vec![],
+            reach: (0..50).map(|i| (i as f64, i as f64 / 50.0)).collect(),
+            reward_is_paper: false,
         };
         let png = figure2(&[run.clone(), run], 10).unwrap();
         let mut dec = png::Decoder::new(std::io::Cursor::new(png))
@@ -401,7 +443,7 @@ mod tests {
             .unwrap();
         let mut buf = vec![0; dec.output_buffer_size().unwrap()];
         let info = dec.next_frame(&mut buf).unwrap();
-        assert_eq!((info.width, info.height), (840, 720));
+        assert_eq!((info.width, info.height), (840, 950));
         // The dark running-average blue appears, and so does the text's ink.
         let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks_exact(3).collect();
         assert!(px.iter().any(|p| p[2] > 120 && p[0] < 60));
