@@ -16,7 +16,10 @@ use corvid_env::{Env, EnvError, ToolChoice, ToolShape};
 
 fn err(e: EnvError) -> PyErr {
     match e {
-        EnvError::BadAction(_) | EnvError::UnknownTool(_) | EnvError::BadToolShape(_) => {
+        EnvError::BadAction(_)
+        | EnvError::UnknownTool(_)
+        | EnvError::BadToolShape(_)
+        | EnvError::BadSetting(_) => {
             PyValueError::new_err(e.to_string())
         }
         _ => PyRuntimeError::new_err(e.to_string()),
@@ -105,6 +108,11 @@ impl RustEnv {
             env: Env::new(tool_choice(tool, shape_toml)?),
             renderer_scale: render_scale,
         })
+    }
+
+    /// Sets k_w of the reward's shaping terms (m); the paper's is the arena width.
+    fn set_shaping_scale(&mut self, metres: f32) -> PyResult<()> {
+        self.env.set_shaping_scale(metres).map_err(err)
     }
 
     /// Resets; returns (pixels, proprio, info).

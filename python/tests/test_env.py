@@ -82,6 +82,21 @@ def test_bad_input_raises_clear_errors():
         venv.step(np.zeros((3, 4), dtype=np.float32))
     with pytest.raises(ValueError, match="num_envs"):
         corvid.ReachDragVectorEnv(0)
+    with pytest.raises(ValueError, match="shaping scale"):
+        corvid.ReachDragEnv(tool="T", reward_shaping_scale=-1.0)
+
+
+def test_reward_shaping_scale_changes_the_reward_only():
+    paper = corvid.ReachDragEnv(tool="T")
+    short = corvid.ReachDragEnv(tool="T", reward_shaping_scale=0.2)
+    paper.reset(seed=4)
+    short.reset(seed=4)
+    action = np.array([0.3, -0.2, 0.1, -1.0], dtype=np.float32)
+    for _ in range(5):
+        oa, ra, *_ = paper.step(action)
+        ob, rb, *_ = short.step(action)
+        assert np.array_equal(oa["proprio"], ob["proprio"])
+        assert rb < ra
 
 
 def test_vector_env_matches_single_envs_with_next_step_autoreset():

@@ -80,7 +80,13 @@ class ReachDragEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
-    def __init__(self, tool: str = "random", render_mode: Optional[str] = None, tool_shape: Optional[str] = None):
+    def __init__(
+        self,
+        tool: str = "random",
+        render_mode: Optional[str] = None,
+        tool_shape: Optional[str] = None,
+        reward_shaping_scale: Optional[float] = None,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.tool = _check_tool(tool) if tool_shape is None else tool
@@ -88,6 +94,9 @@ class ReachDragEnv(gymnasium.Env):
         self.observation_space = _observation_space()
         self.action_space = _action_space()
         self._env = _core.RustEnv(self.tool if tool_shape is None else "T", tool_shape, RENDER_SCALE)
+        if reward_shaping_scale is not None:
+            # k_w of the shaping terms (m); None keeps the paper's (the arena width, 1.15 m).
+            self._env.set_shaping_scale(float(reward_shaping_scale))
         self._seeded = False
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
