@@ -129,7 +129,7 @@ fn path_clearance(
 ) -> f32 {
     let n = 24;
     let mut worst = f32::MAX;
-    let d = [b[0] - a[0], wrap(b[1] - a[1]), wrap(b[2] - a[2])];
+    let d = free_delta(a, b);
     let mut near = None;
     for k in 0..=n {
         let t = k as f32 / n as f32;
@@ -194,7 +194,7 @@ fn plan_approach(
         for (k, w) in route.iter().enumerate() {
             // The last leg ends next to the tool by design: check all but its final 30 %.
             let to = if k + 1 == route.len() {
-                let d = [w[0] - from[0], wrap(w[1] - from[1]), wrap(w[2] - from[2])];
+                let d = free_delta(from, *w);
                 [
                     from[0] + 0.7 * d[0],
                     from[1] + 0.7 * d[1],
@@ -320,6 +320,16 @@ fn wrap(x: f32) -> f32 {
 fn turn(from: f32, to: f32) -> f32 {
     let lift = |a: f32| (a + std::f32::consts::FRAC_PI_2).rem_euclid(std::f32::consts::TAU);
     lift(to) - lift(from)
+}
+
+/// The change from pose `a` to pose `b` (ρ, ψ, θ) of an empty gripper's set-point: the bearing
+/// the short way, and the gripper angle so that its angle *relative to the bearing* (θ − ψ)
+/// turns the short way. Interpolating θ on its own can point the gripper back at the base
+/// while the pinch is far out, which puts the wrist out of reach mid-path.
+fn free_delta(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    let dpsi = wrap(b[1] - a[1]);
+    let dalpha = wrap((b[2] - b[1]) - (a[2] - a[1]));
+    [b[0] - a[0], dpsi, dpsi + dalpha]
 }
 
 fn polar(p: P2) -> (f32, f32) {
@@ -693,7 +703,11 @@ impl Expert {
         } else {
             ang(sp[2], goal[2])
         };
-        let delta = [goal[0] - sp[0], ang(sp[1], goal[1]), turn_angle];
+        let delta = if holding {
+            [goal[0] - sp[0], ang(sp[1], goal[1]), turn_angle]
+        } else {
+            free_delta(sp, goal)
+        };
         // Speed: a trapezoid (bounded speed, bounded acceleration, braking in time to stop at
         // the goal), all coordinates scaled together so the path stays straight. Sudden
         // set-point accelerations shake the tool out of the claws.
