@@ -35,10 +35,23 @@ fn small_config(dir: &Path) -> PathBuf {
 
 /// metrics.csv without its wall-clock column.
 fn metrics(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("metrics.csv"))
-        .unwrap()
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let clock = text
         .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "env_steps_per_s")
+        .expect("the wall-clock column");
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != clock)
+                .map(|(_, v)| v)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect()
 }
 
@@ -109,5 +122,34 @@ fn a_killed_and_resumed_run_matches_an_unbroken_one() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nothing to resume"));
+
+    // A shaping curriculum: a resumed run may change k_w; the change is logged and saved.
+    let out = corvid()
+        .args([
+            "train",
+            "--resume",
+            "--updates",
+            "33",
+            "--reward-shaping-scale=-1",
+        ])
+        .arg("--run-dir")
+        .arg(&broken)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("shaping scale"));
+    run(
+        &broken,
+        "33",
+        &["--resume", "--reward-shaping-scale", "0.1"],
+    );
+    let log = std::fs::read_to_string(broken.join("config_changes.txt")).unwrap();
+    assert!(
+        log.contains("update 30: reward_shaping_scale_m 1.15"),
+        "{log}"
+    );
+    let saved = std::fs::read_to_string(broken.join("config.toml")).unwrap();
+    assert!(saved.contains("reward_shaping_scale_m = 0.1"), "{saved}");
+    assert_eq!(metrics(&broken).len(), 34);
     let _ = std::fs::remove_dir_all(&root);
 }
