@@ -112,6 +112,9 @@ const REPLAN_M: f32 = 0.02;
 /// fails, usually every route does.)
 const ROUTE_CLEARANCE_M: f32 = 0.01;
 
+/// [`elbow_side_works`]: a solution this far (rad) onto the other elbow side counts as a flip.
+const ELBOW_FLIP_RAD: f32 = 0.2;
+
 /// A held tool turns through straight down only if it would stay this far above the floor (m).
 const FLOOR_CLEARANCE_M: f32 = 0.02;
 
@@ -332,6 +335,50 @@ fn free_delta(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [b[0] - a[0], dpsi, dpsi + dalpha]
 }
 
+/// Whether grasping on elbow side `side` lets the arm carry the tool through the plan without
+/// changing sides: the pre-grasp and grasp poses are reachable on that side, and so is every
+/// pose of the pull-in to [`RETRACT_RADIUS_M`] and the turn to the sweep's `start` bearing
+/// (the set-point's path, checked kinematically with the nearest-solution IK the controller
+/// uses).
+fn elbow_side_works(side: f32, handle: P2, tool_angle: f32, start: f32, tool_radius: f32) -> bool {
+    let pre = [
+        handle[0] - PREGRASP_DISTANCE_M * tool_angle.cos(),
+        handle[1] - PREGRASP_DISTANCE_M * tool_angle.sin(),
+    ];
+    let seed = INITIAL_JOINTS_RAD;
+    if kinematics::inverse_with_elbow(pre, tool_angle, seed, side).is_none() {
+        return false;
+    }
+    let Some(mut q) = kinematics::inverse_with_elbow(handle, tool_angle, seed, side) else {
+        return false;
+    };
+    let (rho, psi) = polar(handle);
+    let mut path = Vec::new();
+    let n = 40;
+    for k in 1..=n {
+        let t = k as f32 / n as f32;
+        path.push([rho + t * (RETRACT_RADIUS_M - rho), psi, tool_angle]);
+    }
+    let d_psi = turn(psi, start);
+    let lowest = from_polar(RETRACT_RADIUS_M, psi)[1].min(from_polar(RETRACT_RADIUS_M, start)[1]);
+    let d_theta = if lowest - tool_radius > FLOOR_CLEARANCE_M {
+        wrap(start - tool_angle)
+    } else {
+        turn(tool_angle, start)
+    };
+    for k in 1..=n {
+        let t = k as f32 / n as f32;
+        path.push([RETRACT_RADIUS_M, psi + t * d_psi, tool_angle + t * d_theta]);
+    }
+    for pose in path {
+        match kinematics::inverse(from_polar(pose[0], pose[1]), pose[2], q) {
+            Some(next) if next[1] * side > -ELBOW_FLIP_RAD => q = next,
+            _ => return false,
+        }
+    }
+    true
+}
+
 fn polar(p: P2) -> (f32, f32) {
     let (dx, dy) = (p[0] - BASE_X_M, p[1] - BASE_Y_M);
     ((dx * dx + dy * dy).sqrt(), dy.atan2(dx))
@@ -414,9 +461,6 @@ impl Expert {
         let sign = if pts.object[0] < BASE_X_M { 1.0 } else { -1.0 };
         // Counter-clockwise sweeps (left of the base) raise the bearing towards j1's upper
         // limit: keep j1 below the wrist's bearing (j2 ≥ 0); clockwise ones the other way.
-        if self.elbow.is_none() {
-            self.elbow = Some(sign);
-        }
         self.tool_radius = shape.radius_about_handle();
         let (left, right) = shape.lateral_extent();
         let toward = if sign > 0.0 { left } else { right };
@@ -447,6 +491,12 @@ impl Expert {
         };
         let start_gap =
             (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
+        if self.elbow.is_none() {
+            let start = phi_o - sign * start_gap;
+            let ok =
+                |side: f32| elbow_side_works(side, handle, tool_angle, start, self.tool_radius);
+            self.elbow = Some(if ok(sign) || !ok(-sign) { sign } else { -sign });
+        }
 
         // Recovery: a tool that slipped out of the grasp (or was dropped) is grasped again.
         let holding_phase = matches!(
@@ -805,5 +855,26 @@ pub fn run_episode_with(
                 reward,
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_elbow_side_check_sees_joint_limits() {
+        // A handle right above the base, the tool pointing up, swept to the upper right: the
+        // arm can carry it there on either side.
+        let up = std::f32::consts::FRAC_PI_2;
+        let handle = from_polar(0.25, up);
+        assert!(elbow_side_works(1.0, handle, up, 0.6, 0.2));
+        assert!(elbow_side_works(-1.0, handle, up, 0.6, 0.2));
+        // A handle below the base, the tool pointing right (seed 60's geometry): the side
+        // with j2 ≤ 0 cannot reach the grasp, and from the other side j1 runs into its upper
+        // limit before the tool points at the object on the right.
+        let handle = [0.04, 0.155];
+        assert!(!elbow_side_works(-1.0, handle, 0.0, 0.3, 0.25));
+        assert!(!elbow_side_works(1.0, handle, 0.0, 0.3, 0.25));
     }
 }
