@@ -19,9 +19,7 @@ fn err(e: EnvError) -> PyErr {
         EnvError::BadAction(_)
         | EnvError::UnknownTool(_)
         | EnvError::BadToolShape(_)
-        | EnvError::BadSetting(_) => {
-            PyValueError::new_err(e.to_string())
-        }
+        | EnvError::BadSetting(_) => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }
