@@ -360,12 +360,11 @@ fn elbow_side_works(side: f32, handle: P2, tool_angle: f32, start: f32, tool_rad
         path.push([rho + t * (RETRACT_RADIUS_M - rho), psi, tool_angle]);
     }
     let d_psi = turn(psi, start);
-    let lowest = from_polar(RETRACT_RADIUS_M, psi)[1].min(from_polar(RETRACT_RADIUS_M, start)[1]);
-    let d_theta = if lowest - tool_radius > FLOOR_CLEARANCE_M {
-        wrap(start - tool_angle)
-    } else {
-        turn(tool_angle, start)
-    };
+    let d_theta = held_angle_delta(
+        [RETRACT_RADIUS_M, psi, tool_angle],
+        [RETRACT_RADIUS_M, start, start],
+        tool_radius,
+    );
     for k in 1..=n {
         let t = k as f32 / n as f32;
         path.push([RETRACT_RADIUS_M, psi + t * d_psi, tool_angle + t * d_theta]);
@@ -377,6 +376,18 @@ fn elbow_side_works(side: f32, handle: P2, tool_angle: f32, start: f32, tool_rad
         }
     }
     true
+}
+
+/// The turn of a held tool's angle from pose `a` to pose `b` (ρ, ψ, θ): never through straight
+/// down ([`turn`]) unless the tool clears the floor in every orientation at both poses, then the
+/// short way (the long way round can run j3 into its limit).
+fn held_angle_delta(a: [f32; 3], b: [f32; 3], tool_radius: f32) -> f32 {
+    let lowest = from_polar(a[0], a[1])[1].min(from_polar(b[0], b[1])[1]);
+    if lowest - tool_radius > FLOOR_CLEARANCE_M {
+        wrap(b[2] - a[2])
+    } else {
+        turn(a[2], b[2])
+    }
 }
 
 fn polar(p: P2) -> (f32, f32) {
@@ -459,9 +470,6 @@ impl Expert {
 
         // Which way to sweep, how far the tool reaches past the pinch, and where to hold it.
         let sign = if pts.object[0] < BASE_X_M { 1.0 } else { -1.0 };
-        // Counter-clockwise sweeps (left of the base) raise the bearing towards j1's upper
-        // limit: keep j1 below the wrist's bearing (j2 ≥ 0); clockwise ones the other way.
-        self.tool_radius = shape.radius_about_handle();
         let (left, right) = shape.lateral_extent();
         let toward = if sign > 0.0 { left } else { right };
         let hooked = toward > TOOL_BAR_WIDTH_M;
@@ -491,7 +499,11 @@ impl Expert {
         };
         let start_gap =
             (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
+        // Once per episode: counter-clockwise sweeps (left of the base) raise the bearing
+        // towards j1's upper limit, so keep j1 below the wrist's bearing (j2 ≥ 0), clockwise
+        // ones the other way — unless only the other side can carry the tool through.
         if self.elbow.is_none() {
+            self.tool_radius = shape.radius_about_handle();
             let start = phi_o - sign * start_gap;
             let ok =
                 |side: f32| elbow_side_works(side, handle, tool_angle, start, self.tool_radius);
@@ -743,18 +755,12 @@ impl Expert {
                 | Phase::Poke
                 | Phase::Throw
         );
-        let ang = |a: f32, b: f32| if holding { turn(a, b) } else { wrap(b - a) };
-        // The held tool may still turn the short way through straight down when it clears the
-        // floor in every orientation: the long way round can run j3 into its limit.
-        let lowest = from_polar(sp[0], sp[1])[1].min(from_polar(goal[0], goal[1])[1]);
-        let tool_clears_floor = lowest - self.tool_radius > FLOOR_CLEARANCE_M;
-        let turn_angle = if holding && tool_clears_floor {
-            wrap(goal[2] - sp[2])
-        } else {
-            ang(sp[2], goal[2])
-        };
         let delta = if holding {
-            [goal[0] - sp[0], ang(sp[1], goal[1]), turn_angle]
+            [
+                goal[0] - sp[0],
+                turn(sp[1], goal[1]),
+                held_angle_delta(sp, goal, self.tool_radius),
+            ]
         } else {
             free_delta(sp, goal)
         };
