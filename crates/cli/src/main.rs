@@ -449,7 +449,7 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
 const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-const METRIC_COLUMNS: [&str; 18] = [
+const METRIC_COLUMNS: [&str; 22] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -468,9 +468,13 @@ const METRIC_COLUMNS: [&str; 18] = [
     "env_steps_per_s",
     "reach_rate",
     "mean_episode_reward_paper",
+    "expert_start_rate",
+    "grasp_rate_expert_start",
+    "success_rate_expert_start",
+    "grasp_rate_from_reset",
 ];
 
-fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 18] {
+fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 22] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -490,6 +494,10 @@ fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 18] {
         m.env_steps_per_s as f64,
         m.reach_rate as f64,
         m.mean_episode_reward_paper as f64,
+        m.expert_start_rate as f64,
+        m.grasp_rate_expert_start as f64,
+        m.success_rate_expert_start as f64,
+        m.grasp_rate_from_reset as f64,
     ]
 }
 
@@ -515,6 +523,10 @@ fn metric_row(m: &corvid_rl::trainer::Metrics) -> String {
         f(m.env_steps_per_s),
         f(m.reach_rate),
         f(m.mean_episode_reward_paper),
+        f(m.expert_start_rate),
+        f(m.grasp_rate_expert_start),
+        f(m.success_rate_expert_start),
+        f(m.grasp_rate_from_reset),
     ]
     .join(",")
 }

@@ -7,6 +7,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Env, Info, ToolChoice};
+use crate::expert::{Expert, Phase};
 use crate::frame_stack::{FrameStack, Stacked};
 use crate::rng::Rng;
 use crate::EnvError;
@@ -38,13 +39,53 @@ pub struct EpisodeLog {
     pub rng_at_reset: Rng,
     /// The actions applied since that reset, in order.
     pub actions: Vec<[f32; 4]>,
+    /// How many of the first `actions` were the scripted expert's (an expert start, see
+    /// [`ExpertStarts`]); 0 for an episode that the learner played from its reset.
+    #[serde(default)]
+    pub expert_steps: u32,
 }
+
+/// A training aid, off unless set (not the paper's): some episodes begin with the scripted
+/// expert playing the approach, and the learner takes over shortly before the expert would
+/// close the claws on the handle (the "start from a demonstration's states" curriculum of
+/// Salimans & Chen, 2018). The episode's step counter and time limit include the expert's steps.
+/// Whether an episode is an expert start, and how early the handover is, are drawn from a
+/// generator seeded by the episode's own generator, so they are as deterministic as the
+/// episode's placement, and the env's stream of placements is the same as without this aid.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ExpertStarts {
+    /// Share of episodes that begin with the expert's approach (0 = off, the paper).
+    pub probability: f32,
+    /// The handover is this many steps or fewer (uniform, 0 included) before the step on which
+    /// the expert would start closing the claws.
+    pub max_rewind_steps: u32,
+}
+
+impl ExpertStarts {
+    /// Checks the values; the message names the field.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&self.probability) {
+            return Err(EnvError::BadSetting(format!(
+                "expert start probability must be in [0, 1], got {}",
+                self.probability
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// An expert start hands over only if the expert reaches the handle within this many steps.
+const EXPERT_APPROACH_MAX_STEPS: u32 = 300;
+/// Mixed into the episode's generator to draw the expert start (any constant: it only has to
+/// differ from what the placement sampler draws).
+const EXPERT_START_SALT: u64 = 0xE4E7_5A17_0D0C_C0DE;
 
 /// A vector of environments with frame stacking.
 pub struct VecEnv {
     envs: Vec<Env>,
     stacks: Vec<FrameStack>,
     logs: Vec<EpisodeLog>,
+    expert_starts: ExpertStarts,
 }
 
 impl VecEnv {
@@ -58,9 +99,23 @@ impl VecEnv {
                 .map(|_| EpisodeLog {
                     rng_at_reset: Rng::new(0),
                     actions: Vec::new(),
+                    expert_steps: 0,
                 })
                 .collect(),
+            expert_starts: ExpertStarts::default(),
         }
+    }
+
+    /// Turns expert starts on or off from the next reset on (see [`ExpertStarts`]).
+    pub fn set_expert_starts(&mut self, starts: ExpertStarts) -> Result<(), EnvError> {
+        starts.validate()?;
+        self.expert_starts = starts;
+        Ok(())
+    }
+
+    /// The expert-start setting.
+    pub fn expert_starts(&self) -> ExpertStarts {
+        self.expert_starts
     }
 
     /// Sets k_w of every env's reward shaping (see [`Env::set_shaping_scale`]).
@@ -134,6 +189,7 @@ impl VecEnv {
     /// Resets every env; env `i` gets seed `seed + i`, and later autoresets continue each
     /// env's own stream.
     pub fn reset(&mut self, seed: u64) -> Result<Vec<(Stacked, Info)>, EnvError> {
+        let starts = self.expert_starts;
         self.envs
             .par_iter_mut()
             .zip(self.stacks.par_iter_mut())
@@ -141,16 +197,15 @@ impl VecEnv {
             .enumerate()
             .map(|(i, ((env, stack), log))| {
                 let s = seed.wrapping_add(i as u64);
-                log.rng_at_reset = Rng::new(s);
-                log.actions.clear();
-                let (obs, info) = env.reset(Some(s), None)?;
-                Ok((stack.reset(&obs), info))
+                env.set_rng(Rng::new(s));
+                start_episode(env, stack, log, &starts)
             })
             .collect()
     }
 
     /// Steps every env with its action (`actions.len()` must equal [`VecEnv::len`]).
     pub fn step(&mut self, actions: &[[f32; 4]]) -> Result<Vec<VecStep>, EnvError> {
+        let starts = self.expert_starts;
         if actions.len() != self.envs.len() {
             return Err(EnvError::BadAction(format!(
                 "expected {} actions (one per env), got {}",
@@ -163,7 +218,7 @@ impl VecEnv {
             .zip(self.stacks.par_iter_mut())
             .zip(self.logs.par_iter_mut())
             .zip(actions.par_iter())
-            .map(|(((env, stack), log), action)| step_one(env, stack, log, action))
+            .map(|(((env, stack), log), action)| step_one(env, stack, log, action, &starts))
             .collect()
     }
 
@@ -178,15 +233,13 @@ fn step_one(
     stack: &mut FrameStack,
     log: &mut EpisodeLog,
     action: &[f32; 4],
+    starts: &ExpertStarts,
 ) -> Result<VecStep, EnvError> {
     let step = env.step(action)?;
     log.actions.push(*action);
     let stacked = stack.push(&step.obs);
     if step.terminated || step.truncated {
-        log.rng_at_reset = env.rng().clone();
-        log.actions.clear();
-        let (obs, _) = env.reset(None, None)?;
-        let first = stack.reset(&obs);
+        let (first, _) = start_episode(env, stack, log, starts)?;
         Ok(VecStep {
             obs: first,
             reward: step.reward,
@@ -205,4 +258,69 @@ fn step_one(
             final_obs: None,
         })
     }
+}
+
+/// Starts `env`'s next episode from its generator's current state, with the expert's approach
+/// first if `starts` draws an expert start (see [`ExpertStarts`]); rewrites `log` and `stack`.
+/// Returns the stacked observation and info the learner acts on first.
+fn start_episode(
+    env: &mut Env,
+    stack: &mut FrameStack,
+    log: &mut EpisodeLog,
+    starts: &ExpertStarts,
+) -> Result<(Stacked, Info), EnvError> {
+    log.rng_at_reset = env.rng().clone();
+    log.actions.clear();
+    log.expert_steps = 0;
+    let (obs, info) = env.reset(None, None)?;
+    let first = (stack.reset(&obs), info);
+    if starts.probability <= 0.0 {
+        return Ok(first);
+    }
+    let mut draw = log.rng_at_reset.clone();
+    let mut draw = Rng::new(draw.next_u64() ^ EXPERT_START_SALT);
+    if draw.unit() >= starts.probability {
+        return Ok(first);
+    }
+    let rewind = draw.below(starts.max_rewind_steps as u64 + 1) as usize;
+    // Play the expert until it starts closing the claws. Steps do not draw from the env's
+    // generator, so resetting from `rng_at_reset` again gives the same episode.
+    let shape = env.tool_shape().cloned().ok_or(EnvError::NotReset)?;
+    let mut expert = Expert::new();
+    let mut info = info;
+    let mut actions = Vec::new();
+    loop {
+        let action = expert.act(&info, &shape);
+        if expert.phase() == Phase::Close {
+            break;
+        }
+        if actions.len() as u32 >= EXPERT_APPROACH_MAX_STEPS
+            || expert.phase() != Phase::Approach && expert.phase() != Phase::Insert
+        {
+            // The expert did not get to the handle: the learner plays this episode from reset.
+            env.set_rng(log.rng_at_reset.clone());
+            let (obs, info) = env.reset(None, None)?;
+            return Ok((stack.reset(&obs), info));
+        }
+        let step = env.step(&action)?;
+        if step.terminated || step.truncated {
+            env.set_rng(log.rng_at_reset.clone());
+            let (obs, info) = env.reset(None, None)?;
+            return Ok((stack.reset(&obs), info));
+        }
+        info = step.info;
+        actions.push(action);
+    }
+    actions.truncate(actions.len().saturating_sub(rewind));
+    env.set_rng(log.rng_at_reset.clone());
+    let (obs, mut info) = env.reset(None, None)?;
+    let mut stacked = stack.reset(&obs);
+    for action in &actions {
+        let step = env.step(action)?;
+        stacked = stack.push(&step.obs);
+        info = step.info;
+    }
+    log.expert_steps = actions.len() as u32;
+    log.actions = actions;
+    Ok((stacked, info))
 }

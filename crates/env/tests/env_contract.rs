@@ -3,7 +3,7 @@
 use corvid_env::env::{Half, ResetOptions, PIXELS_LEN};
 use corvid_env::frame_stack::PAPER_STACK;
 use corvid_env::trace::Trace;
-use corvid_env::vec_env::VecEnv;
+use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{expert, Env, EnvError, ToolChoice, ToolKind, ToolShape};
 
 #[test]
@@ -234,4 +234,66 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
     let mut bad = venv.logs().to_vec();
     bad.pop();
     assert!(VecEnv::restore(tools(), PAPER_STACK, bad, corvid_env::task::K_W_M).is_err());
+}
+
+#[test]
+fn expert_starts_hand_over_at_the_handle_deterministically() {
+    let tools = || {
+        [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I]
+            .map(ToolChoice::Fixed)
+            .to_vec()
+    };
+    let all = ExpertStarts {
+        probability: 1.0,
+        max_rewind_steps: 0,
+    };
+    let mut venv = VecEnv::new(tools(), PAPER_STACK);
+    assert!(venv
+        .set_expert_starts(ExpertStarts {
+            probability: 1.5,
+            max_rewind_steps: 0
+        })
+        .is_err());
+    venv.set_expert_starts(all).unwrap();
+    let first = venv.reset(3).unwrap();
+    let mut plain = VecEnv::new(tools(), PAPER_STACK);
+    let plain_first = plain.reset(3).unwrap();
+    let handovers = venv.logs().iter().filter(|l| l.expert_steps > 0).count();
+    assert!(handovers >= 3, "only {handovers} of 4 expert starts");
+    for (i, ((stacked, info), log)) in first.iter().zip(venv.logs()).enumerate() {
+        assert_eq!(log.actions.len(), log.expert_steps as usize);
+        assert_eq!(info.step, log.expert_steps);
+        // The same placement, and the same stream of placements after it, as without the aid.
+        assert_eq!(info.points.object, plain_first[i].1.points.object);
+        assert_eq!(venv.envs()[i].rng(), plain.envs()[i].rng());
+        if log.expert_steps > 0 {
+            // Handed over with the rewind 0: the gripper at the handle, claws still open.
+            assert!(info.req.reach_tool && !info.req.grasp_tool, "env {i}");
+            assert_ne!(stacked, &plain_first[i].0);
+        }
+    }
+    // Deterministic, and rebuilt from the logs like any episode.
+    let mut again = VecEnv::new(tools(), PAPER_STACK);
+    again.set_expert_starts(all).unwrap();
+    again.reset(3).unwrap();
+    assert_eq!(again.logs(), venv.logs());
+    let (mut rebuilt, _) = VecEnv::restore(
+        tools(),
+        PAPER_STACK,
+        venv.logs().to_vec(),
+        corvid_env::task::K_W_M,
+    )
+    .unwrap();
+    rebuilt.set_expert_starts(all).unwrap();
+    // Holding still for the rest of the episode crosses the autoreset into a new expert start.
+    for t in 0..500 {
+        let a = venv.step(&[[0.0, 0.0, 0.0, -1.0]; 4]).unwrap();
+        let b = rebuilt.step(&[[0.0, 0.0, 0.0, -1.0]; 4]).unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.obs, y.obs, "step {t}");
+            assert_eq!(x.info, y.info, "step {t}");
+        }
+    }
+    assert_eq!(rebuilt.logs(), venv.logs());
+    assert!(venv.logs().iter().any(|l| l.expert_steps > 0));
 }

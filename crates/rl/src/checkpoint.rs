@@ -92,6 +92,9 @@ struct EnvState {
     /// checkpoints: the trained-on return, which is the same under the paper's config).
     #[serde(default)]
     return_paper: Option<f32>,
+    /// How many of the logged actions were the expert's (absent in older checkpoints: 0).
+    #[serde(default)]
+    expert_steps: u32,
     tool: Option<ToolKind>,
 }
 
@@ -311,6 +314,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 grasped: trainer.episode_grasped[i],
                 reached: trainer.episode_reached[i],
                 return_paper: Some(trainer.episode_return_paper[i]),
+                expert_steps: log.expert_steps,
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -563,6 +567,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 .chunks_exact(4)
                 .map(|a| [a[0], a[1], a[2], a[3]])
                 .collect(),
+            expert_steps: e.expert_steps,
         });
     }
     let tools = cfg
@@ -574,6 +579,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs, cfg.reward_shaping_scale_m)
         .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
+    t.venv
+        .set_expert_starts(cfg.expert_starts())
+        .map_err(|e| corrupt(dir, e.to_string()))?;
     for (i, (stacked, _)) in current.into_iter().enumerate() {
         t.pixels[i] = stacked.pixels;
         t.proprio[i] = stacked.proprio;
@@ -581,6 +589,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.episode_reached[i] = json.envs[i].reached;
         t.episode_return_paper[i] = json.envs[i].return_paper.unwrap_or(t.episode_return[i]);
         t.tools[i] = json.envs[i].tool;
+        t.episode_expert_start[i] = json.envs[i].expert_steps > 0;
     }
     t.rng = json.policy_rng;
     t.updates_done = json.updates_done;
@@ -605,6 +614,14 @@ mod tests {
             } else {
                 corvid_env::task::K_W_M
             },
+            // ACKTR's run also hands its episodes over from the expert: the checkpoint falls
+            // mid-episode after an expert start, and an autoreset starts another.
+            expert_start_probability: if learner == crate::trainer::Learner::Acktr {
+                1.0
+            } else {
+                0.0
+            },
+            expert_start_max_rewind_steps: 20,
             ..Default::default()
         }
     }
@@ -617,6 +634,10 @@ mod tests {
             m.grasp_rate,
             m.reach_rate,
             m.mean_episode_reward_paper,
+            m.expert_start_rate,
+            m.grasp_rate_expert_start,
+            m.success_rate_expert_start,
+            m.grasp_rate_from_reset,
             m.policy_loss,
             m.value_loss,
             m.entropy,

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use corvid_env::frame_stack::PAPER_STACK;
 use corvid_env::rng::Rng;
 use corvid_env::task;
-use corvid_env::vec_env::VecEnv;
+use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind};
 
 use crate::gae::{gae, Transition};
@@ -93,6 +93,15 @@ pub struct TrainConfig {
     /// the paper's reward beside the one trained on (`mean_episode_reward_paper`).
     #[serde(default = "paper_shaping_scale")]
     pub reward_shaping_scale_m: f32,
+    /// A training aid, not the paper's (0 = off): the share of episodes in which the scripted
+    /// expert plays the approach and the learner takes over shortly before the expert would close
+    /// the claws on the handle (`corvid_env::vec_env::ExpertStarts`). The metrics split grasp and
+    /// success rates by start (`*_expert_start`, `grasp_rate_from_reset`).
+    #[serde(default)]
+    pub expert_start_probability: f32,
+    /// The handover is uniformly 0 to this many steps before the expert's closing step.
+    #[serde(default)]
+    pub expert_start_max_rewind_steps: u32,
 }
 
 fn one() -> u64 {
@@ -133,6 +142,8 @@ impl Default for TrainConfig {
             normalize_rewards: false,
             normalize_advantages: false,
             reward_shaping_scale_m: task::K_W_M,
+            expert_start_probability: 0.0,
+            expert_start_max_rewind_steps: 0,
         }
     }
 }
@@ -172,7 +183,18 @@ impl TrainConfig {
                 return Err(format!("{name} must be in [0, 1], got {v}"));
             }
         }
+        self.expert_starts()
+            .validate()
+            .map_err(|e| format!("expert_start_probability: {e}"))?;
         Ok(())
+    }
+
+    /// The environments' expert-start setting.
+    pub fn expert_starts(&self) -> ExpertStarts {
+        ExpertStarts {
+            probability: self.expert_start_probability,
+            max_rewind_steps: self.expert_start_max_rewind_steps,
+        }
     }
 }
 
@@ -216,6 +238,15 @@ pub struct Metrics {
     pub skipped_steps: u64,
     /// Environment steps per second of this update (rollout and learning).
     pub env_steps_per_s: f32,
+    /// Share of the finished episodes that began with the expert's approach (0 unless
+    /// `expert_start_probability` is set).
+    pub expert_start_rate: f32,
+    /// Grasp rate of those episodes (NaN if none).
+    pub grasp_rate_expert_start: f32,
+    /// Their success rate (NaN if none).
+    pub success_rate_expert_start: f32,
+    /// Grasp rate of the episodes the learner played from the reset (NaN if none).
+    pub grasp_rate_from_reset: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -258,6 +289,8 @@ pub struct Trainer {
     pub(crate) episode_return: Vec<f32>,
     pub(crate) episode_grasped: Vec<bool>,
     pub(crate) episode_reached: Vec<bool>,
+    /// Whether each worker's current episode began with the expert's approach.
+    pub(crate) episode_expert_start: Vec<bool>,
     /// Each worker's unfinished return under the paper's reward.
     pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
@@ -279,6 +312,7 @@ struct Finished {
     grasped: bool,
     reached: bool,
     success: bool,
+    expert_start: bool,
     tool: Option<ToolKind>,
 }
 
@@ -342,7 +376,9 @@ impl Trainer {
             .collect::<Result<Vec<_>, _>>()?;
         let mut venv = VecEnv::new(tools, PAPER_STACK);
         venv.set_shaping_scale(config.reward_shaping_scale_m)?;
+        venv.set_expert_starts(config.expert_starts())?;
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
+        let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
         let n = first.len();
         let config_seed = config.seed;
         Ok(Trainer {
@@ -352,6 +388,7 @@ impl Trainer {
             episode_return: vec![0.0; n],
             episode_grasped: vec![false; n],
             episode_reached: vec![false; n],
+            episode_expert_start,
             episode_return_paper: vec![0.0; n],
             config,
             net,
@@ -476,8 +513,10 @@ impl Trainer {
                         grasped: self.episode_grasped[i],
                         reached: self.episode_reached[i],
                         success: o.terminated,
+                        expert_start: self.episode_expert_start[i],
                         tool: self.tools[i],
                     });
+                    self.episode_expert_start[i] = self.venv.logs()[i].expert_steps > 0;
                     self.episode_return[i] = 0.0;
                     self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
@@ -614,6 +653,25 @@ impl Trainer {
             kl_scale,
             skipped_steps: self.skipped,
             env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
+            expert_start_rate: mean(finished.iter().map(|e| e.expert_start as u8 as f32)),
+            grasp_rate_expert_start: mean(
+                finished
+                    .iter()
+                    .filter(|e| e.expert_start)
+                    .map(|e| e.grasped as u8 as f32),
+            ),
+            success_rate_expert_start: mean(
+                finished
+                    .iter()
+                    .filter(|e| e.expert_start)
+                    .map(|e| e.success as u8 as f32),
+            ),
+            grasp_rate_from_reset: mean(
+                finished
+                    .iter()
+                    .filter(|e| !e.expert_start)
+                    .map(|e| e.grasped as u8 as f32),
+            ),
             phases_ms: phases,
         })
     }
