@@ -37,8 +37,19 @@ const ACCEL: [f32; 3] = [25.0, 80.0, 100.0];
 const ACCEL_HOLDING: [f32; 3] = [25.0, 20.0, 25.0];
 /// Slow-down of the set-point while sliding onto the handle (a fraction of `SPEED`).
 const INSERT_SPEED_SCALE: f32 = 0.3;
-/// Give up sliding onto the handle after this many steps (then close anyway).
+/// Give up sliding onto the handle after this many steps: close if the pinch is within req1 of
+/// the handle, else approach again.
 const INSERT_MAX_STEPS: u32 = 150;
+/// When the chosen elbow side cannot reach the set-point, the empty gripper takes the other side
+/// only if no joint's target moves more than this (rad): otherwise the arm swings round the
+/// workspace at full torque and knocks the tool away (seen in inserts under the base).
+const SWING_RAD: f32 = 0.3;
+/// Insert: close once the pinch is within this distance of the aim point along the tool's
+/// axis (m) ...
+const INSERT_ALONG_TOL_M: f32 = 0.01;
+/// ... and within this distance of the axis (m): the bar then lies between the claws' inner
+/// faces (2.9 cm from the pinch when open) with room to spare.
+const INSERT_LATERAL_TOL_M: f32 = 0.012;
 /// Bearing rate of the sweep (rad/s).
 const SWEEP_RATE: f32 = 3.0;
 /// How far the sweep's set-point may run ahead of touching the object (rad): enough to
@@ -568,8 +579,22 @@ impl Expert {
                     handle[1] - INSERT_SHORT_M * axis[1],
                 ];
                 let (r, b) = polar(aim);
-                if dist(pinch, aim) < 0.008 || self.phase_steps > INSERT_MAX_STEPS {
+                // The handle lies between the claws and deep enough in: close. (Chasing the
+                // last millimetres only pushes the tool about once a claw touches it.)
+                let off = [aim[0] - pinch[0], aim[1] - pinch[1]];
+                let along = off[0] * axis[0] + off[1] * axis[1];
+                let lateral = (off[1] * axis[0] - off[0] * axis[1]).abs();
+                let inside = along < INSERT_ALONG_TOL_M && lateral < INSERT_LATERAL_TOL_M;
+                if dist(pinch, aim) < 0.008 || inside {
                     self.enter(Phase::Close);
+                } else if self.phase_steps > INSERT_MAX_STEPS {
+                    if dist(pinch, handle) < HALF_CLAW_LENGTH_M {
+                        self.enter(Phase::Close);
+                    } else {
+                        // The tool was pushed off: plan a new approach to where it lies now.
+                        self.plan.clear();
+                        self.enter(Phase::Approach);
+                    }
                 }
                 ([r, b, tool_angle], false)
             }
@@ -789,8 +814,12 @@ impl Expert {
         self.setpoint = Some(sp);
         let near = self.last_q_target.unwrap_or(q);
         let ik = |pinch: P2, angle: f32| match self.elbow {
-            Some(e) => kinematics::inverse_with_elbow(pinch, angle, near, e)
-                .or_else(|| kinematics::inverse(pinch, angle, near)),
+            Some(e) => kinematics::inverse_with_elbow(pinch, angle, near, e).or_else(|| {
+                // The other side, unless reaching it swings the arm round (an empty gripper
+                // sweeping the workspace at full torque knocks the tool away).
+                kinematics::inverse(pinch, angle, near)
+                    .filter(|t| holding || (0..3).all(|i| (t[i] - near[i]).abs() < SWING_RAD))
+            }),
             None => kinematics::inverse(pinch, angle, near),
         };
         let target = ik(from_polar(sp[0], sp[1]), sp[2])
