@@ -316,6 +316,11 @@ pub struct Expert {
     elbow: Option<f32>,
     /// The tool's largest distance from its handle (m).
     tool_radius: f32,
+    /// Neither elbow side can turn the tool the short way to the sweep's start (a handle under
+    /// the base): turn the long way round instead (see [`plan_long_turn`]).
+    long_turn_wanted: bool,
+    /// The long turn's remaining set-point waypoints (ρ, ψ, θ, unwrapped); empty otherwise.
+    long_turn: Vec<[f32; 3]>,
 }
 
 impl Default for Expert {
@@ -352,14 +357,10 @@ fn free_delta(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 /// (the set-point's path, checked kinematically with the nearest-solution IK the controller
 /// uses).
 fn elbow_side_works(side: f32, handle: P2, tool_angle: f32, start: f32, tool_radius: f32) -> bool {
-    let pre = [
-        handle[0] - PREGRASP_DISTANCE_M * tool_angle.cos(),
-        handle[1] - PREGRASP_DISTANCE_M * tool_angle.sin(),
-    ];
-    let seed = INITIAL_JOINTS_RAD;
-    if kinematics::inverse_with_elbow(pre, tool_angle, seed, side).is_none() {
+    if !can_grasp_on_side(side, handle, tool_angle) {
         return false;
     }
+    let seed = INITIAL_JOINTS_RAD;
     let Some(mut q) = kinematics::inverse_with_elbow(handle, tool_angle, seed, side) else {
         return false;
     };
@@ -387,6 +388,124 @@ fn elbow_side_works(side: f32, handle: P2, tool_angle: f32, start: f32, tool_rad
         }
     }
     true
+}
+
+/// The long turn's set-point runs this much faster than a short turn's (a fraction of `SPEED`):
+/// it is 4–5 rad of bearing, and at the usual speed it leaves too little time for the sweep.
+const LONG_TURN_SPEED_SCALE: f32 = 2.2;
+/// A long turn's waypoint is passed once the set-point's bearing is this close (rad).
+const LONG_TURN_PASS_RAD: f32 = 0.25;
+/// Bearing step (rad) of the long turn's search.
+const LONG_TURN_STEP_RAD: f32 = 0.15;
+/// Largest change of the held tool's angle relative to the bearing per search step (rad).
+const LONG_TURN_MAX_DPHI_RAD: f32 = 0.4;
+/// The held tool keeps this far (m) from the walls and the object during a long turn.
+const LONG_TURN_MARGIN_M: f32 = 0.02;
+
+/// Waypoints (ρ, ψ, θ in the frame of `from`, unwrapped) that turn a held tool from the
+/// set-point pose `from` to the sweep's start bearing `start` the *long* way round the base
+/// (through straight down, which [`turn`] never takes), at [`RETRACT_RADIUS_M`], on elbow side
+/// `side`: the tool's angle relative to the bearing is chosen by dynamic programming over a grid
+/// so that every pose is reachable on that side without j1 jumping across its limits, and the
+/// tool (held at its handle) stays inside the arena and off the object. Empty if there is no
+/// such turn.
+fn plan_long_turn(
+    side: f32,
+    from: [f32; 3],
+    start: f32,
+    q: [f32; 3],
+    (shape, object): (&ToolShape, P2),
+) -> Vec<[f32; 3]> {
+    use std::f32::consts::{PI, TAU};
+    let short = turn(from[1], start);
+    let long = short - TAU * short.signum();
+    let n = (long.abs() / LONG_TURN_STEP_RAD).ceil() as usize;
+    let m = 48;
+    let phi_of = |j: usize| -PI + j as f32 * TAU / m as f32;
+    let phi0 = wrap(from[2] - from[1]);
+    let rho = RETRACT_RADIUS_M;
+    // q of each (sample, φ) cell, if allowed.
+    let mut cells: Vec<Vec<Option<[f32; 3]>>> = Vec::with_capacity(n + 1);
+    let mut near = q;
+    for k in 0..=n {
+        let psi = from[1] + long * k as f32 / n as f32;
+        let pinch = from_polar(rho, psi);
+        let row: Vec<Option<[f32; 3]>> = (0..m)
+            .map(|j| {
+                let theta = psi + phi_of(j);
+                let q = kinematics::inverse_with_elbow(pinch, theta, near, side)?;
+                let origin = crate::sampler::tool_origin(shape, pinch, theta);
+                let corners_inside = shape.corners().all(|c| {
+                    let p = crate::sampler::tool_to_world(origin, theta, c);
+                    p[0].abs() < ARENA_WIDTH_M / 2.0 - LONG_TURN_MARGIN_M
+                        && p[1] > LONG_TURN_MARGIN_M
+                        && p[1] < ARENA_HEIGHT_M - LONG_TURN_MARGIN_M
+                });
+                let off_object = crate::sampler::distance_to_tool(shape, origin, theta, object)
+                    > OBJECT_RADIUS_M + LONG_TURN_MARGIN_M;
+                (corners_inside && off_object).then_some(q)
+            })
+            .collect();
+        if let Some(q) = row.iter().flatten().next() {
+            near = *q;
+        }
+        cells.push(row);
+    }
+    // Dynamic programming: cost = total |Δφ|; the first sample is the start's φ, the last φ = 0.
+    let j0 = ((phi0 + PI) / (TAU / m as f32)).round() as usize % m;
+    let j_end = m / 2;
+    let mut cost = vec![vec![f32::INFINITY; m]; n + 1];
+    let mut back = vec![vec![usize::MAX; m]; n + 1];
+    if cells[0][j0].is_none() {
+        return Vec::new();
+    }
+    cost[0][j0] = 0.0;
+    let max_dj = (LONG_TURN_MAX_DPHI_RAD / (TAU / m as f32)).floor() as usize;
+    for k in 1..=n {
+        for j in 0..m {
+            let Some(qj) = cells[k][j] else { continue };
+            for i in j.saturating_sub(max_dj)..=(j + max_dj).min(m - 1) {
+                let Some(qi) = cells[k - 1][i] else { continue };
+                if !cost[k - 1][i].is_finite() || (qj[0] - qi[0]).abs() > 0.8 {
+                    continue;
+                }
+                let c = cost[k - 1][i] + (phi_of(j) - phi_of(i)).abs();
+                if c < cost[k][j] {
+                    cost[k][j] = c;
+                    back[k][j] = i;
+                }
+            }
+        }
+    }
+    if !cost[n][j_end].is_finite() {
+        return Vec::new();
+    }
+    let mut js = vec![j_end];
+    for k in (1..=n).rev() {
+        js.push(back[k][*js.last().expect("non-empty")]);
+    }
+    js.reverse();
+    // Waypoints every few samples, in the unwrapped frame of `from`.
+    let every = 4;
+    (1..=n)
+        .filter(|k| k % every == 0 || *k == n)
+        .map(|k| {
+            let psi = from[1] + long * k as f32 / n as f32;
+            let phi = if k == n { 0.0 } else { phi_of(js[k]) };
+            [rho, psi, from[2] + (psi - from[1]) + (phi - phi0)]
+        })
+        .collect()
+}
+
+/// Whether the pre-grasp and grasp poses are reachable on elbow side `side`.
+fn can_grasp_on_side(side: f32, handle: P2, tool_angle: f32) -> bool {
+    let pre = [
+        handle[0] - PREGRASP_DISTANCE_M * tool_angle.cos(),
+        handle[1] - PREGRASP_DISTANCE_M * tool_angle.sin(),
+    ];
+    let seed = INITIAL_JOINTS_RAD;
+    kinematics::inverse_with_elbow(pre, tool_angle, seed, side).is_some()
+        && kinematics::inverse_with_elbow(handle, tool_angle, seed, side).is_some()
 }
 
 /// The turn of a held tool's angle from pose `a` to pose `b` (ρ, ψ, θ): never through straight
@@ -435,6 +554,8 @@ impl Expert {
             poke_bearing: 0.0,
             elbow: None,
             tool_radius: f32::MAX,
+            long_turn_wanted: false,
+            long_turn: Vec::new(),
         }
     }
 
@@ -461,6 +582,7 @@ impl Expert {
     fn enter(&mut self, phase: Phase) {
         self.phase = phase;
         self.phase_steps = 0;
+        self.long_turn.clear();
     }
 
     /// The action for the state described by `info` (true state) with tool `shape`.
@@ -518,7 +640,20 @@ impl Expert {
             let start = phi_o - sign * start_gap;
             let ok =
                 |side: f32| elbow_side_works(side, handle, tool_angle, start, self.tool_radius);
-            self.elbow = Some(if ok(sign) || !ok(-sign) { sign } else { -sign });
+            let graspable = |side: f32| can_grasp_on_side(side, handle, tool_angle);
+            // Neither side carries the tool through (a handle under the base): at least take
+            // a side that can grasp it.
+            self.elbow = Some(if ok(sign) {
+                sign
+            } else if ok(-sign) {
+                -sign
+            } else if graspable(sign) || !graspable(-sign) {
+                sign
+            } else {
+                -sign
+            });
+            // Then the short turn runs that side into a joint limit: turn the long way round.
+            self.long_turn_wanted = !ok(sign) && !ok(-sign);
         }
 
         // Recovery: a tool that slipped out of the grasp (or was dropped) is grasped again.
@@ -689,6 +824,35 @@ impl Expert {
             }
             Phase::Rotate => {
                 let start = phi_o - self.sweep_sign * start_gap;
+                if self.long_turn_wanted && self.phase_steps == 1 {
+                    let from = self.setpoint.unwrap_or(current);
+                    let obstacles = (shape, pts.object);
+                    self.long_turn =
+                        plan_long_turn(self.elbow.unwrap_or(1.0), from, start, q, obstacles);
+                }
+                // Along a long turn: the next waypoint, taken in the set-point's own unwrapped
+                // frame (see `torques`), and passed through without stopping.
+                if let Some(&next) = self.long_turn.first() {
+                    let sp = self.setpoint.unwrap_or(current);
+                    if self.long_turn.len() > 1 && (sp[1] - next[1]).abs() < LONG_TURN_PASS_RAD {
+                        self.long_turn.remove(0);
+                    }
+                }
+                if let Some(&next) = self.long_turn.first() {
+                    let sp = self.setpoint.unwrap_or(current);
+                    if self.long_turn.len() == 1 && (0..3).all(|i| (sp[i] - next[i]).abs() < 1e-3) {
+                        self.long_turn.clear();
+                    } else {
+                        return self.torques(
+                            q,
+                            s.joint_velocities,
+                            current,
+                            next,
+                            true,
+                            LONG_TURN_SPEED_SCALE,
+                        );
+                    }
+                }
                 let goal = [RETRACT_RADIUS_M, start, start];
                 let err = (
                     wrap(current[1] - start).abs(),
@@ -780,7 +944,10 @@ impl Expert {
                 | Phase::Poke
                 | Phase::Throw
         );
-        let delta = if holding {
+        let delta = if !self.long_turn.is_empty() {
+            // A long turn's waypoints are in the set-point's unwrapped frame.
+            [goal[0] - sp[0], goal[1] - sp[1], goal[2] - sp[2]]
+        } else if holding {
             [
                 goal[0] - sp[0],
                 turn(sp[1], goal[1]),
@@ -896,6 +1063,44 @@ pub fn run_episode_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_turn_goes_round_through_straight_down_and_stays_reachable() {
+        // Seed 60's geometry: a T grasped under the base on the side with j2 ≥ 0, pointing
+        // right, to be turned to a sweep start at bearing 0.5 above an object on the right.
+        let shape = crate::tool::ToolKind::T.shape();
+        let from = [RETRACT_RADIUS_M, -1.33, 0.0];
+        let q = kinematics::inverse_with_elbow(
+            from_polar(from[0], from[1]),
+            from[2],
+            INITIAL_JOINTS_RAD,
+            1.0,
+        )
+        .expect("the grasp side reaches the pull-in pose");
+        let object = [0.42, 0.48];
+        let turn_plan = plan_long_turn(1.0, from, 0.5, q, (&shape, object));
+        assert!(turn_plan.len() > 3, "{turn_plan:?}");
+        let last = turn_plan.last().unwrap();
+        // Clockwise the long way: from −1.33 down to 0.5 − 2π.
+        assert!(
+            (last[1] - (0.5 - std::f32::consts::TAU)).abs() < 1e-4,
+            "{last:?}"
+        );
+        assert!(wrap(last[2] - 0.5).abs() < 1e-4);
+        let mut near = q;
+        for w in &turn_plan {
+            near = kinematics::inverse_with_elbow(from_polar(w[0], w[1]), w[2], near, 1.0)
+                .unwrap_or_else(|| panic!("{w:?} is out of reach on the grasp side"));
+        }
+        // The short way does not exist on that side: the elbow check says so.
+        assert!(!elbow_side_works(
+            1.0,
+            [0.04, 0.155],
+            0.0,
+            0.5,
+            shape.radius_about_handle()
+        ));
+    }
 
     #[test]
     fn the_elbow_side_check_sees_joint_limits() {
