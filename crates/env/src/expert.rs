@@ -50,6 +50,11 @@ const INSERT_ALONG_TOL_M: f32 = 0.01;
 /// ... and within this distance of the axis (m): the bar then lies between the claws' inner
 /// faces (2.9 cm from the pinch when open) with room to spare.
 const INSERT_LATERAL_TOL_M: f32 = 0.012;
+/// A straight bar sweeps with the object this far along it from the pinch (a fraction of its
+/// reach). The sweep carries the object out along the bar; with the pinch starting well inside
+/// the arm's reach it can follow (0.45, the object near the middle, left the arm at full stretch
+/// and the object slipping off the end or pinned at a wall: I 85.5 % → 89.5 % on seeds 0–199).
+const BAR_OBJECT_FRACTION: f32 = 0.75;
 /// Bearing rate of the sweep (rad/s).
 const SWEEP_RATE: f32 = 3.0;
 /// How far the sweep's set-point may run ahead of touching the object (rad): enough to
@@ -616,10 +621,10 @@ impl Expert {
             )
         };
         // Radius of the pinch during the sweep: for a hook, the hook's inner face just past the
-        // object; for a straight bar, the object at 60 % of the bar.
+        // object; for a straight bar, the object at `BAR_OBJECT_FRACTION` of the bar.
         let hook_inner = reach - TOOL_BAR_WIDTH_M;
         let sweep_radius = |rho_obj: f32, bearing: f32| {
-            let bar = rho_obj - 0.45 * reach;
+            let bar = rho_obj - BAR_OBJECT_FRACTION * reach;
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
             // Keep the tool's far end off the walls along this bearing.
             let max = distance_to_walls(bearing) - reach - wall_margin;

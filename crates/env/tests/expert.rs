@@ -7,13 +7,14 @@ use corvid_env::{expert, Env, ToolChoice, ToolKind};
 fn expert_succeeds_with_every_tool() {
     for kind in ToolKind::ALL {
         let mut env = Env::new(ToolChoice::Fixed(kind));
-        let wins = (0..12)
+        let wins = (0..40)
             .filter(|&s| {
                 expert::run_episode(&mut env, 1000 + s, false)
                     .unwrap()
                     .success
             })
             .count();
-        assert!(wins >= 6, "{kind:?}: {wins} of 12");
+        // `corvid expert --episodes 100` gives 91–95 %; these held-out seeds gave 85–95 %.
+        assert!(wins >= 32, "{kind:?}: {wins} of 40");
     }
 }
