@@ -7,7 +7,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use corvid_env::expert::Expert;
+use corvid_env::expert::{Expert, Phase};
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
 use corvid_env::trace::Trace;
@@ -90,6 +90,8 @@ pub struct Episode {
     pub seed: u64,
     /// The whole recorded episode.
     pub trace: Trace,
+    /// Steps the scripted expert played before handing over (0 without a handover).
+    pub expert_steps: u32,
 }
 
 impl Episode {
@@ -105,10 +107,60 @@ impl Episode {
     pub fn length(&self) -> usize {
         self.trace.steps.len()
     }
+    /// Whether req2 (the grasp) held at some step.
+    pub fn grasped(&self) -> bool {
+        self.trace.steps.iter().any(|s| s.info.req.grasp_tool)
+    }
 }
 
 /// Runs one recorded episode of `agent` on `tool` from `seed`.
 pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, EnvError> {
+    run_episode_from(agent, tool, seed, None).map(|(trace, _)| trace)
+}
+
+/// Steps the scripted expert plays before it would start closing the claws on the handle in
+/// the episode of `tool` from `seed`, or `None` if it does not get there within 300 steps.
+pub fn expert_close_step(tool: ToolChoice, seed: u64) -> Result<Option<u32>, EnvError> {
+    let mut env = Env::new(tool);
+    let (_, mut info) = env.reset(Some(seed), None)?;
+    let shape = env.tool_shape().expect("reset made an episode").clone(); // reset succeeded
+    let mut expert = Expert::new();
+    while info.step < 300 {
+        let action = expert.act(&info, &shape);
+        match expert.phase() {
+            Phase::Close => return Ok(Some(info.step)),
+            Phase::Approach | Phase::Insert => {}
+            _ => return Ok(None),
+        }
+        let step = env.step(&action)?;
+        if step.terminated || step.truncated {
+            return Ok(None);
+        }
+        info = step.info;
+    }
+    Ok(None)
+}
+
+/// [`run_episode`], optionally starting from an expert handover: with `Some(max_rewind)` the
+/// scripted expert plays the episode's first steps and `agent` takes over 0 to `max_rewind`
+/// steps (drawn from the seed) before the expert would close the claws on the handle — the
+/// start states of the training aid `expert_start_probability`. The trace holds every step, the
+/// expert's too. Returns the trace and the number of steps the expert played (0 if the expert
+/// did not reach the handle, or without a handover).
+pub fn run_episode_from(
+    agent: &Agent,
+    tool: ToolChoice,
+    seed: u64,
+    handover_max_rewind: Option<u32>,
+) -> Result<(Trace, u32), EnvError> {
+    let handover = match handover_max_rewind {
+        Some(max) => expert_close_step(tool.clone(), seed)?.map(|close| {
+            let rewind = Rng::new(seed ^ 0x4A2D_0FE2_u64).below(max as u64 + 1) as u32;
+            close.saturating_sub(rewind)
+        }),
+        None => None,
+    }
+    .unwrap_or(0);
     let mut env = Env::new(tool);
     env.set_recording(true);
     let (obs, mut info) = env.reset(Some(seed), None)?;
@@ -119,8 +171,10 @@ pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, 
     // The sampling stream is the episode's own, so episodes run in any order give the same.
     let mut rng = Rng::new(seed ^ 0x005E_ED0F_AC71);
     loop {
+        let expert_turn = matches!(agent, Agent::Expert) || info.step < handover;
         let action: [f32; 4] = match agent {
-            Agent::Expert => expert.act(&info, &shape),
+            _ if expert_turn => expert.act(&info, &shape),
+            Agent::Expert => unreachable!("the expert always acts itself"),
             Agent::Network { net, norm, mode } => {
                 let pr = norm.normalize(&stacked.proprio);
                 let f = net.forward(&stacked.pixels, &pr, 1);
@@ -138,11 +192,26 @@ pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, 
             break;
         }
     }
-    Ok(env.trace().expect("recording was on").clone()) // set_recording(true) above
+    let trace = env.trace().expect("recording was on").clone(); // set_recording(true) above
+    Ok((trace, handover))
 }
 
 /// Runs every group's episodes (in parallel); episode k of a group uses seed `seed + k`.
 pub fn evaluate(agent: &Agent, groups: &[ToolGroup], seed: u64) -> Result<Vec<Episode>, EnvError>
+where
+    for<'a> Agent<'a>: Sync,
+{
+    evaluate_from(agent, groups, seed, None)
+}
+
+/// [`evaluate`], every episode optionally starting from an expert handover (see
+/// [`run_episode_from`]).
+pub fn evaluate_from(
+    agent: &Agent,
+    groups: &[ToolGroup],
+    seed: u64,
+    handover_max_rewind: Option<u32>,
+) -> Result<Vec<Episode>, EnvError>
 where
     for<'a> Agent<'a>: Sync,
 {
@@ -158,11 +227,13 @@ where
     jobs.into_par_iter()
         .map(|(group, index, tool)| {
             let s = seed.wrapping_add(index as u64);
+            let (trace, expert_steps) = run_episode_from(agent, tool, s, handover_max_rewind)?;
             Ok(Episode {
-                trace: run_episode(agent, tool, s)?,
+                trace,
                 group,
                 index,
                 seed: s,
+                expert_steps,
             })
         })
         .collect()
@@ -179,6 +250,10 @@ pub struct ToolSummary {
     pub mean_reward: f64,
     /// Its 95 % interval.
     pub mean_reward_ci95: [f64; 2],
+    /// Share of episodes that reached req2 (the grasp) at some step.
+    pub grasp_rate: f64,
+    /// Its 95 % Wilson interval.
+    pub grasp_rate_ci95: [f64; 2],
     /// Mean episode length (steps).
     pub mean_length: f64,
     /// Its 95 % interval.
@@ -196,6 +271,7 @@ pub fn table1(episodes: &[Episode]) -> BTreeMap<String, ToolSummary> {
     by.into_iter()
         .map(|(g, eps)| {
             let k = eps.iter().filter(|e| e.success()).count();
+            let grasped = eps.iter().filter(|e| e.grasped()).count();
             let r: MeanCi = mean_ci(&eps.iter().map(|e| e.reward()).collect::<Vec<_>>());
             let l = mean_ci(&eps.iter().map(|e| e.length() as f64).collect::<Vec<_>>());
             (
@@ -205,6 +281,8 @@ pub fn table1(episodes: &[Episode]) -> BTreeMap<String, ToolSummary> {
                     success_rate_ci95: wilson(k, eps.len()),
                     mean_reward: r.mean,
                     mean_reward_ci95: r.ci95,
+                    grasp_rate: grasped as f64 / eps.len() as f64,
+                    grasp_rate_ci95: wilson(grasped, eps.len()),
                     mean_length: l.mean,
                     mean_length_ci95: l.ci95,
                     episodes: eps.len(),
@@ -217,12 +295,12 @@ pub fn table1(episodes: &[Episode]) -> BTreeMap<String, ToolSummary> {
 /// Table 1 as text, one row per group.
 pub fn table1_text(table: &BTreeMap<String, ToolSummary>) -> String {
     let mut s = format!(
-        "{:<8} {:>8} {:>19} {:>9} {:>21} {:>8} {:>17}\n",
-        "tool", "success", "95% CI", "reward", "95% CI", "length", "95% CI"
+        "{:<8} {:>8} {:>19} {:>9} {:>21} {:>8} {:>17} {:>7}\n",
+        "tool", "success", "95% CI", "reward", "95% CI", "length", "95% CI", "grasped"
     );
     for (g, r) in table {
         s += &format!(
-            "{:<8} {:>7.1}% [{:>5.1}%, {:>5.1}%] {:>9.1} [{:>8.1}, {:>8.1}] {:>8.1} [{:>6.1}, {:>6.1}]   ({} episodes)\n",
+            "{:<8} {:>7.1}% [{:>5.1}%, {:>5.1}%] {:>9.1} [{:>8.1}, {:>8.1}] {:>8.1} [{:>6.1}, {:>6.1}] {:>6.1}%   ({} episodes)\n",
             g,
             100.0 * r.success_rate,
             100.0 * r.success_rate_ci95[0],
@@ -233,6 +311,7 @@ pub fn table1_text(table: &BTreeMap<String, ToolSummary>) -> String {
             r.mean_length,
             r.mean_length_ci95[0],
             r.mean_length_ci95[1],
+            100.0 * r.grasp_rate,
             r.episodes
         );
     }
@@ -252,4 +331,47 @@ pub fn save_traces(episodes: &[Episode], dir: &Path) -> Result<(), EnvError> {
             .save(&dir.join(format!("{name}_{:03}.json", e.index)))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corvid_rl::network::{NetConfig, PROPRIO_IN};
+
+    #[test]
+    fn a_handover_starts_at_the_handle_and_is_deterministic() {
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let agent = Agent::Network {
+            net: &net,
+            norm: &norm,
+            mode: ActionMode::Mean,
+        };
+        let tool = ToolChoice::Fixed(ToolKind::T);
+        let close = expert_close_step(tool.clone(), 4)
+            .unwrap()
+            .expect("seed 4 is grasped");
+        let (trace, handed) = run_episode_from(&agent, tool.clone(), 4, Some(0)).unwrap();
+        // With no rewind the network takes over on the expert's closing step, at the handle.
+        assert_eq!(handed, close);
+        let at = &trace.steps[handed as usize - 1].info;
+        assert!(at.req.reach_tool && !at.req.grasp_tool);
+        // The expert's steps are the expert's own episode's.
+        let (expert_trace, _) = run_episode_from(&Agent::Expert, tool.clone(), 4, None).unwrap();
+        for k in 0..handed as usize {
+            assert_eq!(
+                trace.steps[k].action, expert_trace.steps[k].action,
+                "step {k}"
+            );
+        }
+        assert_eq!(
+            run_episode_from(&agent, tool.clone(), 4, Some(0))
+                .unwrap()
+                .0,
+            trace
+        );
+        // A rewind hands over earlier (drawn per seed, at most the maximum).
+        let (_, earlier) = run_episode_from(&agent, tool, 4, Some(30)).unwrap();
+        assert!(earlier <= close && earlier + 30 >= close);
+    }
 }

@@ -127,6 +127,12 @@ enum Command {
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
+        /// Start every episode from an expert handover, as the training aid
+        /// `expert_start_probability` does: the scripted expert plays the approach and the
+        /// evaluated agent takes over 0 to N steps (drawn per episode) before the expert would
+        /// close the claws on the handle. Not the paper's evaluation.
+        #[arg(long, value_name = "N")]
+        expert_handover: Option<u32>,
     },
     /// Label every episode trace in a folder with behaviours and failure modes (with evidence)
     /// and print the paper's Tables 2–4.
@@ -749,10 +755,14 @@ fn cmd_eval(
     tool_files: &[PathBuf],
     policy: &str,
     seed: u64,
+    expert_handover: Option<u32>,
     out: &Path,
     as_json: bool,
 ) -> Result<()> {
     use corvid_analysis::eval::{self, ActionMode, Agent, ToolGroup};
+    if expert_handover.is_some() && use_expert {
+        bail!("--expert-handover evaluates a checkpoint from the expert's states, not the expert");
+    }
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -791,13 +801,16 @@ fn cmd_eval(
         )
     };
     let t0 = Instant::now();
-    let eps = eval::evaluate(&agent, &groups, seed)?;
+    let eps = eval::evaluate_from(&agent, &groups, seed, expert_handover)?;
     eval::save_traces(&eps, &out.join("traces"))?;
     let table = eval::table1(&eps);
+    let handed_over = eps.iter().filter(|e| e.expert_steps > 0).count();
     let report = json!({
         "agent": source,
         "policy": if use_expert { "expert" } else { policy },
         "seed": seed,
+        "expert_handover_max_rewind": expert_handover,
+        "episodes_handed_over": handed_over,
         "tools": table,
     });
     std::fs::write(
@@ -955,6 +968,7 @@ fn cmd_report(
             &[],
             "mean",
             0,
+            None,
             &eval_dir,
             false,
         )?;
@@ -971,6 +985,8 @@ fn cmd_report(
             index: k,
             seed: t.seed.unwrap_or(0),
             trace: t.clone(),
+            // The report evaluates from the reset.
+            expert_steps: 0,
         })
         .collect();
     let table1 = eval::table1(&eps);
@@ -1122,6 +1138,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             out,
             json,
+            expert_handover,
         } => cmd_eval(
             checkpoint.as_deref(),
             expert,
@@ -1130,6 +1147,7 @@ fn run(cli: Cli) -> Result<()> {
             &tool_file,
             &policy,
             seed,
+            expert_handover,
             &out,
             json,
         ),
