@@ -7,7 +7,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use corvid_env::expert::{Expert, Phase};
+use corvid_env::expert::{self, Expert};
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
 use corvid_env::trace::Trace;
@@ -119,26 +119,12 @@ pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, 
 }
 
 /// Steps the scripted expert plays before it would start closing the claws on the handle in
-/// the episode of `tool` from `seed`, or `None` if it does not get there within 300 steps.
+/// the episode of `tool` from `seed`, or `None` if it does not get there (see
+/// [`expert::approach_actions`]).
 pub fn expert_close_step(tool: ToolChoice, seed: u64) -> Result<Option<u32>, EnvError> {
     let mut env = Env::new(tool);
-    let (_, mut info) = env.reset(Some(seed), None)?;
-    let shape = env.tool_shape().expect("reset made an episode").clone(); // reset succeeded
-    let mut expert = Expert::new();
-    while info.step < 300 {
-        let action = expert.act(&info, &shape);
-        match expert.phase() {
-            Phase::Close => return Ok(Some(info.step)),
-            Phase::Approach | Phase::Insert => {}
-            _ => return Ok(None),
-        }
-        let step = env.step(&action)?;
-        if step.terminated || step.truncated {
-            return Ok(None);
-        }
-        info = step.info;
-    }
-    Ok(None)
+    let (_, info) = env.reset(Some(seed), None)?;
+    Ok(expert::approach_actions(&mut env, info)?.map(|a| a.len() as u32))
 }
 
 /// [`run_episode`], optionally starting from an expert handover: with `Some(max_rewind)` the

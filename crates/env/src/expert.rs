@@ -837,26 +837,26 @@ impl Expert {
                 }
                 // Along a long turn: the next waypoint, taken in the set-point's own unwrapped
                 // frame (see `torques`), and passed through without stopping.
-                if let Some(&next) = self.long_turn.first() {
-                    let sp = self.setpoint.unwrap_or(current);
-                    if self.long_turn.len() > 1 && (sp[1] - next[1]).abs() < LONG_TURN_PASS_RAD {
-                        self.long_turn.remove(0);
+                let sp = self.setpoint.unwrap_or(current);
+                if self.long_turn.len() > 1
+                    && (sp[1] - self.long_turn[0][1]).abs() < LONG_TURN_PASS_RAD
+                {
+                    self.long_turn.remove(0);
+                }
+                if let [last] = self.long_turn[..] {
+                    if (0..3).all(|i| (sp[i] - last[i]).abs() < 1e-3) {
+                        self.long_turn.clear();
                     }
                 }
                 if let Some(&next) = self.long_turn.first() {
-                    let sp = self.setpoint.unwrap_or(current);
-                    if self.long_turn.len() == 1 && (0..3).all(|i| (sp[i] - next[i]).abs() < 1e-3) {
-                        self.long_turn.clear();
-                    } else {
-                        return self.torques(
-                            q,
-                            s.joint_velocities,
-                            current,
-                            next,
-                            true,
-                            LONG_TURN_SPEED_SCALE,
-                        );
-                    }
+                    return self.torques(
+                        q,
+                        s.joint_velocities,
+                        current,
+                        next,
+                        true,
+                        LONG_TURN_SPEED_SCALE,
+                    );
                 }
                 let goal = [RETRACT_RADIUS_M, start, start];
                 let err = (
@@ -1027,6 +1027,37 @@ pub struct EpisodeResult {
     pub steps: u32,
     /// Sum of rewards.
     pub reward: f32,
+}
+
+/// An expert handover needs the expert at the handle within this many steps.
+pub const APPROACH_MAX_STEPS: u32 = 300;
+
+/// Plays the expert on `env`, whose episode has just been reset (`info` is the reset's), until
+/// it would start closing the claws on the handle, and returns the actions it took; `None` if it
+/// does not get there within [`APPROACH_MAX_STEPS`] or the episode ends first. Leaves `env`
+/// mid-episode. The start states of the training aid `vec_env::ExpertStarts` and of
+/// `corvid eval --expert-handover`.
+pub fn approach_actions(
+    env: &mut crate::Env,
+    mut info: Info,
+) -> Result<Option<Vec<[f32; 4]>>, crate::EnvError> {
+    let shape = env.tool_shape().cloned().ok_or(crate::EnvError::NotReset)?;
+    let mut expert = Expert::new();
+    let mut actions = Vec::new();
+    loop {
+        let action = expert.act(&info, &shape);
+        match expert.phase() {
+            Phase::Close => return Ok(Some(actions)),
+            Phase::Approach | Phase::Insert if (actions.len() as u32) < APPROACH_MAX_STEPS => {}
+            _ => return Ok(None),
+        }
+        let step = env.step(&action)?;
+        if step.terminated || step.truncated {
+            return Ok(None);
+        }
+        info = step.info;
+        actions.push(action);
+    }
 }
 
 /// Runs one expert episode on `env` from `seed`; with `record` the env keeps its trace.

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Env, Info, ToolChoice};
-use crate::expert::{Expert, Phase};
+use crate::expert;
 use crate::frame_stack::{FrameStack, Stacked};
 use crate::rng::Rng;
 use crate::EnvError;
@@ -74,8 +74,6 @@ impl ExpertStarts {
     }
 }
 
-/// An expert start hands over only if the expert reaches the handle within this many steps.
-const EXPERT_APPROACH_MAX_STEPS: u32 = 300;
 /// Mixed into the episode's generator to draw the expert start (any constant: it only has to
 /// differ from what the placement sampler draws).
 const EXPERT_START_SALT: u64 = 0xE4E7_5A17_0D0C_C0DE;
@@ -283,34 +281,9 @@ fn start_episode(
         return Ok(first);
     }
     let rewind = draw.below(starts.max_rewind_steps as u64 + 1) as usize;
-    // Play the expert until it starts closing the claws. Steps do not draw from the env's
-    // generator, so resetting from `rng_at_reset` again gives the same episode.
-    let shape = env.tool_shape().cloned().ok_or(EnvError::NotReset)?;
-    let mut expert = Expert::new();
-    let mut info = info;
-    let mut actions = Vec::new();
-    loop {
-        let action = expert.act(&info, &shape);
-        if expert.phase() == Phase::Close {
-            break;
-        }
-        if actions.len() as u32 >= EXPERT_APPROACH_MAX_STEPS
-            || expert.phase() != Phase::Approach && expert.phase() != Phase::Insert
-        {
-            // The expert did not get to the handle: the learner plays this episode from reset.
-            env.set_rng(log.rng_at_reset.clone());
-            let (obs, info) = env.reset(None, None)?;
-            return Ok((stack.reset(&obs), info));
-        }
-        let step = env.step(&action)?;
-        if step.terminated || step.truncated {
-            env.set_rng(log.rng_at_reset.clone());
-            let (obs, info) = env.reset(None, None)?;
-            return Ok((stack.reset(&obs), info));
-        }
-        info = step.info;
-        actions.push(action);
-    }
+    // Steps do not draw from the env's generator, so resetting from `rng_at_reset` again gives
+    // the same episode; an expert that does not get to the handle leaves no prefix.
+    let mut actions = expert::approach_actions(env, first.1)?.unwrap_or_default();
     actions.truncate(actions.len().saturating_sub(rewind));
     env.set_rng(log.rng_at_reset.clone());
     let (obs, mut info) = env.reset(None, None)?;

@@ -630,10 +630,16 @@ impl Trainer {
         }
         self.patch_buffer = std::mem::take(&mut f.patches[0]);
         self.updates_done += 1;
-        let rate = |pred: &dyn Fn(&Finished) -> bool| {
-            let sel: Vec<&Finished> = finished.iter().filter(|e| pred(e)).collect();
-            mean(sel.iter().map(|e| e.success as u8 as f32))
+        // Share of the episodes that `select` picks for which `value` holds (NaN if none).
+        let share = |select: &dyn Fn(&Finished) -> bool, value: &dyn Fn(&Finished) -> bool| {
+            mean(
+                finished
+                    .iter()
+                    .filter(|e| select(e))
+                    .map(|e| value(e) as u8 as f32),
+            )
         };
+        let rate = |pred: &dyn Fn(&Finished) -> bool| share(pred, &|e| e.success);
         Ok(Metrics {
             update: self.updates_done,
             global_step: self.updates_done * total as u64,
@@ -653,25 +659,10 @@ impl Trainer {
             kl_scale,
             skipped_steps: self.skipped,
             env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
-            expert_start_rate: mean(finished.iter().map(|e| e.expert_start as u8 as f32)),
-            grasp_rate_expert_start: mean(
-                finished
-                    .iter()
-                    .filter(|e| e.expert_start)
-                    .map(|e| e.grasped as u8 as f32),
-            ),
-            success_rate_expert_start: mean(
-                finished
-                    .iter()
-                    .filter(|e| e.expert_start)
-                    .map(|e| e.success as u8 as f32),
-            ),
-            grasp_rate_from_reset: mean(
-                finished
-                    .iter()
-                    .filter(|e| !e.expert_start)
-                    .map(|e| e.grasped as u8 as f32),
-            ),
+            expert_start_rate: share(&|_| true, &|e| e.expert_start),
+            grasp_rate_expert_start: share(&|e| e.expert_start, &|e| e.grasped),
+            success_rate_expert_start: share(&|e| e.expert_start, &|e| e.success),
+            grasp_rate_from_reset: share(&|e| !e.expert_start, &|e| e.grasped),
             phases_ms: phases,
         })
     }
