@@ -455,7 +455,7 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
 const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-const METRIC_COLUMNS: [&str; 22] = [
+const METRIC_COLUMNS: [&str; 25] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -478,9 +478,12 @@ const METRIC_COLUMNS: [&str; 22] = [
     "grasp_rate_expert_start",
     "success_rate_expert_start",
     "grasp_rate_from_reset",
+    "kl",
+    "kl_predicted",
+    "kl_value",
 ];
 
-fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 22] {
+fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 25] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -504,6 +507,9 @@ fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 22] {
         m.grasp_rate_expert_start as f64,
         m.success_rate_expert_start as f64,
         m.grasp_rate_from_reset as f64,
+        m.kl as f64,
+        m.kl_predicted as f64,
+        m.kl_value as f64,
     ]
 }
 
@@ -533,6 +539,9 @@ fn metric_row(m: &corvid_rl::trainer::Metrics) -> String {
         f(m.grasp_rate_expert_start),
         f(m.success_rate_expert_start),
         f(m.grasp_rate_from_reset),
+        f(m.kl),
+        f(m.kl_predicted),
+        f(m.kl_value),
     ]
     .join(",")
 }
@@ -1048,8 +1057,8 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
     use corvid_rl::trainer::{TrainConfig, Trainer};
     let updates = updates.max(1);
     let mut report = serde_json::Map::new();
-    // "fast": configs/fast.toml's speed options (every 8th conv patch row, statistics every
-    // second update).
+    // "fast": configs/fast.toml's speed options (1/8 of the conv patch rows drawn at random,
+    // statistics every second update).
     for (name, fraction, every) in [("exact", 1.0f32, 1u64), ("fast", 0.125, 2)] {
         let cfg = TrainConfig {
             kfac_stat_rows_fraction: fraction,
@@ -1082,6 +1091,7 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
                     "factors": avg(&|m| m.phases_ms.factors),
                     "eig": avg(&|m| m.phases_ms.eig),
                     "precondition": avg(&|m| m.phases_ms.precondition),
+                    "kl": avg(&|m| m.phases_ms.kl),
                 },
             }),
         );

@@ -642,6 +642,9 @@ mod tests {
             m.value_loss,
             m.entropy,
             m.kl_scale,
+            m.kl,
+            m.kl_predicted,
+            m.kl_value,
         ]
         .iter()
         .map(|v| v.to_bits())

@@ -9,6 +9,12 @@
 //! - weight A = (x/S)ᵀ(x/S) / B, G = (B·S·g)ᵀ(B·S·g) / (B·S);
 //! - bias A = `[1]`, G = (B·Σ_pos g)ᵀ(B·Σ_pos g) / B.
 //!
+//! The "fast" option computes a conv layer's weight factors on a share of its rows
+//! ([`StatSubsample`]). Rows are laid out `sample · S + position`, so the subsample must be
+//! drawn at random (rows or whole samples), afresh each update: a fixed stride over rows picks
+//! the same grid positions of every sample (for conv2's 5 × 4 grid, every 8th row is column 0
+//! only) and the factors never see the rest of the image (`tests/kfac_aliasing.rs`).
+//!
 //! Every `eig_every` steps both factors are eigendecomposed (eigenvalues below 1e-6 set to 0),
 //! and the gradient is preconditioned: V = Q_g[(Q_gᵀ ∇W Q_a) ⊘ (d_g d_aᵀ + λ)]Q_aᵀ. The step is
 //! scaled by ν = min(1, √(kl_clip / Σ(V·∇W)·lr²)) and applied by SGD with momentum at
@@ -16,6 +22,9 @@
 //! skips the step: it is reported, never applied.
 
 use faer::{Mat, Side};
+use serde::{Deserialize, Serialize};
+
+use corvid_env::rng::Rng;
 
 use crate::linalg::{gram, matmul, Mat as MatView};
 use crate::network::{Grads, Network};
@@ -35,9 +44,70 @@ pub struct KfacConfig {
     pub kl_clip: f32,
     /// Eigendecompose the factors every this many steps.
     pub eig_every: u64,
-    /// "Fast" option: a conv layer's weight factors use every k-th patch row, k = round(1 / this)
-    /// (1.0 = every row, the reference's computation).
+    /// "Fast" option: the share of a conv layer's rows its weight factors are computed on
+    /// (1.0 = every row, the reference's computation), picked as `stat_subsample` says.
     pub stat_rows_fraction: f32,
+    /// How the share `stat_rows_fraction` of rows is picked.
+    pub stat_subsample: StatSubsample,
+}
+
+/// How a conv layer's factor statistics are subsampled when `stat_rows_fraction` < 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StatSubsample {
+    /// Rows (sample, position) drawn uniformly without replacement, afresh every update,
+    /// reweighted so the factors are unbiased.
+    #[default]
+    RandomRows,
+    /// Whole samples, every position of each, drawn uniformly without replacement, afresh
+    /// every update.
+    WholeSamples,
+    /// **Broken; kept only to reproduce the runs made with it and for the regression tests.**
+    /// Every k-th row, k = round(1 / fraction): it aliases with the conv output grid (for
+    /// conv2's 5 × 4 grid and k = 8 only the grid's first column is ever seen). Every run in
+    /// `results/` before the fix used it.
+    AliasedStride,
+}
+
+/// Seed of the fast option's row draws (mixed with the step count and the layer).
+const STAT_SUBSAMPLE_SEED: u64 = 0x5AB5_A3F1_E000_0001;
+
+/// The rows of a `batch × positions` layer whose statistics are computed, ascending, for the
+/// fast option's `fraction` (all rows when `fraction` ≥ 1 or the layer has one position).
+pub fn stat_rows(
+    how: StatSubsample,
+    fraction: f32,
+    batch: usize,
+    positions: usize,
+    rng: &mut Rng,
+) -> Vec<usize> {
+    let rows = batch * positions;
+    if fraction >= 1.0 || positions == 1 {
+        return (0..rows).collect();
+    }
+    // Partial Fisher–Yates: the first `k` of `pool` become a uniform draw without replacement.
+    let draw = |n: usize, k: usize, rng: &mut Rng| {
+        let mut pool: Vec<usize> = (0..n).collect();
+        for i in 0..k {
+            let j = i + rng.below((n - i) as u64) as usize;
+            pool.swap(i, j);
+        }
+        pool.truncate(k);
+        pool.sort_unstable();
+        pool
+    };
+    let share = |n: usize| ((n as f64 * fraction as f64).round() as usize).clamp(1, n);
+    match how {
+        StatSubsample::RandomRows => draw(rows, share(rows), rng),
+        StatSubsample::WholeSamples => draw(batch, share(batch), rng)
+            .into_iter()
+            .flat_map(|b| b * positions..(b + 1) * positions)
+            .collect(),
+        StatSubsample::AliasedStride => {
+            let stride = (1.0 / fraction).round().max(1.0) as usize;
+            (0..rows).step_by(stride).collect()
+        }
+    }
 }
 
 impl Default for KfacConfig {
@@ -50,6 +120,7 @@ impl Default for KfacConfig {
             kl_clip: 1e-3,
             eig_every: 10,
             stat_rows_fraction: 1.0,
+            stat_subsample: StatSubsample::RandomRows,
         }
     }
 }
@@ -135,6 +206,11 @@ pub struct StepReport {
     pub kl_scale: f32,
     /// Why the step was skipped, if it was.
     pub skipped: Option<&'static str>,
+    /// The KL that K-FAC's own running factors predict for the step applied (momentum
+    /// included): ½ Σ_blocks vec(Δ)ᵀ(G ⊗ A)vec(Δ) = ½ Σ ⟨GΔA, Δ⟩ over the weights and biases
+    /// (the state-independent log-std, not preconditioned, is left out). It covers the value
+    /// head as the Fisher pass models it (see `learn::LearnReport::kl_value`). 0 when skipped.
+    pub kl_predicted: f32,
     /// Time spent eigendecomposing (ms; 0 on steps that reuse the eigenbases).
     pub eig_ms: f32,
     /// Time spent preconditioning and applying the step (ms).
@@ -219,7 +295,7 @@ impl Kfac {
         let first = !self.stats_seen;
         let decay = self.config.stat_decay;
         let stat_fraction = self.config.stat_rows_fraction.clamp(1e-3, 1.0);
-        for (layer, x, positions) in inputs {
+        for (layer_index, (layer, x, positions)) in inputs.iter().enumerate() {
             let Some((_, g)) = fisher.layer_out.iter().find(|(n, _)| n == layer) else {
                 continue;
             };
@@ -247,18 +323,23 @@ impl Kfac {
                         .update(&covariance(&gs, batch, out, 1.0 / b), decay, first);
                 } else {
                     let in_dim = block.in_dim;
-                    let stride = if *positions > 1 {
-                        (1.0 / stat_fraction).round().max(1.0) as usize
-                    } else {
-                        1
-                    };
-                    // Every `stride`-th row (all of them when exact), reweighted so the
-                    // expectations stay unbiased.
-                    let picked: Vec<usize> = (0..rows).step_by(stride).collect();
+                    let mut rng = Rng::new(
+                        STAT_SUBSAMPLE_SEED
+                            ^ self.steps.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                            ^ (layer_index as u64) << 56,
+                    );
+                    let picked = stat_rows(
+                        self.config.stat_subsample,
+                        stat_fraction,
+                        batch,
+                        *positions,
+                        &mut rng,
+                    );
+                    // Reweighted so the expectations stay unbiased.
                     let w = rows as f32 / picked.len() as f32;
                     // The exact statistics read the layer's inputs in place (conv1's patches
-                    // are 146 MB a batch); only the subsample is copied.
-                    let (xs, gs): (std::borrow::Cow<[f32]>, Vec<f32>) = if stride == 1 {
+                    // are 146 MB a batch); only a subsample is copied.
+                    let (xs, gs): (std::borrow::Cow<[f32]>, Vec<f32>) = if picked.len() == rows {
                         (
                             std::borrow::Cow::Borrowed(x),
                             g.iter().map(|v| v * b * s).collect(),
@@ -296,6 +377,7 @@ impl Kfac {
         let skip = |why| StepReport {
             kl_scale: 0.0,
             skipped: Some(why),
+            kl_predicted: 0.0,
             eig_ms: 0.0,
             precondition_ms: 0.0,
         };
@@ -340,6 +422,7 @@ impl Kfac {
             self.config.momentum,
             self.config.lr * (1.0 - self.config.momentum),
         );
+        let mut kl_predicted = 0.0f64;
         for (name, v) in updates {
             let buf = &mut self
                 .momentum
@@ -354,14 +437,42 @@ impl Kfac {
                 *bi = mom * *bi + nu * vi;
                 *pi -= step_lr * *bi;
             }
+            if let Some(block) = self.blocks.iter().find(|b| b.param == name) {
+                let delta: Vec<f32> = buf.iter().map(|b| step_lr * b).collect();
+                kl_predicted += 0.5 * fisher_quadratic(block, &delta);
+            }
         }
         StepReport {
             kl_scale: nu,
             skipped: None,
+            kl_predicted: kl_predicted as f32,
             eig_ms,
             precondition_ms: t_pre.elapsed().as_secs_f32() * 1e3,
         }
     }
+}
+
+/// ⟨GΔA, Δ⟩ = vec(Δ)ᵀ(G ⊗ A)vec(Δ) for a block's running factors and a step Δ `[out, in]`.
+pub fn fisher_quadratic(b: &Block, delta: &[f32]) -> f64 {
+    let (o, i) = (b.out_dim, b.in_dim);
+    let mut gd = vec![0.0; o * i];
+    matmul(
+        &mut gd,
+        MatView::new(&b.g.running, o, o),
+        MatView::new(delta, o, i),
+        false,
+    );
+    let mut gda = vec![0.0; o * i];
+    matmul(
+        &mut gda,
+        MatView::new(&gd, o, i),
+        MatView::new(&b.a.running, i, i),
+        false,
+    );
+    gda.iter()
+        .zip(delta)
+        .map(|(x, d)| *x as f64 * *d as f64)
+        .sum()
 }
 
 /// V = Q_g[(Q_gᵀ ∇W Q_a) ⊘ (d_g d_aᵀ + λ)]Q_aᵀ for a block, with ∇W `[out, in]`.
@@ -482,37 +593,60 @@ mod tests {
         }
     }
 
+    /// Every conv layer of the paper's network (strides 4, 2 and 1), plus a small odd one: the
+    /// factors from the layer's im2col rows equal a brute-force loop over samples and output
+    /// positions that reads the patches straight from the NHWC input.
     #[test]
     fn conv_factors_equal_a_brute_force_per_sample_computation() {
-        let mut rng = Rng::new(12);
-        let conv = Conv2d::new(2, 3, 3, 2, &mut rng);
-        let (batch, h, w) = (3, 7, 7);
-        let x: Vec<f32> = (0..batch * h * w * 2)
+        // (in_c, out_c, k, stride, h, w): conv1..3 of the paper's network and a small one.
+        for (in_c, out_c, k, stride, h, w) in [
+            (12, 32, 8, 4, 55, 48),
+            (32, 64, 4, 2, 12, 11),
+            (64, 32, 3, 1, 5, 4),
+            (2, 3, 3, 2, 7, 7),
+        ] {
+            conv_factors_match_brute_force(in_c, out_c, k, stride, h, w);
+        }
+    }
+
+    fn conv_factors_match_brute_force(
+        in_c: usize,
+        out_c: usize,
+        k: usize,
+        stride: usize,
+        h: usize,
+        w: usize,
+    ) {
+        let mut rng = Rng::new(12 + k as u64);
+        let conv = Conv2d::new(in_c, out_c, k, stride, &mut rng);
+        let batch = 2;
+        let x: Vec<f32> = (0..batch * h * w * in_c)
             .map(|_| rng.uniform(-1.0, 1.0))
             .collect();
         let (_, patches) = conv.forward(&x, batch, h, w);
         let (ho, wo) = conv.out_hw(h, w);
         let s = ho * wo;
-        let g: Vec<f32> = (0..batch * s * 3)
+        let g: Vec<f32> = (0..batch * s * out_c)
             .map(|_| rng.uniform(-1.0, 1.0) / batch as f32)
             .collect();
         let net = Network::new(Default::default(), 0);
         let mut kfac = Kfac::new(KfacConfig::default(), &net);
+        let p = in_c * k * k;
         // Put a block shaped like this conv in front.
         kfac.blocks = vec![
             Block {
                 param: "trunk.conv1.weight".into(),
-                out_dim: 3,
-                in_dim: 18,
-                a: Factor::new(18),
-                g: Factor::new(3),
+                out_dim: out_c,
+                in_dim: p,
+                a: Factor::new(p),
+                g: Factor::new(out_c),
             },
             Block {
                 param: "trunk.conv1.bias".into(),
-                out_dim: 3,
+                out_dim: out_c,
                 in_dim: 1,
                 a: Factor::new(1),
-                g: Factor::new(3),
+                g: Factor::new(out_c),
             },
         ];
         let grads = Grads {
@@ -520,34 +654,45 @@ mod tests {
             layer_out: vec![("trunk.conv1".into(), g.clone())],
         };
         kfac.update_stats(&[("trunk.conv1", &patches, s)], &grads, batch);
-        // Brute force: loop over samples and positions, straight from the definitions.
-        let p = 18;
+        // Brute force: loop over samples and positions, straight from the definitions; the
+        // patch (feature order c_in·kh·kw) is read from the input, not from im2col.
         let (bf, sf) = (batch as f64, s as f64);
         let mut a = vec![0.0f64; p * p];
-        let mut gg = vec![0.0f64; 9];
-        let mut gb = vec![0.0f64; 9];
+        let mut gg = vec![0.0f64; out_c * out_c];
+        let mut gb = vec![0.0f64; out_c * out_c];
+        let mut patch = vec![0.0f64; p];
         for b in 0..batch {
-            let mut gsum = [0.0f64; 3];
-            for pos in 0..s {
-                let row = b * s + pos;
-                let pr = &patches[row * p..(row + 1) * p];
-                for u in 0..p {
-                    for v in 0..p {
-                        a[u * p + v] += (pr[u] as f64 / sf) * (pr[v] as f64 / sf) / bf;
+            let mut gsum = vec![0.0f64; out_c];
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    for c in 0..in_c {
+                        for i in 0..k {
+                            for j in 0..k {
+                                let (y, xx) = (oy * stride + i, ox * stride + j);
+                                patch[(c * k + i) * k + j] =
+                                    x[((b * h + y) * w + xx) * in_c + c] as f64;
+                            }
+                        }
                     }
-                }
-                let gr = &g[row * 3..(row + 1) * 3];
-                for u in 0..3 {
-                    gsum[u] += gr[u] as f64 * bf;
-                    for v in 0..3 {
-                        gg[u * 3 + v] +=
-                            (gr[u] as f64 * bf * sf) * (gr[v] as f64 * bf * sf) / (bf * sf);
+                    for u in 0..p {
+                        for v in 0..p {
+                            a[u * p + v] += (patch[u] / sf) * (patch[v] / sf) / bf;
+                        }
+                    }
+                    let row = b * s + oy * wo + ox;
+                    let gr = &g[row * out_c..(row + 1) * out_c];
+                    for u in 0..out_c {
+                        gsum[u] += gr[u] as f64 * bf;
+                        for v in 0..out_c {
+                            gg[u * out_c + v] +=
+                                (gr[u] as f64 * bf * sf) * (gr[v] as f64 * bf * sf) / (bf * sf);
+                        }
                     }
                 }
             }
-            for u in 0..3 {
-                for v in 0..3 {
-                    gb[u * 3 + v] += gsum[u] * gsum[v] / bf;
+            for u in 0..out_c {
+                for v in 0..out_c {
+                    gb[u * out_c + v] += gsum[u] * gsum[v] / bf;
                 }
             }
         }
@@ -556,9 +701,10 @@ mod tests {
                 .zip(y)
                 .all(|(a, b)| ((*a as f64) - b).abs() < 1e-4 * b.abs().max(1.0))
         };
-        assert!(close(&kfac.blocks[0].a.running, &a), "A");
-        assert!(close(&kfac.blocks[0].g.running, &gg), "G");
-        assert!(close(&kfac.blocks[1].g.running, &gb), "bias G");
+        let shape = format!("conv {in_c}->{out_c} k{k} s{stride} on {h}x{w}");
+        assert!(close(&kfac.blocks[0].a.running, &a), "A of {shape}");
+        assert!(close(&kfac.blocks[0].g.running, &gg), "G of {shape}");
+        assert!(close(&kfac.blocks[1].g.running, &gb), "bias G of {shape}");
         assert_eq!(kfac.blocks[1].a.running, vec![1.0]);
     }
 

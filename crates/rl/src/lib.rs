@@ -1,12 +1,14 @@
-//! The learner of Corvid. So far: the paper's network as explicit layers over the `gemm` crate,
-//! each with `forward` and `backward` proven by finite differences ([`layers`], [`network`]).
-//! K-FAC, ACKTR, A2C, GAE and the trainer are the rest of the learner issue.
+//! The learner of Corvid: the paper's network as explicit layers over the `gemm` crate, each
+//! with `forward` and `backward` proven by finite differences ([`layers`], [`network`]); the
+//! Gaussian policy, GAE, K-FAC (ACKTR) and RMSprop (A2C); one learner step on any batch
+//! ([`learn`]), the training loop over ReachDrag ([`trainer`]), checkpoints and TensorBoard.
 #![warn(missing_docs)]
 
 pub mod checkpoint;
 pub mod gae;
 pub mod kfac;
 pub mod layers;
+pub mod learn;
 pub mod linalg;
 pub mod network;
 pub mod normalizer;

@@ -14,11 +14,12 @@ use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind};
 
 use crate::gae::{gae, Transition};
-use crate::kfac::{Kfac, KfacConfig};
-use crate::network::{Forward, Grads, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
+use crate::kfac::StatSubsample;
+pub use crate::learn::Optimizer;
+use crate::learn::{self, Batch, LearnReport};
+use crate::network::{Forward, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
-use crate::rmsprop::{Rmsprop, RmspropConfig};
 
 /// Which learner updates the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,8 +66,20 @@ pub struct TrainConfig {
     /// Eigendecompose K-FAC's factors every this many updates.
     pub kfac_eig_every: u64,
     /// "Fast" K-FAC option: share of conv patch rows used for the factor statistics (1.0 = all,
-    /// the reference's exact computation).
+    /// the reference's exact computation), drawn as `kfac_stat_subsample` says.
     pub kfac_stat_rows_fraction: f32,
+    /// How the fast option draws its rows: `random_rows` (the default: rows drawn uniformly
+    /// without replacement, afresh every update), `whole_samples` (whole samples, every
+    /// position of each) or `aliased_stride` (every k-th row: the broken option of the runs
+    /// made before the fix, kept only to reproduce them; its factors never see most of the
+    /// image).
+    #[serde(default)]
+    pub kfac_stat_subsample: StatSubsample,
+    /// Measure the real KL(π_old ‖ π_new) of the step (a second forward pass of the batch
+    /// after it) every this many updates; 0 = never. Logged as `kl` and `kl_value` beside
+    /// K-FAC's prediction `kl_predicted`.
+    #[serde(default = "one")]
+    pub kl_every: u64,
     /// "Fast" K-FAC option: fold in new factor statistics (and run the Fisher pass they need)
     /// only every this many updates (1 = every update, the reference's exact computation).
     #[serde(default = "one")]
@@ -135,6 +148,8 @@ impl Default for TrainConfig {
             kfac_kl_clip: 1e-3,
             kfac_eig_every: 10,
             kfac_stat_rows_fraction: 1.0,
+            kfac_stat_subsample: StatSubsample::RandomRows,
+            kl_every: 1,
             kfac_stats_every: 1,
             a2c_lr: 7e-4,
             state_independent_std: false,
@@ -236,6 +251,13 @@ pub struct Metrics {
     pub kl_scale: f32,
     /// Updates skipped by a guard so far.
     pub skipped_steps: u64,
+    /// The step's real KL(π_old ‖ π_new), mean over the batch (NaN when not measured).
+    pub kl: f32,
+    /// The KL that K-FAC's running factors predict for the step (policy and value head; NaN
+    /// for A2C). Compare with `kl + kl_value`.
+    pub kl_predicted: f32,
+    /// The value head's measured share of the Fisher's KL model, 2·mean(Δv²).
+    pub kl_value: f32,
     /// Environment steps per second of this update (rollout and learning).
     pub env_steps_per_s: f32,
     /// Share of the finished episodes that began with the expert's approach (0 unless
@@ -267,11 +289,8 @@ pub struct Phases {
     pub eig: f32,
     /// Preconditioning and applying the step.
     pub precondition: f32,
-}
-
-pub(crate) enum Optimizer {
-    Kfac(Box<Kfac>),
-    Rmsprop(Rmsprop),
+    /// The second forward pass that measures the step's KL.
+    pub kl: f32,
 }
 
 /// A training run in memory.
@@ -303,6 +322,17 @@ pub struct Trainer {
     pub(crate) return_norm: RunningNorm,
     /// conv1's patches of the last rollout, reused as the next one's buffer.
     patch_buffer: Vec<f32>,
+}
+
+/// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
+struct Rollout {
+    pixels: Vec<u8>,
+    proprio: Vec<f32>,
+    forward: Forward,
+    actions: Vec<f32>,
+    /// Per env, its `num_steps` transitions.
+    transitions: Vec<Vec<Transition>>,
+    finished: Vec<Finished>,
 }
 
 struct Finished {
@@ -341,34 +371,7 @@ impl Trainer {
             value_output_leaky: config.value_output_leaky,
         };
         let net = Network::new(net_cfg, config.seed);
-        let opt = match config.learner {
-            Learner::Acktr => Optimizer::Kfac(Box::new(Kfac::new(
-                KfacConfig {
-                    lr: config.kfac_lr,
-                    momentum: config.kfac_momentum,
-                    stat_decay: config.kfac_stat_decay,
-                    damping: config.kfac_damping,
-                    kl_clip: config.kfac_kl_clip,
-                    eig_every: config.kfac_eig_every,
-                    stat_rows_fraction: config.kfac_stat_rows_fraction,
-                },
-                &net,
-            ))),
-            Learner::A2c => {
-                let shapes: Vec<(String, usize)> = net
-                    .params()
-                    .into_iter()
-                    .map(|(n, p)| (n, p.len()))
-                    .collect();
-                Optimizer::Rmsprop(Rmsprop::new(
-                    RmspropConfig {
-                        lr: config.a2c_lr,
-                        ..Default::default()
-                    },
-                    &shapes,
-                ))
-            }
-        };
+        let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
             .iter()
@@ -410,13 +413,47 @@ impl Trainer {
         (px, self.norm.normalize(&pr))
     }
 
-    /// One update: a rollout of `num_steps` on every worker, then one learner step.
+    /// One update: a rollout of `num_steps` on every worker, the returns, one learner step
+    /// ([`learn::learn`]), and the update's metrics.
     pub fn update(&mut self) -> Result<Metrics, EnvError> {
         let t0 = std::time::Instant::now();
+        // ── rollout ──
+        let rollout = self.rollout()?;
+        let rollout_ms = t0.elapsed().as_secs_f32() * 1e3;
+        // ── returns ──
+        let (advantages, returns) = self.returns(&rollout.transitions);
+        // ── update ──
+        let batch = Batch {
+            pixels: rollout.pixels,
+            proprio: rollout.proprio,
+            forward: rollout.forward,
+            actions: rollout.actions,
+            advantages,
+            returns,
+        };
+        let report = learn::learn(
+            &mut self.net,
+            &mut self.opt,
+            &mut self.rng,
+            &self.config,
+            self.updates_done,
+            batch,
+            &mut self.patch_buffer,
+        );
+        self.updates_done += 1;
+        self.skipped += report.skipped as u64;
+        // ── metrics ──
+        Ok(self.metrics(&rollout.finished, &report, rollout_ms, t0))
+    }
+
+    /// Acts `num_steps` times in every env with the current policy, keeping what the learner
+    /// needs (inputs, forward passes, actions, transitions) and the episodes that finished.
+    fn rollout(&mut self) -> Result<Rollout, EnvError> {
         let n = self.venv.len();
         let steps = self.config.num_steps;
-        // ── rollout ──
-        let mut buf_act: Vec<f32> = Vec::new();
+        let mut actions_all: Vec<f32> = Vec::with_capacity(n * steps * ACTION_DIM);
+        let mut pixels_all: Vec<u8> = Vec::new();
+        let mut proprio_all: Vec<f32> = Vec::with_capacity(n * steps * PROPRIO_IN);
         // The rollout's forward passes, joined for the update (see `Forward::concat`).
         let mut passes: Vec<Forward> = Vec::with_capacity(steps);
         // conv1's patches of the whole rollout (≈ 146 MB for the paper's batch), written in
@@ -447,25 +484,14 @@ impl Trainer {
             let trunc: Vec<usize> = (0..n).filter(|&i| out[i].truncated).collect();
             let mut final_values = vec![0.0; n];
             if !trunc.is_empty() {
+                let final_obs = |i: usize| out[i].final_obs.as_ref();
                 let fp: Vec<Vec<u8>> = trunc
                     .iter()
-                    .map(|&i| {
-                        out[i]
-                            .final_obs
-                            .as_ref()
-                            .map(|o| o.pixels.clone())
-                            .unwrap_or_default()
-                    })
+                    .map(|&i| final_obs(i).map(|o| o.pixels.clone()).unwrap_or_default())
                     .collect();
                 let fr: Vec<Vec<f32>> = trunc
                     .iter()
-                    .map(|&i| {
-                        out[i]
-                            .final_obs
-                            .as_ref()
-                            .map(|o| o.proprio.clone())
-                            .unwrap_or_default()
-                    })
+                    .map(|&i| final_obs(i).map(|o| o.proprio.clone()).unwrap_or_default())
                     .collect();
                 let (fpx, fpr) = self.batch_inputs(&fp, &fr);
                 let ff = self.net.forward(&fpx, &fpr, trunc.len());
@@ -473,25 +499,7 @@ impl Trainer {
                     final_values[i] = ff.value[k];
                 }
             }
-            let learn_reward: Vec<f32> = if self.config.normalize_rewards {
-                let gamma = self.config.gamma as f64;
-                for (g, o) in self.discounted_return.iter_mut().zip(&out) {
-                    *g = *g * gamma + o.reward as f64;
-                }
-                let rets: Vec<f32> = self.discounted_return.iter().map(|g| *g as f32).collect();
-                self.return_norm.update(&rets);
-                let sd = (self.return_norm.var[0] + 1e-8).sqrt();
-                for (g, o) in self.discounted_return.iter_mut().zip(&out) {
-                    if o.terminated || o.truncated {
-                        *g = 0.0;
-                    }
-                }
-                out.iter()
-                    .map(|o| ((o.reward as f64 / sd) as f32).clamp(-10.0, 10.0))
-                    .collect()
-            } else {
-                out.iter().map(|o| o.reward).collect()
-            };
+            let learn_reward = self.learner_rewards(&out);
             for (i, o) in out.into_iter().enumerate() {
                 trans[i].push(Transition {
                     reward: learn_reward[i],
@@ -526,110 +534,74 @@ impl Trainer {
                 self.pixels[i] = o.obs.pixels;
                 self.proprio[i] = o.obs.proprio;
             }
-            buf_act.extend_from_slice(&actions);
+            actions_all.extend_from_slice(&actions);
+            pixels_all.extend_from_slice(&px);
+            proprio_all.extend_from_slice(&pr);
             passes.push(f);
         }
-        let mut phases = Phases {
-            rollout: t0.elapsed().as_secs_f32() * 1e3,
-            ..Default::default()
-        };
-        // ── returns ──
+        let mut forward = Forward::concat(passes);
+        forward.patches[0] = conv1_patches;
+        Ok(Rollout {
+            pixels: pixels_all,
+            proprio: proprio_all,
+            forward,
+            actions: actions_all,
+            transitions: trans,
+            finished,
+        })
+    }
+
+    /// The rewards the learner sees: the env's, or scaled by the running standard deviation of
+    /// the discounted return (`normalize_rewards`).
+    fn learner_rewards(&mut self, out: &[corvid_env::vec_env::VecStep]) -> Vec<f32> {
+        if !self.config.normalize_rewards {
+            return out.iter().map(|o| o.reward).collect();
+        }
+        let gamma = self.config.gamma as f64;
+        for (g, o) in self.discounted_return.iter_mut().zip(out) {
+            *g = *g * gamma + o.reward as f64;
+        }
+        let rets: Vec<f32> = self.discounted_return.iter().map(|g| *g as f32).collect();
+        self.return_norm.update(&rets);
+        let sd = (self.return_norm.var[0] + 1e-8).sqrt();
+        for (g, o) in self.discounted_return.iter_mut().zip(out) {
+            if o.terminated || o.truncated {
+                *g = 0.0;
+            }
+        }
+        out.iter()
+            .map(|o| ((o.reward as f64 / sd) as f32).clamp(-10.0, 10.0))
+            .collect()
+    }
+
+    /// GAE advantages and returns of the rollout, step-major (`[t][env]`, the forward passes'
+    /// order); the bootstrap is the value of each env's current observation.
+    fn returns(&self, transitions: &[Vec<Transition>]) -> (Vec<f32>, Vec<f32>) {
+        let n = transitions.len();
+        let steps = self.config.num_steps;
         let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
         let last = self.net.forward(&px, &pr, n);
-        // Rollout storage is step-major ([t][env]); GAE runs per env.
-        let total = n * steps;
-        let mut adv = vec![0.0; total];
-        let mut ret = vec![0.0; total];
-        for i in 0..n {
-            let (a, r) = gae(
-                &trans[i],
-                last.value[i],
-                self.config.gamma,
-                self.config.gae_lambda,
-            );
+        let mut adv = vec![0.0; n * steps];
+        let mut ret = vec![0.0; n * steps];
+        for (i, tr) in transitions.iter().enumerate() {
+            let (a, r) = gae(tr, last.value[i], self.config.gamma, self.config.gae_lambda);
             for t in 0..steps {
                 adv[t * n + i] = a[t];
                 ret[t * n + i] = r[t];
             }
         }
-        // ── update ──
-        let t_fb = std::time::Instant::now();
-        let mut f = Forward::concat(passes);
-        f.patches[0] = conv1_patches;
-        let logp = policy::log_prob(&f.mean, &f.std, &buf_act, ACTION_DIM);
-        let ent = policy::entropy(&f.std, ACTION_DIM);
-        let nf = total as f32;
-        if self.config.normalize_advantages && adv.len() > 1 {
-            let m = mean(adv.iter().copied());
-            let sd = mean(adv.iter().map(|a| (a - m).powi(2))).sqrt();
-            for a in &mut adv {
-                *a = (*a - m) / (sd + 1e-8);
-            }
-        }
-        let policy_loss = -mean(adv.iter().zip(&logp).map(|(a, l)| a * l));
-        let value_loss = mean(ret.iter().zip(&f.value).map(|(r, v)| (r - v).powi(2)));
-        let entropy = mean(ent.iter().copied());
-        let mut kl_scale = 1.0;
-        let grads = {
-            let w: Vec<f32> = adv.iter().map(|a| -a / nf).collect();
-            let (dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &buf_act, &w, ACTION_DIM);
-            for (d, s) in ds.iter_mut().zip(&f.std) {
-                *d -= self.config.entropy_coef / (nf * s);
-            }
-            let dv: Vec<f32> = f
-                .value
-                .iter()
-                .zip(&ret)
-                .map(|(v, r)| self.config.value_coef * 2.0 * (v - r) / nf)
-                .collect();
-            self.net.backward(&f, &dm, &ds, &dv)
-        };
-        phases.forward_backward = t_fb.elapsed().as_secs_f32() * 1e3;
+        (adv, ret)
+    }
 
-        match &mut self.opt {
-            Optimizer::Kfac(kfac) => {
-                // New factor statistics on every `kfac_stats_every`-th update (every update in
-                // the paper's config); the step itself always runs on the running factors.
-                if self.updates_done % self.config.kfac_stats_every.max(1) == 0 {
-                    // Fisher pass: sampled actions and a noisy value target.
-                    let sampled = policy::sample(&f.mean, &f.std, &mut self.rng);
-                    let w = vec![-1.0 / nf; total];
-                    let (dm, ds) =
-                        policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
-                    let dv: Vec<f32> = (0..total)
-                        .map(|_| 2.0 * policy::standard_normal(&mut self.rng) / nf)
-                        .collect();
-                    let t = std::time::Instant::now();
-                    let fisher: Grads = self.net.backward_layer_outputs(&f, &dm, &ds, &dv);
-                    phases.fisher = t.elapsed().as_secs_f32() * 1e3;
-                    let t = std::time::Instant::now();
-                    let inputs = self.net.layer_inputs(&f);
-                    kfac.update_stats(&inputs, &fisher, total);
-                    phases.factors = t.elapsed().as_secs_f32() * 1e3;
-                }
-                let report = kfac.step(&mut self.net, &grads);
-                phases.eig = report.eig_ms;
-                phases.precondition = report.precondition_ms;
-                kl_scale = report.kl_scale;
-                if report.skipped.is_some() {
-                    self.skipped += 1;
-                }
-            }
-            Optimizer::Rmsprop(opt) => {
-                let t = std::time::Instant::now();
-                let net = &mut self.net;
-                opt.step(&grads.named, |name, delta| {
-                    if let Some(p) = net.param_mut(name) {
-                        for (p, d) in p.iter_mut().zip(delta) {
-                            *p += d;
-                        }
-                    }
-                });
-                phases.precondition = t.elapsed().as_secs_f32() * 1e3;
-            }
-        }
-        self.patch_buffer = std::mem::take(&mut f.patches[0]);
-        self.updates_done += 1;
+    /// The update's row of `metrics.csv`.
+    fn metrics(
+        &self,
+        finished: &[Finished],
+        report: &LearnReport,
+        rollout_ms: f32,
+        t0: std::time::Instant,
+    ) -> Metrics {
+        let total = (self.venv.len() * self.config.num_steps) as u64;
         // Share of the episodes that `select` picks for which `value` holds (NaN if none).
         let share = |select: &dyn Fn(&Finished) -> bool, value: &dyn Fn(&Finished) -> bool| {
             mean(
@@ -639,32 +611,45 @@ impl Trainer {
                     .map(|e| value(e) as u8 as f32),
             )
         };
+        let all = |_: &Finished| true;
         let rate = |pred: &dyn Fn(&Finished) -> bool| share(pred, &|e| e.success);
-        Ok(Metrics {
+        let p = report.phases_ms;
+        Metrics {
             update: self.updates_done,
-            global_step: self.updates_done * total as u64,
+            global_step: self.updates_done * total,
             mean_episode_reward: mean(finished.iter().map(|e| e.ret)),
             mean_episode_length: mean(finished.iter().map(|e| e.len as f32)),
-            grasp_rate: mean(finished.iter().map(|e| e.grasped as u8 as f32)),
-            reach_rate: mean(finished.iter().map(|e| e.reached as u8 as f32)),
+            grasp_rate: share(&all, &|e| e.grasped),
+            reach_rate: share(&all, &|e| e.reached),
             mean_episode_reward_paper: mean(finished.iter().map(|e| e.ret_paper)),
-            success_rate: mean(finished.iter().map(|e| e.success as u8 as f32)),
+            success_rate: share(&all, &|e| e.success),
             success_rate_t: rate(&|e| e.tool == Some(ToolKind::T)),
             success_rate_l: rate(&|e| matches!(e.tool, Some(ToolKind::LLeft | ToolKind::LRight))),
             success_rate_i: rate(&|e| e.tool == Some(ToolKind::I)),
             episodes: finished.len() as u32,
-            policy_loss,
-            value_loss,
-            entropy,
-            kl_scale,
+            policy_loss: report.policy_loss,
+            value_loss: report.value_loss,
+            entropy: report.entropy,
+            kl_scale: report.kl_scale,
             skipped_steps: self.skipped,
+            kl: report.kl,
+            kl_predicted: report.kl_predicted,
+            kl_value: report.kl_value,
             env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
-            expert_start_rate: share(&|_| true, &|e| e.expert_start),
+            expert_start_rate: share(&all, &|e| e.expert_start),
             grasp_rate_expert_start: share(&|e| e.expert_start, &|e| e.grasped),
             success_rate_expert_start: share(&|e| e.expert_start, &|e| e.success),
             grasp_rate_from_reset: share(&|e| !e.expert_start, &|e| e.grasped),
-            phases_ms: phases,
-        })
+            phases_ms: Phases {
+                rollout: rollout_ms,
+                forward_backward: p[0],
+                fisher: p[1],
+                factors: p[2],
+                eig: p[3],
+                precondition: p[4],
+                kl: p[5],
+            },
+        }
     }
 }
 

@@ -1,0 +1,266 @@
+//! One learner step on a batch, whatever produced the batch: the losses and their backward pass,
+//! the optimizer's step (K-FAC with the Fisher pass its factors need, or RMSprop), and the
+//! step's measured KL. [`crate::trainer::Trainer::update`] calls it after its rollout, and the
+//! learning tests (`tests/learning.rs`) call the very same function on small tasks of their own,
+//! so a test that learns is a test of the trainer's update.
+//!
+//! Loss: 0.5·mean((R − v)²) − mean(adv·log π(a|s)) − 0.01·entropy (coefficients from the
+//! config). Fisher loss (ACKTR): −mean log π(ã|s) − mean (v − t)², ã ~ π, t = v + N(0, 1).
+
+use corvid_env::rng::Rng;
+
+use crate::kfac::{Kfac, KfacConfig};
+use crate::network::{Forward, Grads, Network, ACTION_DIM};
+use crate::policy;
+use crate::rmsprop::{Rmsprop, RmspropConfig};
+use crate::trainer::{Learner, TrainConfig};
+
+/// The optimizer a run updates its network with.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Optimizer {
+    /// ACKTR's K-FAC.
+    Kfac(Box<Kfac>),
+    /// A2C's RMSprop.
+    Rmsprop(Rmsprop),
+}
+
+impl Optimizer {
+    /// A fresh optimizer of `config.learner` for `net`.
+    pub fn new(config: &TrainConfig, net: &Network) -> Optimizer {
+        match config.learner {
+            Learner::Acktr => Optimizer::Kfac(Box::new(Kfac::new(
+                KfacConfig {
+                    lr: config.kfac_lr,
+                    momentum: config.kfac_momentum,
+                    stat_decay: config.kfac_stat_decay,
+                    damping: config.kfac_damping,
+                    kl_clip: config.kfac_kl_clip,
+                    eig_every: config.kfac_eig_every,
+                    stat_rows_fraction: config.kfac_stat_rows_fraction,
+                    stat_subsample: config.kfac_stat_subsample,
+                },
+                net,
+            ))),
+            Learner::A2c => {
+                let shapes: Vec<(String, usize)> = net
+                    .params()
+                    .into_iter()
+                    .map(|(n, p)| (n, p.len()))
+                    .collect();
+                Optimizer::Rmsprop(Rmsprop::new(
+                    RmspropConfig {
+                        lr: config.a2c_lr,
+                        ..Default::default()
+                    },
+                    &shapes,
+                ))
+            }
+        }
+    }
+}
+
+/// What the learner learns from: `batch` samples, each the network's input, its forward pass
+/// under the current parameters, the action taken, its advantage and its return.
+pub struct Batch {
+    /// The inputs, `[batch, 4, 55, 48, 3]` u8 (kept to measure the step's real KL).
+    pub pixels: Vec<u8>,
+    /// The normalised proprioception the forward pass saw, `[batch, 32]`.
+    pub proprio: Vec<f32>,
+    /// The forward pass of `pixels` and `proprio` (conv1's patches included).
+    pub forward: Forward,
+    /// Actions taken, `[batch, 4]`.
+    pub actions: Vec<f32>,
+    /// Advantages (held constant in the policy loss), `[batch]`.
+    pub advantages: Vec<f32>,
+    /// Value targets, `[batch]`.
+    pub returns: Vec<f32>,
+}
+
+/// What one learner step did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LearnReport {
+    /// −mean(adv·log π).
+    pub policy_loss: f32,
+    /// mean((R − v)²).
+    pub value_loss: f32,
+    /// Mean entropy of the policy.
+    pub entropy: f32,
+    /// K-FAC's ν (1 for A2C, 0 for a skipped step).
+    pub kl_scale: f32,
+    /// Whether a guard refused the step.
+    pub skipped: bool,
+    /// The real KL(π_old ‖ π_new), mean over the batch, measured by a second forward pass after
+    /// the step (NaN on updates that do not measure it, see `TrainConfig::kl_every`).
+    pub kl: f32,
+    /// The KL K-FAC's factors predict for the applied step (policy and value, see
+    /// [`crate::kfac::StepReport::kl_predicted`]; NaN for A2C).
+    pub kl_predicted: f32,
+    /// The value head's share of the Fisher's model, measured: 2·mean((v_new − v_old)²) (the
+    /// Fisher pass treats v as a Gaussian whose score has variance 4), so that `kl + kl_value`
+    /// is what `kl_predicted` predicts (NaN when `kl` is).
+    pub kl_value: f32,
+    /// Time of the phases (ms): forward/backward, Fisher, factors, eig, precondition, KL.
+    pub phases_ms: [f32; 6],
+}
+
+fn mean(v: impl Iterator<Item = f32>) -> f32 {
+    let (s, n) = v.fold((0.0f64, 0u32), |(s, n), x| (s + x as f64, n + 1));
+    if n == 0 {
+        f32::NAN
+    } else {
+        (s / n as f64) as f32
+    }
+}
+
+/// KL(p ‖ q) of two diagonal Gaussians with rows of `dim`, mean over rows.
+pub fn gaussian_kl(
+    mean_p: &[f32],
+    std_p: &[f32],
+    mean_q: &[f32],
+    std_q: &[f32],
+    dim: usize,
+) -> f64 {
+    let rows = mean_p.len() / dim;
+    let mut total = 0.0f64;
+    for k in 0..mean_p.len() {
+        let (mp, sp, mq, sq) = (
+            mean_p[k] as f64,
+            std_p[k] as f64,
+            mean_q[k] as f64,
+            std_q[k] as f64,
+        );
+        total += (sq / sp).ln() + (sp * sp + (mp - mq).powi(2)) / (2.0 * sq * sq) - 0.5;
+    }
+    total / rows.max(1) as f64
+}
+
+/// One learner step of `net` on `batch`. `update_index` is the number of updates done before
+/// this one (it decides the K-FAC statistics' and the KL measurement's schedules). conv1's
+/// patch buffer of the batch is handed back in `patch_buffer` for reuse.
+pub fn learn(
+    net: &mut Network,
+    opt: &mut Optimizer,
+    rng: &mut Rng,
+    config: &TrainConfig,
+    update_index: u64,
+    batch: Batch,
+    patch_buffer: &mut Vec<f32>,
+) -> LearnReport {
+    let Batch {
+        pixels,
+        proprio,
+        forward: mut f,
+        actions,
+        mut advantages,
+        returns,
+    } = batch;
+    let total = f.batch;
+    let t_fb = std::time::Instant::now();
+    let logp = policy::log_prob(&f.mean, &f.std, &actions, ACTION_DIM);
+    let ent = policy::entropy(&f.std, ACTION_DIM);
+    let nf = total as f32;
+    if config.normalize_advantages && advantages.len() > 1 {
+        let m = mean(advantages.iter().copied());
+        let sd = mean(advantages.iter().map(|a| (a - m).powi(2))).sqrt();
+        for a in &mut advantages {
+            *a = (*a - m) / (sd + 1e-8);
+        }
+    }
+    let mut report = LearnReport {
+        policy_loss: -mean(advantages.iter().zip(&logp).map(|(a, l)| a * l)),
+        value_loss: mean(returns.iter().zip(&f.value).map(|(r, v)| (r - v).powi(2))),
+        entropy: mean(ent.iter().copied()),
+        kl_scale: 1.0,
+        kl: f32::NAN,
+        kl_predicted: f32::NAN,
+        kl_value: f32::NAN,
+        ..Default::default()
+    };
+    let grads = {
+        let w: Vec<f32> = advantages.iter().map(|a| -a / nf).collect();
+        let (dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+        for (d, s) in ds.iter_mut().zip(&f.std) {
+            *d -= config.entropy_coef / (nf * s);
+        }
+        let dv: Vec<f32> = f
+            .value
+            .iter()
+            .zip(&returns)
+            .map(|(v, r)| config.value_coef * 2.0 * (v - r) / nf)
+            .collect();
+        net.backward(&f, &dm, &ds, &dv)
+    };
+    report.phases_ms[0] = t_fb.elapsed().as_secs_f32() * 1e3;
+
+    match opt {
+        Optimizer::Kfac(kfac) => {
+            // New factor statistics on every `kfac_stats_every`-th update (every update in the
+            // paper's config); the step itself always runs on the running factors.
+            if update_index % config.kfac_stats_every.max(1) == 0 {
+                // Fisher pass: sampled actions and a noisy value target.
+                let sampled = policy::sample(&f.mean, &f.std, rng);
+                let w = vec![-1.0 / nf; total];
+                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
+                let dv: Vec<f32> = (0..total)
+                    .map(|_| 2.0 * policy::standard_normal(rng) / nf)
+                    .collect();
+                let t = std::time::Instant::now();
+                let fisher: Grads = net.backward_layer_outputs(&f, &dm, &ds, &dv);
+                report.phases_ms[1] = t.elapsed().as_secs_f32() * 1e3;
+                let t = std::time::Instant::now();
+                let inputs = net.layer_inputs(&f);
+                kfac.update_stats(&inputs, &fisher, total);
+                report.phases_ms[2] = t.elapsed().as_secs_f32() * 1e3;
+            }
+            let step = kfac.step(net, &grads);
+            report.phases_ms[3] = step.eig_ms;
+            report.phases_ms[4] = step.precondition_ms;
+            report.kl_scale = step.kl_scale;
+            report.kl_predicted = step.kl_predicted;
+            report.skipped = step.skipped.is_some();
+        }
+        Optimizer::Rmsprop(opt) => {
+            let t = std::time::Instant::now();
+            opt.step(&grads.named, |name, delta| {
+                if let Some(p) = net.param_mut(name) {
+                    for (p, d) in p.iter_mut().zip(delta) {
+                        *p += d;
+                    }
+                }
+            });
+            report.phases_ms[4] = t.elapsed().as_secs_f32() * 1e3;
+        }
+    }
+    // ── the step's real KL: the batch again, through the new parameters ──
+    let mut patches = std::mem::take(&mut f.patches[0]);
+    if config.kl_every > 0 && update_index % config.kl_every == 0 {
+        let t = std::time::Instant::now();
+        patches.resize(net.conv1_patches_len(total), 0.0);
+        let after = net.forward_into(&pixels, &proprio, total, &mut patches);
+        report.kl = gaussian_kl(&f.mean, &f.std, &after.mean, &after.std, ACTION_DIM) as f32;
+        report.kl_value = 2.0
+            * mean(
+                f.value
+                    .iter()
+                    .zip(&after.value)
+                    .map(|(a, b)| (a - b).powi(2)),
+            );
+        report.phases_ms[5] = t.elapsed().as_secs_f32() * 1e3;
+    }
+    *patch_buffer = patches;
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaussian_kl_is_zero_for_equal_and_matches_the_closed_form() {
+        let (m, s) = (vec![0.3f32, -0.1], vec![0.5f32, 0.9]);
+        assert!(gaussian_kl(&m, &s, &m, &s, 2).abs() < 1e-12);
+        // KL(N(0,1) ‖ N(1,2²)) = ln 2 + (1 + 1)/8 − ½.
+        let kl = gaussian_kl(&[0.0], &[1.0], &[1.0], &[2.0], 1);
+        assert!((kl - (2f64.ln() + 0.25 - 0.5)).abs() < 1e-6, "{kl}");
+    }
+}
