@@ -97,6 +97,13 @@ pub struct RunCurves {
     pub reach: Vec<(f64, f64)>,
     /// Whether `reward` is the paper's reward of a run trained with another shaping scale.
     pub reward_is_paper: bool,
+    /// (update, log10 of the step's real KL) for the updates that measured it (every row, not
+    /// only those that finished episodes); empty for runs before the column existed.
+    pub log10_kl: Vec<(f64, f64)>,
+    /// (update, log10 of the KL K-FAC's factors predicted).
+    pub log10_kl_predicted: Vec<(f64, f64)>,
+    /// log10 of the clip's target, ½·kfac_kl_clip, when the run folder's config gives it.
+    pub log10_kl_target: Option<f64>,
 }
 
 /// Reads `metrics.csv` of a run folder (rows without finished episodes are skipped).
@@ -141,7 +148,11 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
         grasp: vec![],
         reach: vec![],
         reward_is_paper: shaped,
+        log10_kl: vec![],
+        log10_kl_predicted: vec![],
+        log10_kl_target: kl_target(run_dir),
     };
+    let (ckl, cklp) = (col("kl").ok(), col("kl_predicted").ok());
     for (k, line) in lines.enumerate() {
         let v: Vec<&str> = line.split(',').collect();
         let get = |i: usize| -> Result<f64, String> {
@@ -151,6 +162,14 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
                 .map_err(|e| format!("{} line {}: {e}", path.display(), k + 2))
         };
         let u = get(cu)?;
+        for (column, series) in [(ckl, &mut c.log10_kl), (cklp, &mut c.log10_kl_predicted)] {
+            if let Some(i) = column {
+                let v = get(i)?;
+                if v.is_finite() && v > 0.0 {
+                    series.push((u, v.log10()));
+                }
+            }
+        }
         let r = get(cr)?;
         if r.is_finite() {
             c.reward.push((u, r));
@@ -162,6 +181,16 @@ pub fn read_metrics(run_dir: &Path) -> Result<RunCurves, String> {
         }
     }
     Ok(c)
+}
+
+/// log10(½·kfac_kl_clip) from the run folder's `config.toml`, if it has one.
+fn kl_target(run_dir: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(run_dir.join("config.toml")).ok()?;
+    let clip = text.lines().find_map(|l| {
+        let (k, v) = l.split_once('=')?;
+        (k.trim() == "kfac_kl_clip").then(|| v.trim().parse::<f64>().ok())?
+    })?;
+    (clip > 0.0).then(|| (0.5 * clip).log10())
 }
 
 /// Running average over the last `window` points.
@@ -332,7 +361,7 @@ fn panel(
 pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
     let (cw, ch) = (420.0f32, 230.0f32);
     let w = (cw * runs.len().max(1) as f32) as u32;
-    let h = (ch * 4.0 + 30.0) as u32;
+    let h = (ch * 5.0 + 30.0) as u32;
     let mut pm = Pixmap::new(w, h).ok_or("empty figure")?;
     pm.fill(Color::WHITE);
     let ink = colour(30, 30, 30, 255);
@@ -391,8 +420,82 @@ pub fn figure2(runs: &[RunCurves], window: usize) -> Result<Vec<u8>, String> {
                 "not recorded by this run"
             },
         );
+        let y0 = 30.0 + 4.0 * ch;
+        panel(
+            &mut pm,
+            x0,
+            y0,
+            cw,
+            ch,
+            "log10 KL per update: real (blue), predicted (grey)",
+            &run.log10_kl,
+            window,
+            "not recorded by this run",
+        );
+        kl_overlay(&mut pm, x0, y0, cw, ch, run);
     }
     encode_png(&pm)
+}
+
+/// Over the KL panel (same axes as `panel` draws for `run.log10_kl`): the predicted KL's
+/// running average in grey and the clip's target as a red line, so a run whose steps overshoot
+/// the clip shows at a glance.
+fn kl_overlay(pm: &mut Pixmap, x0: f32, y0: f32, w: f32, h: f32, run: &RunCurves) {
+    let data = &run.log10_kl;
+    if data.is_empty() {
+        return;
+    }
+    let (px, py, pw, ph) = (x0 + 56.0, y0 + 22.0, w - 70.0, h - 50.0);
+    // The axes `panel` chose (same arithmetic).
+    let (xlo, xhi) = (
+        data[0].0.min(0.0),
+        data.last().map(|d| d.0).unwrap_or(1.0).max(1.0),
+    );
+    let ylo = data.iter().map(|d| d.1).fold(f64::INFINITY, f64::min);
+    let yhi = data.iter().map(|d| d.1).fold(f64::NEG_INFINITY, f64::max);
+    let pad = if yhi - ylo < 1e-6 {
+        yhi.abs().max(1.0) * 0.1
+    } else {
+        (yhi - ylo) * 0.05
+    };
+    let (ylo, yhi) = (ylo - pad, yhi + pad);
+    let sx = |x: f64| px + ((x - xlo) / (xhi - xlo)) as f32 * pw;
+    let sy = |y: f64| py + ph - ((y.clamp(ylo, yhi) - ylo) / (yhi - ylo)) as f32 * ph;
+    let line = |pm: &mut Pixmap, pts: &[(f64, f64)], paint: Paint, width: f32| {
+        let mut pb = PathBuilder::new();
+        for (k, &(x, y)) in pts.iter().enumerate() {
+            if k == 0 {
+                pb.move_to(sx(x), sy(y));
+            } else {
+                pb.line_to(sx(x), sy(y));
+            }
+        }
+        if let Some(p) = pb.finish() {
+            let stroke = Stroke {
+                width,
+                ..Stroke::default()
+            };
+            pm.stroke_path(&p, &paint, &stroke, Transform::identity(), None);
+        }
+    };
+    let window = (data.len() / 50).max(1);
+    line(
+        pm,
+        &running_average(&run.log10_kl_predicted, window),
+        colour(110, 110, 110, 255),
+        1.5,
+    );
+    if let Some(t) = run.log10_kl_target {
+        line(pm, &[(xlo, t), (xhi, t)], colour(200, 30, 30, 255), 1.5);
+        text(
+            pm,
+            px + 4.0,
+            sy(t) - 12.0,
+            "clip target",
+            1.0,
+            &colour(200, 30, 30, 255),
+        );
+    }
 }
 
 /// PNG bytes (RGB) of an opaque pixmap.
@@ -436,6 +539,11 @@ mod tests {
             grasp: vec![],
             reach: (0..50).map(|i| (i as f64, i as f64 / 50.0)).collect(),
             reward_is_paper: false,
+            log10_kl: (0..50)
+                .map(|i| (i as f64, -3.0 + (i % 7) as f64 * 0.1))
+                .collect(),
+            log10_kl_predicted: (0..50).map(|i| (i as f64, -3.5)).collect(),
+            log10_kl_target: Some(-3.3),
         };
         let png = figure2(&[run.clone(), run], 10).unwrap();
         let mut dec = png::Decoder::new(std::io::Cursor::new(png))
@@ -443,10 +551,12 @@ mod tests {
             .unwrap();
         let mut buf = vec![0; dec.output_buffer_size().unwrap()];
         let info = dec.next_frame(&mut buf).unwrap();
-        assert_eq!((info.width, info.height), (840, 950));
+        assert_eq!((info.width, info.height), (840, 1180));
         // The dark running-average blue appears, and so does the text's ink.
         let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks_exact(3).collect();
         assert!(px.iter().any(|p| p[2] > 120 && p[0] < 60));
+        // The KL panel's clip-target line (red).
+        assert!(px.iter().any(|p| p[0] == 200 && p[1] == 30 && p[2] == 30));
         assert!(px.iter().any(|p| p[0] == 30 && p[1] == 30));
     }
 }

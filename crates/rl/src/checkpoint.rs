@@ -107,6 +107,9 @@ struct StateJson {
     policy_rng: Rng,
     kfac_steps: u64,
     kfac_stats_seen: bool,
+    /// Batches of K-FAC statistics folded in (checkpoints before it existed: 0).
+    #[serde(default)]
+    kfac_stat_batches: u64,
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
@@ -291,9 +294,9 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     let model = model_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
     let state = state_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
-    let (kfac_steps, kfac_stats_seen) = match &trainer.opt {
-        Optimizer::Kfac(k) => (k.steps, k.stats_seen),
-        Optimizer::Rmsprop(_) => (0, false),
+    let (kfac_steps, kfac_stats_seen, kfac_stat_batches) = match &trainer.opt {
+        Optimizer::Kfac(k) => (k.steps, k.stats_seen, k.stat_batches),
+        Optimizer::Rmsprop(_) => (0, false, 0),
     };
     let json = StateJson {
         format: CHECKPOINT_FORMAT,
@@ -303,6 +306,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         policy_rng: trainer.rng.clone(),
         kfac_steps,
         kfac_stats_seen,
+        kfac_stat_batches,
         envs: trainer
             .venv
             .logs()
@@ -433,6 +437,7 @@ pub fn load_network(dir: &Path) -> Result<(TrainConfig, crate::network::Network)
         crate::network::NetConfig {
             state_independent_std: cfg.state_independent_std,
             value_output_leaky: cfg.value_output_leaky,
+            init: cfg.init,
         },
         cfg.seed,
     );
@@ -530,6 +535,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             }
             k.steps = json.kfac_steps;
             k.stats_seen = json.kfac_stats_seen;
+            k.stat_batches = json.kfac_stat_batches;
         }
         Optimizer::Rmsprop(o) => {
             for (name, s) in &mut o.square_avg {

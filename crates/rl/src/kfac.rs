@@ -49,6 +49,21 @@ pub struct KfacConfig {
     pub stat_rows_fraction: f32,
     /// How the share `stat_rows_fraction` of rows is picked.
     pub stat_subsample: StatSubsample,
+    /// Guard (not the paper's; off = 0): the first this many steps only fold in statistics and
+    /// move nothing, so the first natural-gradient step uses factors of several batches
+    /// (OpenAI baselines' ACKTR accumulates statistics over cold iterations before its first
+    /// K-FAC step). One batch's G of a 512-wide layer has rank ≤ batch, and its null space is
+    /// stepped 1/λ times too far.
+    pub warmup_steps: u64,
+    /// Guard (not the paper's; off = `false`): average the first batches' statistics with equal
+    /// weights (decay min(stat_decay, 1 − 1/k) for the k-th batch) instead of letting the first
+    /// batch dominate the running average for hundreds of updates.
+    pub stat_mean_start: bool,
+    /// Guard (not the paper's; off = `false`): ν clips only the new gradient's share of the
+    /// step; with momentum 0.9 the buffer carries steps of earlier, larger ν. This scales the
+    /// whole step (momentum included, and the buffer with it) so that the KL its factors
+    /// predict, ½ΔᵀFΔ, stays within ½·kl_clip (the clip's target for a steady-state step).
+    pub clip_total_step: bool,
 }
 
 /// How a conv layer's factor statistics are subsampled when `stat_rows_fraction` < 1.
@@ -121,6 +136,9 @@ impl Default for KfacConfig {
             eig_every: 10,
             stat_rows_fraction: 1.0,
             stat_subsample: StatSubsample::RandomRows,
+            warmup_steps: 0,
+            stat_mean_start: false,
+            clip_total_step: false,
         }
     }
 }
@@ -230,6 +248,8 @@ pub struct Kfac {
     pub steps: u64,
     /// Whether any statistics have been folded in (the first batch replaces the zero factors).
     pub stats_seen: bool,
+    /// Batches of statistics folded in so far.
+    pub stat_batches: u64,
 }
 
 /// `scale · xᵀx` for `x` of `rows × dim`, by a symmetric rank-k product.
@@ -281,6 +301,7 @@ impl Kfac {
             momentum,
             steps: 0,
             stats_seen: false,
+            stat_batches: 0,
         }
     }
 
@@ -293,7 +314,13 @@ impl Kfac {
         batch: usize,
     ) {
         let first = !self.stats_seen;
-        let decay = self.config.stat_decay;
+        let decay = if self.config.stat_mean_start {
+            // The k-th batch (k ≥ 2) gets weight 1/k until that falls below 1 − stat_decay.
+            let k = (self.stat_batches + 1) as f32;
+            self.config.stat_decay.min(1.0 - 1.0 / k)
+        } else {
+            self.config.stat_decay
+        };
         let stat_fraction = self.config.stat_rows_fraction.clamp(1e-3, 1.0);
         for (layer_index, (layer, x, positions)) in inputs.iter().enumerate() {
             let Some((_, g)) = fisher.layer_out.iter().find(|(n, _)| n == layer) else {
@@ -370,6 +397,7 @@ impl Kfac {
             }
         }
         self.stats_seen = true;
+        self.stat_batches += 1;
     }
 
     /// Preconditions `grads`, clips the step's KL and applies it to `net` by momentum SGD.
@@ -385,6 +413,13 @@ impl Kfac {
         self.steps += 1;
         if !self.stats_seen {
             return skip("no factor statistics yet");
+        }
+        if self.steps <= self.config.warmup_steps {
+            // Warm-up: statistics only; not a guard's refusal.
+            return StepReport {
+                skipped: None,
+                ..skip("")
+            };
         }
         if (self.steps - 1) % self.config.eig_every == 0
             || self.blocks.iter().all(|b| b.a.d.iter().all(|v| *v == 0.0))
@@ -422,24 +457,47 @@ impl Kfac {
             self.config.momentum,
             self.config.lr * (1.0 - self.config.momentum),
         );
+        // The new momentum buffers, Δ = step_lr·buffer, and the KL the factors predict for Δ.
+        let mut buffers: Vec<(String, Vec<f32>)> = Vec::with_capacity(updates.len());
         let mut kl_predicted = 0.0f64;
         for (name, v) in updates {
-            let buf = &mut self
+            let old = &self
                 .momentum
-                .iter_mut()
+                .iter()
                 .find(|(n, _)| *n == name)
-                .expect("every parameter has a buffer")
-                .1; // built from params()
-            let p = net
-                .param_mut(&name)
-                .expect("gradients are named by parameter path"); // same names
-            for ((pi, bi), vi) in p.iter_mut().zip(buf.iter_mut()).zip(&v) {
-                *bi = mom * *bi + nu * vi;
-                *pi -= step_lr * *bi;
-            }
+                .expect("every parameter has a buffer") // built from params()
+                .1;
+            let buf: Vec<f32> = old
+                .iter()
+                .zip(&v)
+                .map(|(b, vi)| mom * b + nu * vi)
+                .collect();
             if let Some(block) = self.blocks.iter().find(|b| b.param == name) {
                 let delta: Vec<f32> = buf.iter().map(|b| step_lr * b).collect();
                 kl_predicted += 0.5 * fisher_quadratic(block, &delta);
+            }
+            buffers.push((name, buf));
+        }
+        let target = 0.5 * self.config.kl_clip as f64;
+        let total_scale = if self.config.clip_total_step && kl_predicted > target {
+            (target / kl_predicted).sqrt() as f32
+        } else {
+            1.0
+        };
+        kl_predicted *= (total_scale as f64).powi(2);
+        for (name, buf) in buffers {
+            let p = net
+                .param_mut(&name)
+                .expect("gradients are named by parameter path"); // same names
+            let slot = &mut self
+                .momentum
+                .iter_mut()
+                .find(|(n, _)| *n == name)
+                .expect("every parameter has a buffer") // built from params()
+                .1;
+            for ((pi, bi), new) in p.iter_mut().zip(slot.iter_mut()).zip(&buf) {
+                *bi = total_scale * new;
+                *pi -= step_lr * *bi;
             }
         }
         StepReport {

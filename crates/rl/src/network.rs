@@ -38,6 +38,60 @@ pub struct NetConfig {
     pub state_independent_std: bool,
     /// Leaky ReLU on the value output (the paper); `false` leaves it linear.
     pub value_output_leaky: bool,
+    /// How the weights are initialised.
+    pub init: Init,
+}
+
+/// Weight initialisation (biases start at 0 either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Init {
+    /// Glorot-uniform (the paper names none).
+    #[default]
+    Glorot,
+    /// The reference ACKTR's: orthogonal rows or columns (whichever fit), gain √2 for the trunk
+    /// and the heads' hidden layers, 0.01 for the policy's output layer, 1 for the value's.
+    Orthogonal,
+}
+
+/// Gain of the orthogonal init for layers followed by a (leaky) ReLU or tanh hidden layer.
+const ORTHOGONAL_HIDDEN_GAIN: f32 = std::f32::consts::SQRT_2;
+/// Gain of the policy's output layer: near-zero means and σ's mid-range at the start.
+const ORTHOGONAL_POLICY_OUT_GAIN: f32 = 0.01;
+/// Gain of the value's output layer.
+const ORTHOGONAL_VALUE_OUT_GAIN: f32 = 1.0;
+
+/// A `rows × cols` row-major matrix with orthonormal rows (rows ≤ cols) or columns, times
+/// `gain`: modified Gram–Schmidt on a Gaussian matrix.
+pub fn orthogonal(rows: usize, cols: usize, gain: f32, rng: &mut Rng) -> Vec<f32> {
+    let (long, short) = (rows.max(cols), rows.min(cols));
+    // `short` vectors of length `long`, orthonormalised.
+    let mut v: Vec<Vec<f64>> = (0..short)
+        .map(|_| {
+            (0..long)
+                .map(|_| crate::policy::standard_normal(rng) as f64)
+                .collect()
+        })
+        .collect();
+    for i in 0..short {
+        for j in 0..i {
+            let d: f64 = v[i].iter().zip(&v[j]).map(|(a, b)| a * b).sum();
+            let (head, tail) = v.split_at_mut(i);
+            for (x, y) in tail[0].iter_mut().zip(&head[j]) {
+                *x -= d * y;
+            }
+        }
+        let norm = v[i].iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+        v[i].iter_mut().for_each(|x| *x /= norm);
+    }
+    let mut w = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            let x = if rows <= cols { v[r][c] } else { v[c][r] };
+            w[r * cols + c] = gain * x as f32;
+        }
+    }
+    w
 }
 
 impl Default for NetConfig {
@@ -45,6 +99,7 @@ impl Default for NetConfig {
         NetConfig {
             state_independent_std: false,
             value_output_leaky: true,
+            init: Init::Glorot,
         }
     }
 }
@@ -185,7 +240,7 @@ impl Network {
         let conv3 = Conv2d::new(64, 32, 3, 1, &mut rng);
         let flat = Self::flat_dim_of(&conv1, &conv2, &conv3);
         let head = TRUNK_OUT + PROPRIO_IN;
-        Network {
+        let mut net = Network {
             config,
             conv1,
             conv2,
@@ -202,7 +257,30 @@ impl Network {
                 Linear::new(64, 1, &mut rng),
             ],
             log_std: vec![0.0; ACTION_DIM],
+        };
+        if config.init == Init::Orthogonal {
+            let hidden = ORTHOGONAL_HIDDEN_GAIN;
+            for conv in [&mut net.conv1, &mut net.conv2, &mut net.conv3] {
+                conv.weight = orthogonal(conv.out_c, conv.patch_len(), hidden, &mut rng);
+            }
+            let linears: [(&mut Linear, f32); 7] = {
+                let [p1, p2, p3] = &mut net.pi;
+                let [v1, v2, v3] = &mut net.v;
+                [
+                    (&mut net.fc, hidden),
+                    (p1, hidden),
+                    (p2, hidden),
+                    (p3, ORTHOGONAL_POLICY_OUT_GAIN),
+                    (v1, hidden),
+                    (v2, hidden),
+                    (v3, ORTHOGONAL_VALUE_OUT_GAIN),
+                ]
+            };
+            for (l, gain) in linears {
+                l.weight = orthogonal(l.out_dim, l.in_dim, gain, &mut rng);
+            }
         }
+        net
     }
 
     fn flat_dim_of(c1: &Conv2d, c2: &Conv2d, c3: &Conv2d) -> usize {
@@ -711,10 +789,36 @@ mod tests {
     }
 
     #[test]
+    fn orthogonal_init_has_orthonormal_rows_or_columns() {
+        let mut rng = Rng::new(4);
+        for (rows, cols) in [(3, 7), (7, 3), (5, 5)] {
+            let w = orthogonal(rows, cols, 2.0, &mut rng);
+            let (n, dot): (usize, Box<dyn Fn(usize, usize) -> f32>) = if rows <= cols {
+                (
+                    rows,
+                    Box::new(|i, j| (0..cols).map(|c| w[i * cols + c] * w[j * cols + c]).sum()),
+                )
+            } else {
+                (
+                    cols,
+                    Box::new(|i, j| (0..rows).map(|r| w[r * cols + i] * w[r * cols + j]).sum()),
+                )
+            };
+            for i in 0..n {
+                for j in 0..n {
+                    let want = if i == j { 4.0 } else { 0.0 };
+                    assert!((dot(i, j) - want).abs() < 1e-4, "{rows}x{cols} ({i},{j})");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn whole_network_gradient_with_the_reference_options() {
         check_whole_network(NetConfig {
             state_independent_std: true,
             value_output_leaky: false,
+            init: Init::Orthogonal,
         });
     }
 }

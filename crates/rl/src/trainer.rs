@@ -84,6 +84,24 @@ pub struct TrainConfig {
     /// only every this many updates (1 = every update, the reference's exact computation).
     #[serde(default = "one")]
     pub kfac_stats_every: u64,
+    /// K-FAC guard, not the paper's (0 = off): the first this many updates only gather factor
+    /// statistics and leave the network as it is (OpenAI baselines' cold iterations).
+    #[serde(default)]
+    pub kfac_warmup_updates: u64,
+    /// K-FAC guard, not the paper's (off): the first batches' statistics are averaged with
+    /// equal weights before the exponential average takes over.
+    #[serde(default)]
+    pub kfac_stat_mean_start: bool,
+    /// K-FAC guard, not the paper's (off): clip the whole step, momentum included, to the KL
+    /// target ½·kfac_kl_clip by the factors' own prediction (ν alone clips only the new
+    /// gradient's share).
+    #[serde(default)]
+    pub kfac_clip_total_step: bool,
+    /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
+    /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
+    /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
+    #[serde(default)]
+    pub init: crate::network::Init,
     /// RMSprop learning rate (A2C).
     pub a2c_lr: f32,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
@@ -151,6 +169,10 @@ impl Default for TrainConfig {
             kfac_stat_subsample: StatSubsample::RandomRows,
             kl_every: 1,
             kfac_stats_every: 1,
+            kfac_warmup_updates: 0,
+            kfac_stat_mean_start: false,
+            kfac_clip_total_step: false,
+            init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
             value_output_leaky: true,
@@ -369,6 +391,7 @@ impl Trainer {
         let net_cfg = NetConfig {
             state_independent_std: config.state_independent_std,
             value_output_leaky: config.value_output_leaky,
+            init: config.init,
         };
         let net = Network::new(net_cfg, config.seed);
         let opt = Optimizer::new(&config, &net);

@@ -1,0 +1,424 @@
+//! Learning tests: small tasks that a working learner solves, each through the very update the
+//! trainer runs ([`corvid_rl::learn::learn`]) on the paper's network. Unit tests of the pieces
+//! (gradient checks, factor checks, resume) all passed while K-FAC's fast option was aliased
+//! and no run learned; these test the learning itself. What they do not catch (measured): the
+//! aliased stride learns the bar task as well as the fixed option does (its bars cross every
+//! column, so the first grid column's statistics look like the others'); the aliasing itself is
+//! caught by `tests/kfac_aliasing.rs`. A learner that does not learn at all (a sign error, a
+//! step that is never applied, a gradient of the wrong layer) fails these.
+//!
+//! **The bar task** (a contextual bandit whose answer is only in the image): every image is dark
+//! but for a bright vertical bar at a random column, anywhere across the whole width; the
+//! reward of an action is −(a₀ − x)², with x ∈ [−1, 1] the bar's centre across the image. A
+//! policy blind to the image can do no better than −Var(x) − σ² ≈ −0.33 − σ²; the untrained
+//! policy gets ≈ −0.6. Each learner must bring the mean reward of its last updates above
+//! [`BAR_PASS`] within its budget of updates.
+
+use corvid_env::rng::Rng;
+use corvid_rl::kfac::StatSubsample;
+use corvid_rl::learn::{learn, Batch, Optimizer};
+use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
+use corvid_rl::policy;
+use corvid_rl::trainer::{Learner, TrainConfig};
+
+/// Samples per update.
+const BAR_BATCH: usize = 64;
+/// Bar width (pixels).
+const BAR_WIDTH: usize = 4;
+/// Mean reward over the last [`BAR_TAIL`] updates that passes: well above what any policy
+/// blind to the image can get (≤ −0.33).
+const BAR_PASS: f32 = -0.12;
+/// Updates averaged for the final score.
+const BAR_TAIL: usize = 20;
+
+/// The network settings of a training config (as `Trainer::new` makes them).
+fn net_config(config: &TrainConfig) -> NetConfig {
+    NetConfig {
+        state_independent_std: config.state_independent_std,
+        value_output_leaky: config.value_output_leaky,
+        init: config.init,
+    }
+}
+
+/// A batch of bar images and their targets x ∈ [−1, 1].
+fn bar_batch(rng: &mut Rng) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
+    let (h, w) = IMAGE_HW;
+    let mut px = vec![0u8; BAR_BATCH * STACK * h * w * 3];
+    let mut target = Vec::with_capacity(BAR_BATCH);
+    for b in 0..BAR_BATCH {
+        let x0 = rng.below((w - BAR_WIDTH + 1) as u64) as usize;
+        target.push(2.0 * (x0 as f32 + BAR_WIDTH as f32 / 2.0) / w as f32 - 1.0);
+        for f in 0..STACK {
+            for y in 0..h {
+                for x in 0..w {
+                    let v = if (x0..x0 + BAR_WIDTH).contains(&x) {
+                        230
+                    } else {
+                        30
+                    };
+                    let at = (((b * STACK + f) * h + y) * w + x) * 3;
+                    px[at..at + 3].fill(v);
+                }
+            }
+        }
+    }
+    (px, vec![0.0; BAR_BATCH * PROPRIO_IN], target)
+}
+
+/// Trains on the bar task for `updates` updates; returns each update's mean reward and the
+/// learner's report of the last one.
+fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut net = Network::new(net_config(config), config.seed);
+    let mut opt = Optimizer::new(config, &net);
+    let mut learn_rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let mut patches = Vec::new();
+    let mut rewards = Vec::with_capacity(updates);
+    let mut kls = Vec::with_capacity(updates);
+    for u in 0..updates {
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let f = net.forward(&px, &pr, BAR_BATCH);
+        let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+        // One-step episodes: the return is the reward, the advantage r − v.
+        let reward: Vec<f32> = (0..BAR_BATCH)
+            .map(|b| -(actions[b * ACTION_DIM] - target[b]).powi(2))
+            .collect();
+        let advantages = reward.iter().zip(&f.value).map(|(r, v)| r - v).collect();
+        rewards.push(reward.iter().sum::<f32>() / BAR_BATCH as f32);
+        let batch = Batch {
+            pixels: px,
+            proprio: pr,
+            forward: f,
+            actions,
+            advantages,
+            returns: reward,
+        };
+        let report = learn(
+            &mut net,
+            &mut opt,
+            &mut learn_rng,
+            config,
+            u as u64,
+            batch,
+            &mut patches,
+        );
+        kls.push(report.kl);
+        if std::env::var("CORVID_TRACE_LEARNING").is_ok() && u % 10 == 0 {
+            eprintln!(
+                "  u {u:3} reward {:.3} kl {:.2e} kl_pred {:.2e} kl_value {:.2e} nu {:.3} entropy {:.3}",
+                rewards[u], report.kl, report.kl_predicted, report.kl_value, report.kl_scale, report.entropy
+            );
+        }
+    }
+    (rewards, kls)
+}
+
+fn tail_mean(xs: &[f32]) -> f32 {
+    let t = &xs[xs.len() - BAR_TAIL..];
+    t.iter().sum::<f32>() / t.len() as f32
+}
+
+fn median(xs: &[f32]) -> f32 {
+    let mut v: Vec<f32> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f32::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
+}
+
+/// The bar task's settings: the paper's learner, the batch of a small bandit.
+fn bar_config(learner: Learner) -> TrainConfig {
+    TrainConfig {
+        seed: 3,
+        learner,
+        num_steps: 1,
+        // 10× the paper's clip, to learn within 150 updates (with 0.001 it takes ≈ 60 more).
+        kfac_kl_clip: 0.01,
+        ..TrainConfig::default()
+    }
+}
+
+fn assert_learns_bar(name: &str, config: TrainConfig, updates: usize) {
+    let (rewards, kls) = train_bar(&config, updates);
+    let (first, last) = (
+        rewards[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
+        tail_mean(&rewards),
+    );
+    eprintln!(
+        "{name}: mean reward {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {updates} updates; median KL {:.2e}",
+        median(&kls)
+    );
+    assert!(
+        last > BAR_PASS,
+        "{name}: mean reward of the last {BAR_TAIL} updates {last:.3} ≤ {BAR_PASS} (first {first:.3})"
+    );
+}
+
+#[test]
+fn acktr_exact_learns_where_the_bar_is() {
+    assert_learns_bar("ACKTR exact", bar_config(Learner::Acktr), 150);
+}
+
+#[test]
+fn acktr_fast_learns_where_the_bar_is() {
+    let config = TrainConfig {
+        kfac_stat_rows_fraction: 0.125,
+        kfac_stat_subsample: StatSubsample::RandomRows,
+        kfac_stats_every: 2,
+        ..bar_config(Learner::Acktr)
+    };
+    assert_learns_bar("ACKTR fast", config, 150);
+}
+
+#[test]
+fn a2c_learns_where_the_bar_is() {
+    assert_learns_bar("A2C", bar_config(Learner::A2c), 150);
+}
+
+// ── The reach task: real ReachDrag physics ──────────────────────────────────────────────────
+//
+// The arm starts as in ReachDrag-v0 (pointing straight up, the gripper's pinch point 0.36 m
+// above the base, the tool and the object lying where the env put them, as distractors). A
+// target is drawn into every frame as a bright 2 × 2-pixel square, up-left or up-right of
+// the start (on the pinch point's circle, ±REACH_TARGET_DEG from straight up); only the image
+// says which. Reward: the progress towards the target, 10·(d_{t−1} − d_t) with d = ‖p_G −
+// target‖ in metres (returns stay small, as the paper's do: K-FAC's trust region covers the
+// value head too, and large returns would spend it on the value); an episode of REACH_STEPS steps succeeds
+// if the pinch point comes within REACH_SUCCESS_M of the target at some step. The torques come from the
+// policy's first three actions through the env's own torque limits and joint damping.
+
+use corvid_env::frame_stack::PAPER_STACK;
+use corvid_env::params::{BASE_X_M, BASE_Y_M};
+use corvid_env::render::Renderer;
+use corvid_env::vec_env::VecEnv;
+use corvid_env::ToolChoice;
+use corvid_rl::gae::{gae, Transition};
+use corvid_rl::network::Forward;
+use corvid_rl::normalizer::RunningNorm;
+
+/// Parallel envs.
+const REACH_ENVS: usize = 8;
+/// Steps of an episode.
+const REACH_STEPS: usize = 40;
+/// Env steps per env per update (an episode spans several updates).
+const REACH_STEPS_PER_UPDATE: usize = 10;
+/// Target angle from straight up (degrees), left or right.
+const REACH_TARGET_DEG: f32 = 50.0;
+/// Radius of the target's circle around the base (m): the pinch point's at the start.
+const REACH_RADIUS_M: f32 = 0.34;
+/// Success: the pinch point within this of the target at some step (m).
+const REACH_SUCCESS_M: f32 = 0.05;
+
+fn reach_target(left: bool) -> [f32; 2] {
+    let a = (90.0
+        + if left {
+            REACH_TARGET_DEG
+        } else {
+            -REACH_TARGET_DEG
+        })
+    .to_radians();
+    [
+        BASE_X_M + REACH_RADIUS_M * a.cos(),
+        BASE_Y_M + REACH_RADIUS_M * a.sin(),
+    ]
+}
+
+/// Distance from the start pose's pinch point (straight up from the base) to the target.
+fn start_distance(target: [f32; 2]) -> f32 {
+    let pinch = [BASE_X_M, BASE_Y_M + REACH_RADIUS_M];
+    ((pinch[0] - target[0]).powi(2) + (pinch[1] - target[1]).powi(2)).sqrt()
+}
+
+/// Paints the target into every frame of a stacked observation.
+fn draw_target(pixels: &mut [u8], target: [f32; 2], renderer: &Renderer) {
+    let (cx, cy) = renderer.pixel_of(target);
+    let (h, w) = IMAGE_HW;
+    for frame in pixels.chunks_exact_mut(h * w * 3) {
+        for y in cy.saturating_sub(1)..=cy.min(h as u32 - 1) {
+            for x in cx.saturating_sub(1)..=cx.min(w as u32 - 1) {
+                let at = ((y as usize) * w + x as usize) * 3;
+                frame[at..at + 3].copy_from_slice(&[255, 0, 255]);
+            }
+        }
+    }
+}
+
+/// Trains on the reach task; returns the success rate of each update's finished episodes
+/// (NaN when none finished) and each update's measured KL.
+fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
+    let renderer = Renderer::new(1);
+    let mut venv = VecEnv::new(
+        vec![ToolChoice::Fixed(corvid_env::ToolKind::T); REACH_ENVS],
+        PAPER_STACK,
+    );
+    let mut net = Network::new(net_config(config), config.seed);
+    let mut opt = Optimizer::new(config, &net);
+    let mut learn_rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(77) + 1);
+    let mut closest: Vec<f32> = vec![f32::INFINITY; REACH_ENVS];
+    let mut norm = RunningNorm::new(PROPRIO_IN);
+    let mut patches = Vec::new();
+    let (mut successes, mut kls) = (Vec::new(), Vec::new());
+    let mut episode = 0u64;
+    let mut obs: Vec<(Vec<u8>, Vec<f32>)> = Vec::new();
+    let mut targets: Vec<[f32; 2]> = Vec::new();
+    let mut dist: Vec<f32> = vec![0.0; REACH_ENVS];
+    let mut t_in_episode = REACH_STEPS; // start with a reset
+    for u in 0..updates {
+        let n = REACH_ENVS;
+        let (mut px_all, mut pr_all, mut act_all) = (Vec::new(), Vec::new(), Vec::new());
+        let mut passes: Vec<Forward> = Vec::new();
+        let mut trans: Vec<Vec<Transition>> = vec![Vec::new(); n];
+        let mut finished: Vec<bool> = Vec::new();
+        for _ in 0..REACH_STEPS_PER_UPDATE {
+            if t_in_episode == REACH_STEPS {
+                let first = venv.reset(1000 + episode).expect("reset");
+                episode += 1;
+                targets = (0..n)
+                    .map(|_| reach_target(task_rng.below(2) == 0))
+                    .collect();
+                obs = first
+                    .into_iter()
+                    .zip(&targets)
+                    .map(|((s, _), t)| {
+                        let mut p = s.pixels;
+                        draw_target(&mut p, *t, &renderer);
+                        (p, s.proprio)
+                    })
+                    .collect();
+                t_in_episode = 0;
+                dist = vec![f32::NAN; n];
+                closest = vec![f32::INFINITY; n];
+            }
+            let raw: Vec<f32> = obs.iter().flat_map(|o| o.1.iter().copied()).collect();
+            norm.update(&raw);
+            let px: Vec<u8> = obs.iter().flat_map(|o| o.0.iter().copied()).collect();
+            let pr = norm.normalize(&raw);
+            let f = net.forward(&px, &pr, n);
+            let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+            let acts: Vec<[f32; 4]> = actions
+                .chunks_exact(ACTION_DIM)
+                .map(|a| [a[0], a[1], a[2], a[3]])
+                .collect();
+            let out = venv.step(&acts).expect("step");
+            t_in_episode += 1;
+            let last = t_in_episode == REACH_STEPS;
+            let mut next: Vec<(Vec<u8>, Vec<f32>)> = Vec::with_capacity(n);
+            for (i, o) in out.into_iter().enumerate() {
+                let d = ((o.info.points.gripper[0] - targets[i][0]).powi(2)
+                    + (o.info.points.gripper[1] - targets[i][1]).powi(2))
+                .sqrt();
+                // The env's own episode never ends within REACH_STEPS (no grasp, no success).
+                let mut p = o.obs.pixels;
+                draw_target(&mut p, targets[i], &renderer);
+                next.push((p, o.obs.proprio));
+                // The first step's progress is measured from the start pose's pinch point.
+                let before = if dist[i].is_nan() {
+                    start_distance(targets[i])
+                } else {
+                    dist[i]
+                };
+                dist[i] = d;
+                closest[i] = closest[i].min(d);
+                trans[i].push(Transition {
+                    reward: 10.0 * (before - d),
+                    value: f.value[i],
+                    terminated: false,
+                    truncated: last,
+                    final_value: 0.0,
+                });
+                if last {
+                    finished.push(closest[i] < REACH_SUCCESS_M);
+                }
+            }
+            if last {
+                // The time limit: bootstrap from the final observations' values.
+                let raw: Vec<f32> = next.iter().flat_map(|o| o.1.iter().copied()).collect();
+                let fpx: Vec<u8> = next.iter().flat_map(|o| o.0.iter().copied()).collect();
+                let ff = net.forward(&fpx, &norm.normalize(&raw), n);
+                for (i, tr) in trans.iter_mut().enumerate() {
+                    tr.last_mut().unwrap().final_value = ff.value[i];
+                }
+            }
+            obs = next;
+            px_all.extend_from_slice(&px);
+            pr_all.extend_from_slice(&pr);
+            act_all.extend_from_slice(&actions);
+            passes.push(f);
+        }
+        // Returns, step-major like the forward passes.
+        let raw: Vec<f32> = obs.iter().flat_map(|o| o.1.iter().copied()).collect();
+        let lpx: Vec<u8> = obs.iter().flat_map(|o| o.0.iter().copied()).collect();
+        let last_v = net.forward(&lpx, &norm.normalize(&raw), n).value;
+        let steps = REACH_STEPS_PER_UPDATE;
+        let (mut adv, mut ret) = (vec![0.0; n * steps], vec![0.0; n * steps]);
+        for (i, tr) in trans.iter().enumerate() {
+            let (a, r) = gae(tr, last_v[i], config.gamma, config.gae_lambda);
+            for t in 0..steps {
+                adv[t * n + i] = a[t];
+                ret[t * n + i] = r[t];
+            }
+        }
+        let batch = Batch {
+            pixels: px_all,
+            proprio: pr_all,
+            forward: Forward::concat(passes),
+            actions: act_all,
+            advantages: adv,
+            returns: ret,
+        };
+        let report = learn(
+            &mut net,
+            &mut opt,
+            &mut learn_rng,
+            config,
+            u as u64,
+            batch,
+            &mut patches,
+        );
+        kls.push(report.kl);
+        successes.push(if finished.is_empty() {
+            f32::NAN
+        } else {
+            finished.iter().filter(|s| **s).count() as f32 / finished.len() as f32
+        });
+        if std::env::var("CORVID_TRACE_LEARNING").is_ok() && !finished.is_empty() {
+            eprintln!(
+                "  u {u:3} success {:.2} kl {:.2e} kl_pred {:.2e} entropy {:.3}",
+                successes[u], report.kl, report.kl_predicted, report.entropy
+            );
+        }
+    }
+    (successes, kls)
+}
+
+fn reach_config(learner: Learner) -> TrainConfig {
+    TrainConfig {
+        seed: 5,
+        learner,
+        num_steps: REACH_STEPS_PER_UPDATE,
+        gamma: 0.95,
+        kfac_kl_clip: 0.01,
+        ..TrainConfig::default()
+    }
+}
+
+/// **Fails today, for ACKTR and A2C alike — the open item of the learner issue** (run it with
+/// `--ignored`; `CORVID_TRACE_LEARNING=1` prints every 4th update). Measured (seed 5, 240
+/// updates, clip 0.01): the untrained policy reaches the target in ≈ 25 % of episodes, and
+/// training makes it worse (0 % in the last quarter) because the policy's σ runs away: the
+/// entropy goes 1.05 → 5.67 (σ = 1 on every action, the ceiling) within 30 updates with ACKTR,
+/// and swings 5.2 → 2.7 → 5.6 with A2C; without the entropy bonus it swings 0.9 → 5.3 → −3.5.
+/// The guards (warm-up, total-step clip, orthogonal init) did not fix it (`docs/LEARNER_NOTES.md`).
+#[test]
+#[ignore]
+fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
+    let (succ, kls) = train_reach(&reach_config(Learner::Acktr), 240);
+    let done: Vec<f32> = succ.iter().copied().filter(|s| s.is_finite()).collect();
+    let k = done.len() / 4;
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let (first, last) = (mean(&done[..k]), mean(&done[done.len() - k..]));
+    eprintln!("reach, ACKTR exact: success {first:.2} (first quarter) -> {last:.2} (last quarter); median KL {:.2e}", median(&kls));
+    assert!(
+        last > 0.8,
+        "success {last:.2} in the last quarter (first {first:.2})"
+    );
+}
