@@ -6,7 +6,7 @@
 //! positions 0, 4, 8, 12, 16 (or 4, 12 in odd samples) — all in its first column, image columns
 //! 0–19 of 48 — and conv3's 3 × 2 grid only in column 0. Those factors never saw the right part
 //! of the image, every committed run before the fix used the option, and the real KL of its
-//! steps was 20–3,600× the clip's target. The fix draws the rows (or whole samples) at random,
+//! steps was 40–3,600× the clip's target. The fix draws the rows (or whole samples) at random,
 //! afresh every update, so the subsampled factors equal the exact ones in expectation.
 //!
 //! The test puts a bright band only in the right half of the image, where the aliased rows
