@@ -266,6 +266,23 @@ fn fmt_tick(v: f64) -> String {
     }
 }
 
+/// A panel's axis ranges (x from 0, y padded) for a non-empty series.
+fn axes(data: &[(f64, f64)]) -> (f64, f64, f64, f64) {
+    let (xlo, xhi) = (
+        data[0].0.min(0.0),
+        data.last().map(|d| d.0).unwrap_or(1.0).max(1.0),
+    );
+    let ylo = data.iter().map(|d| d.1).fold(f64::INFINITY, f64::min);
+    let yhi = data.iter().map(|d| d.1).fold(f64::NEG_INFINITY, f64::max);
+    // A flat series gets a visible band around it.
+    let pad = if yhi - ylo < 1e-6 {
+        yhi.abs().max(1.0) * 0.1
+    } else {
+        (yhi - ylo) * 0.05
+    };
+    (xlo, xhi, ylo - pad, yhi + pad)
+}
+
 /// One panel: raw series (light) and its running average (dark).
 #[allow(clippy::too_many_arguments)]
 fn panel(
@@ -297,19 +314,7 @@ fn panel(
         text(pm, px + 10.0, py + ph / 2.0, empty_note, 1.0, &ink);
         return;
     }
-    let (xlo, xhi) = (
-        data[0].0.min(0.0),
-        data.last().map(|d| d.0).unwrap_or(1.0).max(1.0),
-    );
-    let ylo = data.iter().map(|d| d.1).fold(f64::INFINITY, f64::min);
-    let yhi = data.iter().map(|d| d.1).fold(f64::NEG_INFINITY, f64::max);
-    // A flat series gets a visible band around it.
-    let pad = if yhi - ylo < 1e-6 {
-        yhi.abs().max(1.0) * 0.1
-    } else {
-        (yhi - ylo) * 0.05
-    };
-    let (ylo, yhi) = (ylo - pad, yhi + pad);
+    let (xlo, xhi, ylo, yhi) = axes(data);
     let sx = |x: f64| px + ((x - xlo) / (xhi - xlo)) as f32 * pw;
     let sy = |y: f64| py + ph - ((y - ylo) / (yhi - ylo)) as f32 * ph;
     for t in nice_ticks(ylo, yhi, 5) {
@@ -446,19 +451,8 @@ fn kl_overlay(pm: &mut Pixmap, x0: f32, y0: f32, w: f32, h: f32, run: &RunCurves
         return;
     }
     let (px, py, pw, ph) = (x0 + 56.0, y0 + 22.0, w - 70.0, h - 50.0);
-    // The axes `panel` chose (same arithmetic).
-    let (xlo, xhi) = (
-        data[0].0.min(0.0),
-        data.last().map(|d| d.0).unwrap_or(1.0).max(1.0),
-    );
-    let ylo = data.iter().map(|d| d.1).fold(f64::INFINITY, f64::min);
-    let yhi = data.iter().map(|d| d.1).fold(f64::NEG_INFINITY, f64::max);
-    let pad = if yhi - ylo < 1e-6 {
-        yhi.abs().max(1.0) * 0.1
-    } else {
-        (yhi - ylo) * 0.05
-    };
-    let (ylo, yhi) = (ylo - pad, yhi + pad);
+    // The axes `panel` chose.
+    let (xlo, xhi, ylo, yhi) = axes(data);
     let sx = |x: f64| px + ((x - xlo) / (xhi - xlo)) as f32 * pw;
     let sy = |y: f64| py + ph - ((y.clamp(ylo, yhi) - ylo) / (yhi - ylo)) as f32 * ph;
     let line = |pm: &mut Pixmap, pts: &[(f64, f64)], paint: Paint, width: f32| {

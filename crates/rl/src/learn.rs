@@ -106,7 +106,8 @@ pub struct LearnReport {
     pub phases_ms: [f32; 6],
 }
 
-fn mean(v: impl Iterator<Item = f32>) -> f32 {
+/// Mean in f64 of `v` as f32 (NaN when empty).
+pub(crate) fn mean(v: impl Iterator<Item = f32>) -> f32 {
     let (s, n) = v.fold((0.0f64, 0u32), |(s, n), x| (s + x as f64, n + 1));
     if n == 0 {
         f32::NAN

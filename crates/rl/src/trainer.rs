@@ -16,7 +16,7 @@ use corvid_env::{EnvError, ToolChoice, ToolKind};
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
-use crate::learn::{self, Batch, LearnReport};
+use crate::learn::{self, mean, Batch, LearnReport};
 use crate::network::{Forward, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
@@ -366,15 +366,6 @@ struct Finished {
     success: bool,
     expert_start: bool,
     tool: Option<ToolKind>,
-}
-
-fn mean(v: impl Iterator<Item = f32>) -> f32 {
-    let (s, n) = v.fold((0.0f64, 0u32), |(s, n), x| (s + x as f64, n + 1));
-    if n == 0 {
-        f32::NAN
-    } else {
-        (s / n as f64) as f32
-    }
 }
 
 impl Trainer {
