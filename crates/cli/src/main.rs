@@ -208,8 +208,9 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchWhat {
-    /// Training throughput with the paper's config, "exact" (K-FAC as the reference computes it)
-    /// and "fast" (the speed options on): medians over the timed updates.
+    /// Training throughput of configs/paper.toml ("exact": K-FAC as the reference computes it)
+    /// and configs/fast.toml ("fast"), as shipped: means over the timed updates, each phase's
+    /// time and GFLOP/s, the processor and the kernel.
     Train {
         /// Print JSON.
         #[arg(long)]
@@ -217,6 +218,16 @@ enum BenchWhat {
         /// Timed updates per variant (after 2 warm-up updates).
         #[arg(long, default_value_t = 24)]
         updates: u64,
+    },
+    /// The learner's matrix products on their own shapes, in GFLOP/s beside the machine's
+    /// measured peak (a 2048³ product through the same kernels), with the processor and kernel.
+    Gemm {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Timed repetitions per product; the median is reported.
+        #[arg(long, default_value_t = 7)]
+        reps: usize,
     },
     /// Environment throughput: full steps (physics, 55×48 render, frame stack).
     Env {
@@ -1053,19 +1064,86 @@ fn cmd_report(
     Ok(())
 }
 
+fn cmd_bench_gemm(as_json: bool, reps: usize) -> Result<()> {
+    use corvid_rl::gemm_bench::{cpu_model, kernel, learner_cases, peak_case, time_case};
+    let peak = time_case(&peak_case(), reps.min(5));
+    let rows: Vec<_> = learner_cases(12, 360)
+        .iter()
+        .map(|c| time_case(c, reps))
+        .collect();
+    if as_json {
+        let products: Vec<_> = rows
+            .iter()
+            .map(|t| {
+                json!({
+                    "name": t.case.name, "what": t.case.what,
+                    "m": t.case.m, "n": t.case.n, "k": t.case.k,
+                    "ms": t.ms, "gflops": t.gflops, "share_of_peak": t.gflops / peak.gflops,
+                })
+            })
+            .collect();
+        say!(
+            "{}",
+            json!({
+                "cpu": cpu_model(), "kernel": kernel(),
+                "threads": rayon::current_num_threads(),
+                "peak_gflops": peak.gflops, "products": products,
+            })
+        );
+    } else {
+        say!(
+            "{} · kernel {} · {} threads · peak {:.0} GFLOP/s (2048³ product, median)",
+            cpu_model(),
+            kernel(),
+            rayon::current_num_threads(),
+            peak.gflops
+        );
+        say!(
+            "{:<24} {:>7} {:>5} {:>7} {:>9} {:>8} {:>6}",
+            "product",
+            "m",
+            "n",
+            "k",
+            "ms",
+            "GFLOP/s",
+            "peak"
+        );
+        for t in &rows {
+            say!(
+                "{:<24} {:>7} {:>5} {:>7} {:>9.2} {:>8.1} {:>5.0}%",
+                t.case.name,
+                t.case.m,
+                t.case.n,
+                t.case.k,
+                t.ms,
+                t.gflops,
+                100.0 * t.gflops / peak.gflops
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The two configs `corvid bench train` times, as shipped (embedded at build time so the bench
+/// runs from any directory): the paper's exact K-FAC and the fast options.
+const BENCH_CONFIGS: [(&str, &str); 2] = [
+    ("exact", include_str!("../../../configs/paper.toml")),
+    ("fast", include_str!("../../../configs/fast.toml")),
+];
+
 fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
+    use corvid_rl::gemm_bench::{cpu_model, kernel, phase_work};
     use corvid_rl::trainer::{TrainConfig, Trainer};
     let updates = updates.max(1);
     let mut report = serde_json::Map::new();
-    // "fast": configs/fast.toml's speed options (1/8 of the conv patch rows drawn at random,
-    // statistics every second update).
-    for (name, fraction, every) in [("exact", 1.0f32, 1u64), ("fast", 0.125, 2)] {
-        let cfg = TrainConfig {
-            kfac_stat_rows_fraction: fraction,
-            kfac_stats_every: every,
-            ..TrainConfig::default()
-        };
-        let mut trainer = Trainer::new(cfg)?;
+    report.insert("cpu".into(), json!(cpu_model()));
+    report.insert("kernel".into(), json!(kernel()));
+    report.insert("threads".into(), json!(rayon::current_num_threads()));
+    for (name, text) in BENCH_CONFIGS {
+        let cfg: TrainConfig =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("the embedded {name} config: {e}"))?;
+        let batch = cfg.num_steps * cfg.workers.len();
+        let mut trainer = Trainer::new(cfg.clone())?;
         for _ in 0..2 {
             trainer.update()?;
         }
@@ -1073,16 +1151,30 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
         for _ in 0..updates {
             rows.push(trainer.update()?);
         }
-        // Means over the timed updates: with `kfac_stats_every` > 1 the updates alternate
-        // between two costs, and the mean is the run's throughput (a median would pick one).
+        // Means over the timed updates: with `kfac_stats_every` or `kl_every` > 1 the updates
+        // alternate between costs, and the mean is the run's throughput (a median would pick one).
         let avg = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
             rows.iter().map(|m| f(m) as f64).sum::<f64>() / rows.len() as f64
         };
-        let ms = avg(&|m| 360.0 * 1e3 / m.env_steps_per_s);
+        let ms = avg(&|m| batch as f32 * 1e3 / m.env_steps_per_s);
+        // GFLOP/s of the product-bound phases, over the updates that ran them.
+        let work = phase_work(batch, cfg.kfac_stat_rows_fraction.min(1.0) as f64);
+        let rate = |gflop: f64, f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
+            let ran: Vec<f64> = rows
+                .iter()
+                .map(|m| f(m) as f64)
+                .filter(|ms| *ms > 0.0)
+                .collect();
+            if ran.is_empty() {
+                f64::NAN
+            } else {
+                gflop / (ran.iter().sum::<f64>() / ran.len() as f64 / 1e3)
+            }
+        };
         report.insert(
             name.into(),
             json!({
-                "env_steps_per_s": 360.0 * 1e3 / ms,
+                "env_steps_per_s": batch as f64 * 1e3 / ms,
                 "ms_per_update": ms,
                 "phases_ms": {
                     "rollout": avg(&|m| m.phases_ms.rollout),
@@ -1092,6 +1184,12 @@ fn cmd_bench_train(as_json: bool, updates: u64) -> Result<()> {
                     "eig": avg(&|m| m.phases_ms.eig),
                     "precondition": avg(&|m| m.phases_ms.precondition),
                     "kl": avg(&|m| m.phases_ms.kl),
+                },
+                "phases_gflops": {
+                    "forward_backward": rate(work.forward_backward, &|m| m.phases_ms.forward_backward),
+                    "fisher": rate(work.fisher, &|m| m.phases_ms.fisher),
+                    "factors": rate(work.factors, &|m| m.phases_ms.factors),
+                    "kl": rate(work.kl, &|m| m.phases_ms.kl),
                 },
             }),
         );
@@ -1196,6 +1294,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),
+        Command::Bench {
+            what: BenchWhat::Gemm { json, reps },
+        } => cmd_bench_gemm(json, reps),
         Command::Bench {
             what: BenchWhat::Train { json, updates },
         } => cmd_bench_train(json, updates),

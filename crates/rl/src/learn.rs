@@ -201,10 +201,9 @@ pub fn learn(
             // New factor statistics on every `kfac_stats_every`-th update (every update in the
             // paper's config); the step itself always runs on the running factors.
             if update_index % config.kfac_stats_every.max(1) == 0 {
-                // Fisher pass: sampled actions and a noisy value target.
-                let sampled = policy::sample(&f.mean, &f.std, rng);
+                // Fisher pass: the taken actions (as the reference does) and a noisy value target.
                 let w = vec![-1.0 / nf; total];
-                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &sampled, &w, ACTION_DIM);
+                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
                 let dv: Vec<f32> = (0..total)
                     .map(|_| 2.0 * policy::standard_normal(rng) / nf)
                     .collect();

@@ -1,4 +1,4 @@
-//! The learner of Corvid: the paper's network as explicit layers over the `gemm` crate, each
+//! The learner of Corvid: the paper's network as explicit layers over faer's matrix products, each
 //! with `forward` and `backward` proven by finite differences ([`layers`], [`network`]); the
 //! Gaussian policy, GAE, K-FAC (ACKTR) and RMSprop (A2C); one learner step on any batch
 //! ([`learn`]), the training loop over ReachDrag ([`trainer`]), checkpoints and TensorBoard.
@@ -6,6 +6,7 @@
 
 pub mod checkpoint;
 pub mod gae;
+pub mod gemm_bench;
 pub mod kfac;
 pub mod layers;
 pub mod learn;

@@ -1,6 +1,8 @@
-//! Matrix products over the `gemm` crate, for row-major `f32` buffers with their shapes.
+//! Matrix products for row-major `f32` buffers with their shapes, over faer's matmul (its
+//! x86 kernels pick AVX-512, AVX2+FMA or scalar code at run time: one binary for every CPU).
+//! `corvid bench gemm` measures them on the learner's own shapes (docs/LEARNER_NOTES.md).
 
-use gemm::Parallelism;
+use faer::{Accum, MatMut, MatRef, Par};
 
 /// Products smaller than this many multiply-adds run on one thread: rayon's fork costs more.
 const PARALLEL_MIN_FLOPS: usize = 1 << 18;
@@ -47,12 +49,13 @@ impl<'a> Mat<'a> {
         }
     }
 
-    /// (column stride, row stride) of the logical matrix.
-    fn strides(&self) -> (isize, isize) {
+    /// The logical matrix as a faer view (no copy).
+    fn view(&self) -> MatRef<'a, f32> {
+        let stored = MatRef::from_row_major_slice(self.data, self.rows, self.cols);
         if self.t {
-            (self.cols as isize, 1)
+            stored.transpose()
         } else {
-            (1, self.cols as isize)
+            stored
         }
     }
 }
@@ -79,39 +82,23 @@ pub fn matmul(out: &mut [f32], a: Mat, b: Mat, accumulate: bool) {
         }
         return;
     }
-    let (a_cs, a_rs) = a.strides();
-    let (b_cs, b_rs) = b.strides();
     let par = if m * n * k >= PARALLEL_MIN_FLOPS {
-        Parallelism::Rayon(0)
+        Par::rayon(0)
     } else {
-        Parallelism::None
+        Par::Seq
     };
-    // SAFETY: the pointers come from slices whose lengths were checked against the shapes and
-    // strides above, `out` does not alias `a` or `b` (it is a unique borrow), and gemm reads
-    // and writes only within m×k, k×n and m×n elements at those strides.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.data.as_ptr(),
-            a_cs,
-            a_rs,
-            b.data.as_ptr(),
-            b_cs,
-            b_rs,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            par,
-        );
-    }
+    faer::linalg::matmul::matmul(
+        MatMut::from_row_major_slice_mut(out, m, n),
+        if accumulate {
+            Accum::Add
+        } else {
+            Accum::Replace
+        },
+        a.view(),
+        b.view(),
+        1.0f32,
+        par,
+    );
 }
 
 /// Row chunks of [`matmul_tn_rows`]: fixed (not the core count), so the summation order, and
@@ -120,8 +107,8 @@ pub const ROW_CHUNKS: usize = 8;
 
 /// `out = aᵀ·b` for row-major `a` (`rows × m`) and `b` (`rows × n`), with the long `rows`
 /// dimension split into [`ROW_CHUNKS`] chunks multiplied in parallel and summed in order. For
-/// weight gradients (`dyᵀ·patches`), whose small output gives gemm too few blocks to spread
-/// over the cores.
+/// weight gradients (`dyᵀ·patches`), whose small output gives the kernel too few blocks to
+/// spread over the cores.
 pub fn matmul_tn_rows(out: &mut [f32], a: &[f32], b: &[f32], rows: usize, m: usize, n: usize) {
     use rayon::prelude::*;
     assert_eq!(a.len(), rows * m, "a does not match its shape"); // caller bug
@@ -137,32 +124,14 @@ pub fn matmul_tn_rows(out: &mut [f32], a: &[f32], b: &[f32], rows: usize, m: usi
             let (r0, r1) = (c * per, ((c + 1) * per).min(rows));
             let mut part = vec![0.0; m * n];
             if r1 > r0 {
-                let k = r1 - r0;
-                // SAFETY: rows r0..r1 of `a` and `b` are in bounds (checked above), `part` is
-                // m × n and owned here.
-                unsafe {
-                    gemm::gemm(
-                        m,
-                        n,
-                        k,
-                        part.as_mut_ptr(),
-                        1,
-                        n as isize,
-                        false,
-                        a.as_ptr().add(r0 * m),
-                        m as isize,
-                        1,
-                        b.as_ptr().add(r0 * n),
-                        1,
-                        n as isize,
-                        1.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        Parallelism::None,
-                    );
-                }
+                faer::linalg::matmul::matmul(
+                    MatMut::from_row_major_slice_mut(&mut part, m, n),
+                    Accum::Replace,
+                    MatRef::from_row_major_slice(&a[r0 * m..r1 * m], r1 - r0, m).transpose(),
+                    MatRef::from_row_major_slice(&b[r0 * n..r1 * n], r1 - r0, n),
+                    1.0f32,
+                    Par::Seq,
+                );
             }
             part
         })
@@ -175,63 +144,40 @@ pub fn matmul_tn_rows(out: &mut [f32], a: &[f32], b: &[f32], rows: usize, m: usi
     }
 }
 
-/// Output tile edge of [`gram`]: small enough that the triangle's tiles spread over the cores
-/// and skip most of the upper half, large enough for gemm to run at speed.
-const GRAM_TILE: usize = 96;
-
-struct SendPtr(*mut f32);
-// SAFETY: the pointer is only used to write disjoint tiles of one output buffer (see `gram`).
-unsafe impl Send for SendPtr {}
-// SAFETY: as above; no two threads touch the same element.
-unsafe impl Sync for SendPtr {}
-
-/// `out = scale · xᵀx` for row-major `x` of `rows × dim` (a symmetric rank-k update): only the
-/// tiles on and below the diagonal are multiplied, in parallel, and the upper triangle is
-/// mirrored from the lower, so it costs a little over half of `matmul(xᵀ, x)`.
+/// `out = scale · xᵀx` for row-major `x` of `rows × dim` (a symmetric rank-k update): the
+/// kernel fills the lower triangle only, and the upper is mirrored from it, so it costs a
+/// little over half of `matmul(xᵀ, x)`.
 pub fn gram(out: &mut [f32], x: &[f32], rows: usize, dim: usize, scale: f32) {
-    use rayon::prelude::*;
+    use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
     assert_eq!(
         x.len(),
         rows * dim,
         "matrix buffer does not match its shape"
     ); // caller bug
     assert_eq!(out.len(), dim * dim, "output is not dim × dim"); // caller bug
-    let tiles = dim.div_ceil(GRAM_TILE);
-    let pairs: Vec<(usize, usize)> = (0..tiles)
-        .flat_map(|i| (0..=i).map(move |j| (i, j)))
-        .collect();
-    let dst = SendPtr(out.as_mut_ptr());
-    let dst = &dst;
-    pairs.par_iter().for_each(|&(ti, tj)| {
-        let (i0, j0) = (ti * GRAM_TILE, tj * GRAM_TILE);
-        let (m, n) = (GRAM_TILE.min(dim - i0), GRAM_TILE.min(dim - j0));
-        // SAFETY: tile (ti, tj) writes rows i0..i0+m, columns j0..j0+n of the dim × dim
-        // output, which no other tile writes; the reads stay inside `x` (columns i0..i0+m and
-        // j0..j0+n of every row); `out` does not alias `x`.
-        unsafe {
-            gemm::gemm(
-                m,
-                n,
-                rows,
-                dst.0.add(i0 * dim + j0),
-                1,
-                dim as isize,
-                false,
-                x.as_ptr().add(i0),
-                dim as isize,
-                1,
-                x.as_ptr().add(j0),
-                1,
-                dim as isize,
-                1.0,
-                scale,
-                false,
-                false,
-                false,
-                Parallelism::None,
-            );
-        }
-    });
+    if dim == 0 {
+        return;
+    }
+    out.fill(0.0);
+    if rows == 0 {
+        return;
+    }
+    let xm = MatRef::from_row_major_slice(x, rows, dim);
+    tri_matmul(
+        MatMut::from_row_major_slice_mut(out, dim, dim),
+        BlockStructure::TriangularLower,
+        Accum::Replace,
+        xm.transpose(),
+        BlockStructure::Rectangular,
+        xm,
+        BlockStructure::Rectangular,
+        scale,
+        if rows * dim * dim >= PARALLEL_MIN_FLOPS {
+            Par::rayon(0)
+        } else {
+            Par::Seq
+        },
+    );
     for i in 0..dim {
         for j in i + 1..dim {
             out[i * dim + j] = out[j * dim + i];

@@ -124,14 +124,25 @@ fn median(xs: &[f32]) -> f32 {
     v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
 }
 
+/// The seed of a test: `default`, or `CORVID_LEARNING_SEED` to check the margins on other seeds
+/// (`CORVID_LEARNING_SEED=7 cargo test --release --test learning`).
+fn test_seed(default: u64) -> u64 {
+    std::env::var("CORVID_LEARNING_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 /// The bar task's settings: the paper's learner, the batch of a small bandit.
 fn bar_config(learner: Learner) -> TrainConfig {
     TrainConfig {
-        seed: 3,
+        seed: test_seed(3),
         learner,
         num_steps: 1,
-        // 10× the paper's clip, to learn within 150 updates (with 0.001 it takes ≈ 60 more).
-        kfac_kl_clip: 0.01,
+        // The paper's clip. With 10× of it the bar is learnt in 150 updates instead of 220, but
+        // the real KL runs 20–100× above the clip's target and one seed in five (ACKTR fast,
+        // seed 1) collapsed to −1.37; with 0.001 seeds 1–5 all end at −0.006..−0.011.
+        kfac_kl_clip: 0.001,
         ..TrainConfig::default()
     }
 }
@@ -154,7 +165,7 @@ fn assert_learns_bar(name: &str, config: TrainConfig, updates: usize) {
 
 #[test]
 fn acktr_exact_learns_where_the_bar_is() {
-    assert_learns_bar("ACKTR exact", bar_config(Learner::Acktr), 150);
+    assert_learns_bar("ACKTR exact", bar_config(Learner::Acktr), 220);
 }
 
 #[test]
@@ -165,12 +176,12 @@ fn acktr_fast_learns_where_the_bar_is() {
         kfac_stats_every: 2,
         ..bar_config(Learner::Acktr)
     };
-    assert_learns_bar("ACKTR fast", config, 150);
+    assert_learns_bar("ACKTR fast", config, 220);
 }
 
 #[test]
 fn a2c_learns_where_the_bar_is() {
-    assert_learns_bar("A2C", bar_config(Learner::A2c), 150);
+    assert_learns_bar("A2C", bar_config(Learner::A2c), 220);
 }
 
 // ── The reach task: real ReachDrag physics ──────────────────────────────────────────────────
