@@ -62,11 +62,10 @@ impl Optimizer {
     }
 }
 
-/// What the learner learns from: `batch` samples, each the network's input, its forward pass
+/// What the learner learns from: `batch` samples, each the network's input (conv1's patches,
+/// in the forward pass, stand for the pixels), its forward pass
 /// under the current parameters, the action taken, its advantage and its return.
 pub struct Batch {
-    /// The inputs, `[batch, 4, 55, 48, 3]` u8 (kept to measure the step's real KL).
-    pub pixels: Vec<u8>,
     /// The normalised proprioception the forward pass saw, `[batch, 32]`.
     pub proprio: Vec<f32>,
     /// The forward pass of `pixels` and `proprio` (conv1's patches included).
@@ -151,7 +150,6 @@ pub fn learn(
     patch_buffer: &mut Vec<f32>,
 ) -> LearnReport {
     let Batch {
-        pixels,
         proprio,
         forward: mut f,
         actions,
@@ -235,11 +233,11 @@ pub fn learn(
         }
     }
     // ── the step's real KL: the batch again, through the new parameters ──
-    let mut patches = std::mem::take(&mut f.patches[0]);
+    let patches = std::mem::take(&mut f.patches[0]);
     if config.kl_every > 0 && update_index % config.kl_every == 0 {
         let t = std::time::Instant::now();
-        patches.resize(net.conv1_patches_len(total), 0.0);
-        let after = net.forward_into(&pixels, &proprio, total, &mut patches);
+        // conv1's patches depend only on the pixels: the batch's own serve again.
+        let after = net.forward_from_conv1_patches(&patches, &proprio, total);
         report.kl = gaussian_kl(&f.mean, &f.std, &after.mean, &after.std, ACTION_DIM) as f32;
         report.kl_value = 2.0
             * mean(

@@ -104,6 +104,14 @@ impl Default for NetConfig {
     }
 }
 
+/// What conv1 reads in a forward pass.
+enum Conv1Input<'a> {
+    /// The pixels; their patches go into the buffer if one is given, else into the result.
+    Pixels(&'a [u8], Option<&'a mut [f32]>),
+    /// Patches already extracted from the same pixels.
+    Patches(&'a [f32]),
+}
+
 /// The network's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Network {
@@ -374,7 +382,7 @@ impl Network {
     /// `pixels`: `[batch, 4, 55, 48, 3]` u8 (the frame stack's layout), `proprio`: `[batch, 32]`
     /// (already normalised).
     pub fn forward(&self, pixels: &[u8], proprio: &[f32], batch: usize) -> Forward {
-        self.forward_impl(pixels, proprio, batch, None)
+        self.forward_impl(Conv1Input::Pixels(pixels, None), proprio, batch)
     }
 
     /// Rows × columns of conv1's patches for `batch` samples.
@@ -393,16 +401,33 @@ impl Network {
         batch: usize,
         conv1_patches: &mut [f32],
     ) -> Forward {
-        self.forward_impl(pixels, proprio, batch, Some(conv1_patches))
+        self.forward_impl(
+            Conv1Input::Pixels(pixels, Some(conv1_patches)),
+            proprio,
+            batch,
+        )
     }
 
-    fn forward_impl(
+    /// [`Network::forward`] from conv1's patches of the same pixels, extracted before (they do
+    /// not depend on the parameters): the second pass over a batch after a step skips the pixel
+    /// conversion and the im2col. The result's `patches[0]` stays empty.
+    pub fn forward_from_conv1_patches(
         &self,
-        pixels: &[u8],
+        conv1_patches: &[f32],
         proprio: &[f32],
         batch: usize,
-        mut conv1_patches: Option<&mut [f32]>,
     ) -> Forward {
+        assert_eq!(
+            conv1_patches.len(),
+            self.conv1_patches_len(batch),
+            "conv1 patches do not match the batch"
+        ); // caller bug
+        self.forward_impl(Conv1Input::Patches(conv1_patches), proprio, batch)
+    }
+
+    /// The pixels `[batch, 4, h, w, 3]` u8 as conv1's NHWC input, channel = frame·3 + rgb,
+    /// scaled to [0, 1].
+    fn pixels_nhwc(pixels: &[u8], batch: usize) -> Vec<f32> {
         let (h, w) = IMAGE_HW;
         let frame = h * w * 3;
         assert_eq!(
@@ -410,12 +435,6 @@ impl Network {
             batch * STACK * frame,
             "pixels do not match [batch, 4, 55, 48, 3]"
         ); // caller bug
-        assert_eq!(
-            proprio.len(),
-            batch * PROPRIO_IN,
-            "proprio does not match [batch, 32]"
-        ); // caller bug
-           // [batch, 4, h, w, 3] → NHWC with channel = frame·3 + rgb, scaled to [0, 1].
         let mut x = vec![0.0; batch * h * w * IN_CHANNELS];
         for b in 0..batch {
             for f in 0..STACK {
@@ -427,25 +446,44 @@ impl Network {
                 }
             }
         }
-        let convs = [&self.conv1, &self.conv2, &self.conv3];
-        let mut hw = (h, w);
-        let mut input = x;
+        x
+    }
+
+    fn forward_impl(&self, conv1_in: Conv1Input, proprio: &[f32], batch: usize) -> Forward {
+        assert_eq!(
+            proprio.len(),
+            batch * PROPRIO_IN,
+            "proprio does not match [batch, 32]"
+        ); // caller bug
+        let mut hw = IMAGE_HW;
         let mut patches: [Vec<f32>; 3] = Default::default();
         let mut pre: [Vec<f32>; 3] = Default::default();
         let mut in_hw = [(0, 0); 3];
-        for (i, conv) in convs.iter().enumerate() {
+        in_hw[0] = hw;
+        let z1 = match conv1_in {
+            Conv1Input::Pixels(pixels, buf) => {
+                let x = Self::pixels_nhwc(pixels, batch);
+                match buf {
+                    Some(buf) => {
+                        self.conv1.im2col_into(&x, batch, hw.0, hw.1, buf);
+                        self.conv1.forward_patches(buf)
+                    }
+                    None => {
+                        let (z, p) = self.conv1.forward(&x, batch, hw.0, hw.1);
+                        patches[0] = p;
+                        z
+                    }
+                }
+            }
+            Conv1Input::Patches(p) => self.conv1.forward_patches(p),
+        };
+        let mut input = layers::leaky_relu(&z1);
+        pre[0] = z1;
+        hw = self.conv1.out_hw(hw.0, hw.1);
+        for (i, conv) in [(1, &self.conv2), (2, &self.conv3)] {
             in_hw[i] = hw;
-            let z = match (i, conv1_patches.as_deref_mut()) {
-                (0, Some(buf)) => {
-                    conv.im2col_into(&input, batch, hw.0, hw.1, buf);
-                    conv.forward_patches(buf)
-                }
-                _ => {
-                    let (z, p) = conv.forward(&input, batch, hw.0, hw.1);
-                    patches[i] = p;
-                    z
-                }
-            };
+            let (z, p) = conv.forward(&input, batch, hw.0, hw.1);
+            patches[i] = p;
             input = layers::leaky_relu(&z);
             pre[i] = z;
             hw = conv.out_hw(hw.0, hw.1);

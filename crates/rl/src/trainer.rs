@@ -348,7 +348,6 @@ pub struct Trainer {
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
 struct Rollout {
-    pixels: Vec<u8>,
     proprio: Vec<f32>,
     forward: Forward,
     actions: Vec<f32>,
@@ -438,7 +437,6 @@ impl Trainer {
         let (advantages, returns) = self.returns(&rollout.transitions);
         // ── update ──
         let batch = Batch {
-            pixels: rollout.pixels,
             proprio: rollout.proprio,
             forward: rollout.forward,
             actions: rollout.actions,
@@ -466,7 +464,6 @@ impl Trainer {
         let n = self.venv.len();
         let steps = self.config.num_steps;
         let mut actions_all: Vec<f32> = Vec::with_capacity(n * steps * ACTION_DIM);
-        let mut pixels_all: Vec<u8> = Vec::new();
         let mut proprio_all: Vec<f32> = Vec::with_capacity(n * steps * PROPRIO_IN);
         // The rollout's forward passes, joined for the update (see `Forward::concat`).
         let mut passes: Vec<Forward> = Vec::with_capacity(steps);
@@ -549,14 +546,12 @@ impl Trainer {
                 self.proprio[i] = o.obs.proprio;
             }
             actions_all.extend_from_slice(&actions);
-            pixels_all.extend_from_slice(&px);
             proprio_all.extend_from_slice(&pr);
             passes.push(f);
         }
         let mut forward = Forward::concat(passes);
         forward.patches[0] = conv1_patches;
         Ok(Rollout {
-            pixels: pixels_all,
             proprio: proprio_all,
             forward,
             actions: actions_all,

@@ -86,7 +86,6 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
         let advantages = reward.iter().zip(&f.value).map(|(r, v)| r - v).collect();
         rewards.push(reward.iter().sum::<f32>() / BAR_BATCH as f32);
         let batch = Batch {
-            pixels: px,
             proprio: pr,
             forward: f,
             actions,
@@ -275,7 +274,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
     let mut t_in_episode = REACH_STEPS; // start with a reset
     for u in 0..updates {
         let n = REACH_ENVS;
-        let (mut px_all, mut pr_all, mut act_all) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut pr_all, mut act_all) = (Vec::new(), Vec::new());
         let mut passes: Vec<Forward> = Vec::new();
         let mut trans: Vec<Vec<Transition>> = vec![Vec::new(); n];
         let mut finished: Vec<bool> = Vec::new();
@@ -350,7 +349,6 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
                 }
             }
             obs = next;
-            px_all.extend_from_slice(&px);
             pr_all.extend_from_slice(&pr);
             act_all.extend_from_slice(&actions);
             passes.push(f);
@@ -369,7 +367,6 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             }
         }
         let batch = Batch {
-            pixels: px_all,
             proprio: pr_all,
             forward: Forward::concat(passes),
             actions: act_all,
