@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use corvid_env::env::{Info, Observation, ResetOptions, Step, PIXELS_LEN};
 use corvid_env::params::{OBS_HEIGHT, OBS_WIDTH};
 use corvid_env::render::Renderer;
-use corvid_env::{Env, EnvError, ToolChoice, ToolShape};
+use corvid_env::{Env, EnvError, ObsMode, ToolChoice, ToolShape, STATE_DIM, STATE_NAMES};
 
 fn err(e: EnvError) -> PyErr {
     match e {
@@ -73,16 +73,33 @@ fn info_dict<'py>(py: Python<'py>, info: &Info) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
-/// An observation as numpy arrays: pixels [55, 48, 3] and proprio [8].
-type ObsArrays<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray1<f32>>);
+/// An observation as numpy arrays: pixels [55, 48, 3] (None in the state mode, which renders
+/// nothing), proprio [8] and the state vector [STATE_DIM].
+type ObsArrays<'py> = (
+    Option<Bound<'py, PyArray3<u8>>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<f32>>,
+);
 
 fn obs_arrays<'py>(py: Python<'py>, obs: Observation) -> PyResult<ObsArrays<'py>> {
-    let pixels = numpy::ndarray::Array3::from_shape_vec((OBS_HEIGHT, OBS_WIDTH, 3), obs.pixels)
-        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let pixels = if obs.pixels.is_empty() {
+        None
+    } else {
+        Some(
+            numpy::ndarray::Array3::from_shape_vec((OBS_HEIGHT, OBS_WIDTH, 3), obs.pixels)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                .into_pyarray(py),
+        )
+    };
     Ok((
-        pixels.into_pyarray(py),
+        pixels,
         Array1::from(obs.proprio.to_vec()).into_pyarray(py),
+        Array1::from(obs.state.to_vec()).into_pyarray(py),
     ))
+}
+
+fn obs_mode(name: &str) -> PyResult<ObsMode> {
+    ObsMode::parse(name).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// One ReachDrag environment.
@@ -95,15 +112,23 @@ struct RustEnv {
 #[pymethods]
 impl RustEnv {
     #[new]
-    #[pyo3(signature = (tool, shape_toml=None, render_scale=8))]
-    fn new(tool: &str, shape_toml: Option<&str>, render_scale: u32) -> PyResult<Self> {
+    #[pyo3(signature = (tool, shape_toml=None, render_scale=8, obs_mode="pixels"))]
+    fn new(
+        tool: &str,
+        shape_toml: Option<&str>,
+        render_scale: u32,
+        obs_mode: &str,
+    ) -> PyResult<Self> {
+        let mode = self::obs_mode(obs_mode)?;
         if !(1..=16).contains(&render_scale) {
             return Err(PyValueError::new_err(format!(
                 "render_scale must be 1..=16, got {render_scale}"
             )));
         }
+        let mut env = Env::new(tool_choice(tool, shape_toml)?);
+        env.set_obs_mode(mode);
         Ok(RustEnv {
-            env: Env::new(tool_choice(tool, shape_toml)?),
+            env,
             renderer_scale: render_scale,
         })
     }
@@ -113,7 +138,7 @@ impl RustEnv {
         self.env.set_shaping_scale(metres).map_err(err)
     }
 
-    /// Resets; returns (pixels, proprio, info).
+    /// Resets; returns (pixels or None, proprio, state, info).
     #[pyo3(signature = (seed=None, tool=None))]
     fn reset<'py>(
         &mut self,
@@ -128,11 +153,12 @@ impl RustEnv {
             None => None,
         };
         let (obs, info) = self.env.reset(seed, options).map_err(err)?;
-        let (pix, pro) = obs_arrays(py, obs)?;
-        (pix, pro, info_dict(py, &info)?).into_pyobject(py)
+        let (pix, pro, st) = obs_arrays(py, obs)?;
+        (pix, pro, st, info_dict(py, &info)?).into_pyobject(py)
     }
 
-    /// Steps with a 4-float action; returns (pixels, proprio, reward, terminated, truncated, info).
+    /// Steps with a 4-float action; returns (pixels or None, proprio, state, reward, terminated,
+    /// truncated, info).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -145,10 +171,11 @@ impl RustEnv {
             truncated,
             info,
         } = self.env.step(&action).map_err(err)?;
-        let (pix, pro) = obs_arrays(py, obs)?;
+        let (pix, pro, st) = obs_arrays(py, obs)?;
         (
             pix,
             pro,
+            st,
             reward,
             terminated,
             truncated,
@@ -189,13 +216,21 @@ struct Outcome {
 #[pymethods]
 impl RustVecEnv {
     #[new]
-    fn new(tools: Vec<String>) -> PyResult<Self> {
+    #[pyo3(signature = (tools, obs_mode="pixels"))]
+    fn new(tools: Vec<String>, obs_mode: &str) -> PyResult<Self> {
         if tools.is_empty() {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
+        let mode = self::obs_mode(obs_mode)?;
         let envs = tools
             .iter()
-            .map(|t| tool_choice(t, None).map(Env::new))
+            .map(|t| {
+                tool_choice(t, None).map(|c| {
+                    let mut e = Env::new(c);
+                    e.set_obs_mode(mode);
+                    e
+                })
+            })
             .collect::<PyResult<Vec<_>>>()?;
         let n = envs.len();
         Ok(RustVecEnv {
@@ -204,7 +239,8 @@ impl RustVecEnv {
         })
     }
 
-    /// Resets every env; `seeds[i]` (or None) seeds env i. Returns (pixels, proprio, infos).
+    /// Resets every env; `seeds[i]` (or None) seeds env i. Returns (pixels or None, proprio,
+    /// states, infos).
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
@@ -236,12 +272,13 @@ impl RustVecEnv {
                 info,
             });
         }
-        let (pix, pro, _, _, _, infos) = batch(py, outs)?;
-        (pix, pro, infos).into_pyobject(py)
+        let (pix, pro, st, _, _, _, infos) = batch(py, outs)?;
+        (pix, pro, st, infos).into_pyobject(py)
     }
 
     /// Steps env i with `actions[i]` (shape [num_envs, 4], float32), or resets it if its episode
-    /// ended on the previous step. Returns (pixels, proprio, rewards, terminated, truncated, infos).
+    /// ended on the previous step. Returns (pixels or None, proprio, states, rewards, terminated,
+    /// truncated, infos).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -402,7 +439,8 @@ fn vector_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, PyD
 }
 
 type Batch<'py> = (
-    Bound<'py, numpy::PyArray4<u8>>,
+    Option<Bound<'py, numpy::PyArray4<u8>>>,
+    Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, PyArray1<f32>>,
     Bound<'py, PyArray1<bool>>,
@@ -414,21 +452,32 @@ fn batch(py: Python<'_>, outs: Vec<Outcome>) -> PyResult<Batch<'_>> {
     let n = outs.len();
     let mut pixels = Vec::with_capacity(n * PIXELS_LEN);
     let mut proprio = Vec::with_capacity(n * 8);
+    let mut states = Vec::with_capacity(n * STATE_DIM);
     for o in &outs {
         pixels.extend_from_slice(&o.obs.pixels);
         proprio.extend_from_slice(&o.obs.proprio);
+        states.extend_from_slice(&o.obs.state);
     }
     let infos = vector_infos(py, &outs.iter().map(|o| o.info).collect::<Vec<_>>())?;
     let shape_err = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
-    let pixels =
-        Array4::from_shape_vec((n, OBS_HEIGHT, OBS_WIDTH, 3), pixels).map_err(shape_err)?;
+    let pixels = if pixels.is_empty() {
+        None
+    } else {
+        Some(
+            Array4::from_shape_vec((n, OBS_HEIGHT, OBS_WIDTH, 3), pixels)
+                .map_err(shape_err)?
+                .into_pyarray(py),
+        )
+    };
     let proprio = Array2::from_shape_vec((n, 8), proprio).map_err(shape_err)?;
+    let states = Array2::from_shape_vec((n, STATE_DIM), states).map_err(shape_err)?;
     let rewards: Array1<f32> = outs.iter().map(|o| o.reward).collect();
     let term: Array1<bool> = outs.iter().map(|o| o.terminated).collect();
     let trunc: Array1<bool> = outs.iter().map(|o| o.truncated).collect();
     Ok((
-        pixels.into_pyarray(py),
+        pixels,
         proprio.into_pyarray(py),
+        states.into_pyarray(py),
         rewards.into_pyarray(py),
         term.into_pyarray(py),
         trunc.into_pyarray(py),
@@ -451,5 +500,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ENV_ID", corvid_env::env::ENV_ID)?;
     m.add("PROPRIO_LOW", corvid_env::env::PROPRIO_LOW.to_vec())?;
     m.add("PROPRIO_HIGH", corvid_env::env::PROPRIO_HIGH.to_vec())?;
+    m.add("STATE_NAMES", STATE_NAMES.to_vec())?;
+    m.add("STATE_LOW", corvid_env::state_obs::STATE_LOW.to_vec())?;
+    m.add("STATE_HIGH", corvid_env::state_obs::STATE_HIGH.to_vec())?;
     Ok(())
 }

@@ -37,6 +37,46 @@ def test_gymnasium_env_checker_passes_without_warnings(tool):
         check_env(env, skip_render_check=False)
 
 
+@pytest.mark.parametrize("obs_mode", ["state", "pixels_state"])
+def test_state_observations_pass_the_checker_and_follow_the_same_episode(obs_mode):
+    env = gymnasium.make("corvid/ReachDrag-v0", tool="L_left", obs_mode=obs_mode).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+    pixels = corvid.ReachDragEnv(tool="L_left")
+    other = corvid.ReachDragEnv(tool="L_left", obs_mode=obs_mode)
+    po, _ = pixels.reset(seed=3)
+    so, info = other.reset(seed=3)
+    state = so if obs_mode == "state" else so["state"]
+    names = corvid.STATE_NAMES
+    assert state.shape == (len(names),) and state.dtype == np.float32
+    assert other.observation_space.contains(so)
+    assert np.array_equal(state[:8], po["proprio"])  # joints and claw first, as in proprio
+    assert state[names.index("tool_is_L_left")] == 1.0
+    assert tuple(state[[names.index("object_x_m"), names.index("object_y_m")]]) == pytest.approx(info["p_O"])
+    for a in actions(30, seed=3):
+        po, pr, _, _, _ = pixels.step(a)
+        so, sr, _, _, sinfo = other.step(a)
+        state = so if obs_mode == "state" else so["state"]
+        assert pr == sr and np.array_equal(state[:8], po["proprio"])
+        assert tuple(state[[names.index("pinch_x_m"), names.index("pinch_y_m")]]) == pytest.approx(sinfo["p_G"])
+    if obs_mode == "pixels_state":
+        assert np.array_equal(so["pixels"], po["pixels"])
+    with pytest.raises(ValueError, match="obs_mode"):
+        corvid.ReachDragEnv(obs_mode="depth")
+
+
+def test_vector_env_state_mode():
+    venv = corvid.ReachDragVectorEnv(3, tool="T", obs_mode="state")
+    obs, _ = venv.reset(seed=5)
+    assert obs.shape == (3, len(corvid.STATE_NAMES)) and venv.observation_space.contains(obs)
+    single = corvid.ReachDragEnv(tool="T", obs_mode="state")
+    first, _ = single.reset(seed=6)
+    assert np.array_equal(obs[1], first)
+    obs, rewards, _, _, _ = venv.step(actions(3))
+    assert obs.shape == (3, len(corvid.STATE_NAMES)) and rewards.shape == (3,)
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::params::*;
 use crate::render::Renderer;
 use crate::rng::Rng;
+use crate::state_obs::{state_vector, ObsMode, STATE_DIM};
 use crate::task::{self, Requirements, RewardTerms, TaskPoints};
 use crate::tool::{ToolKind, ToolShape};
 use crate::trace::{Trace, TraceStep};
@@ -86,14 +87,17 @@ pub enum Half {
     Lower,
 }
 
-/// One observation: a 55×48 RGB image and 8 proprioceptive values.
+/// One observation: a 55×48 RGB image, 8 proprioceptive values, and the privileged state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
-    /// RGB bytes, row-major from the top-left, shape [55, 48, 3].
+    /// RGB bytes, row-major from the top-left, shape [55, 48, 3]; empty in [`ObsMode::State`].
     pub pixels: Vec<u8>,
     /// Positions of j1, j2, j3 (rad) and the gripper's claw opening (m), then the angular
     /// velocities of j1, j2, j3 (rad/s) and the opening's rate (m/s).
     pub proprio: [f32; PROPRIO_DIM],
+    /// The privileged state vector ([`crate::state_obs::STATE_NAMES`]): a training aid, not
+    /// part of the paper's observation.
+    pub state: [f32; STATE_DIM],
 }
 
 /// Everything a step reports besides the observation: the typed form of Gymnasium's `info`.
@@ -189,6 +193,8 @@ pub struct Env {
     seed: Option<u64>,
     /// k_w of the reward's shaping terms (m); the paper's [`task::K_W_M`] unless set.
     shaping_scale_m: f32,
+    /// Whether observations carry the image.
+    obs_mode: ObsMode,
 }
 
 impl Env {
@@ -202,7 +208,19 @@ impl Env {
             record: false,
             seed: None,
             shaping_scale_m: task::K_W_M,
+            obs_mode: ObsMode::Pixels,
         }
+    }
+
+    /// Sets what observations carry from the next one on: in [`ObsMode::State`] the image is not
+    /// rendered (the dynamics, rewards and state vectors are the same in both modes).
+    pub fn set_obs_mode(&mut self, mode: ObsMode) {
+        self.obs_mode = mode;
+    }
+
+    /// What observations carry.
+    pub fn obs_mode(&self) -> ObsMode {
+        self.obs_mode
     }
 
     /// Sets k_w, the distance scale of the reward's shaping terms (m); the default is the
@@ -354,12 +372,19 @@ impl Env {
             .as_ref()
             .expect("observe is only called during an episode"); // callers hold an episode
         let state = episode.last_info.state;
-        let mut pixels = vec![0; PIXELS_LEN];
-        self.renderer
-            .render_into(episode.world.tool_shape(), &state, &mut pixels);
+        let pixels = match self.obs_mode {
+            ObsMode::Pixels => {
+                let mut pixels = vec![0; PIXELS_LEN];
+                self.renderer
+                    .render_into(episode.world.tool_shape(), &state, &mut pixels);
+                pixels
+            }
+            ObsMode::State => Vec::new(),
+        };
         Observation {
             pixels,
             proprio: proprio(&state),
+            state: state_vector(&episode.last_info),
         }
     }
 

@@ -3,6 +3,7 @@
 use std::collections::VecDeque;
 
 use crate::env::{Observation, PIXELS_LEN, PROPRIO_DIM};
+use crate::state_obs::STATE_DIM;
 
 /// Number of stacked snapshots in the paper.
 pub const PAPER_STACK: usize = 4;
@@ -21,6 +22,8 @@ pub struct Stacked {
     pub pixels: Vec<u8>,
     /// `k` × 8 proprioceptive values, oldest first.
     pub proprio: Vec<f32>,
+    /// The newest observation's state vector (not stacked: it carries its own velocities).
+    pub state: [f32; STATE_DIM],
 }
 
 impl FrameStack {
@@ -61,7 +64,16 @@ impl FrameStack {
             pixels.extend_from_slice(&f.pixels);
             proprio.extend_from_slice(&f.proprio);
         }
-        Stacked { pixels, proprio }
+        let state = self
+            .frames
+            .back()
+            .map(|f| f.state)
+            .unwrap_or([0.0; STATE_DIM]);
+        Stacked {
+            pixels,
+            proprio,
+            state,
+        }
     }
 }
 
@@ -73,6 +85,7 @@ mod tests {
         Observation {
             pixels: vec![v; PIXELS_LEN],
             proprio: [v as f32; PROPRIO_DIM],
+            state: [v as f32; STATE_DIM],
         }
     }
 
@@ -90,5 +103,6 @@ mod tests {
         assert_eq!(firsts, vec![3, 4, 5, 6]);
         assert_eq!(st.proprio[0], 3.0);
         assert_eq!(st.proprio[3 * PROPRIO_DIM], 6.0);
+        assert_eq!(st.state[0], 6.0, "the newest state");
     }
 }

@@ -18,6 +18,7 @@ pub mod params;
 pub mod render;
 pub mod rng;
 pub mod sampler;
+pub mod state_obs;
 pub mod task;
 pub mod tool;
 pub mod trace;
@@ -58,4 +59,5 @@ pub enum EnvError {
 }
 
 pub use env::{Env, Info, Observation, ResetOptions, Step, ToolChoice};
+pub use state_obs::{ObsMode, STATE_DIM, STATE_NAMES};
 pub use tool::{ToolKind, ToolShape};

@@ -116,6 +116,14 @@ impl VecEnv {
         self.expert_starts
     }
 
+    /// Sets what every env's observations carry (see [`Env::set_obs_mode`]); with
+    /// [`crate::ObsMode::State`] the stacked pixels are empty.
+    pub fn set_obs_mode(&mut self, mode: crate::ObsMode) {
+        for e in &mut self.envs {
+            e.set_obs_mode(mode);
+        }
+    }
+
     /// Sets k_w of every env's reward shaping (see [`Env::set_shaping_scale`]).
     pub fn set_shaping_scale(&mut self, metres: f32) -> Result<(), EnvError> {
         self.envs

@@ -8,6 +8,13 @@ The observation is a ``Dict`` of ``pixels`` (uint8, 55x48x3) and ``proprio`` (fl
 angles of j1, j2, j3 and the claw opening, then their rates); the action is ``Box(-1, 1, (4,))``
 (three joint torques, and the gripper: > 0 closes).  Frame stacking is left to Gymnasium's own
 wrapper.  ``ReachDragVectorEnv`` steps N environments in Rust threads with the GIL released.
+
+``obs_mode="state"`` gives the privileged state instead, a float32 ``Box`` of
+``len(STATE_NAMES)`` entries named with their units in ``STATE_NAMES`` (joints, claw, the
+gripper's pinch point, the tool's pose, velocity, handle point and kind, the object's position and
+velocity; metres, radians, seconds) and renders nothing; ``obs_mode="pixels_state"`` gives a
+``Dict`` of all three (for an asymmetric critic).  The state is a training aid: the paper's agent
+sees pixels and proprioception only.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 
-__all__ = ["ReachDragEnv", "ReachDragVectorEnv", "TOOLS", "ENV_ID"]
+__all__ = ["ReachDragEnv", "ReachDragVectorEnv", "TOOLS", "ENV_ID", "OBS_MODES", "STATE_NAMES"]
 
 #: Tool names accepted by ``tool=``.
 TOOLS = ("T", "L_left", "L_right", "I", "random")
@@ -32,17 +39,51 @@ ENV_ID = "corvid/ReachDrag-v0"
 RENDER_SCALE = 8
 
 OBS_HEIGHT, OBS_WIDTH = 55, 48
+#: Accepted ``obs_mode=`` values.
+OBS_MODES = ("pixels", "state", "pixels_state")
+#: The entries of the state observation, in order, each named with its unit.
+STATE_NAMES = tuple(_core.STATE_NAMES)
 
 
-def _observation_space() -> spaces.Dict:
-    return spaces.Dict(
-        {
-            "pixels": spaces.Box(0, 255, (OBS_HEIGHT, OBS_WIDTH, 3), np.uint8),
-            "proprio": spaces.Box(
-                np.array(_core.PROPRIO_LOW, dtype=np.float32), np.array(_core.PROPRIO_HIGH, dtype=np.float32), (8,), np.float32
-            ),
-        }
-    )
+def _check_obs_mode(obs_mode: str) -> str:
+    if not isinstance(obs_mode, str) or obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+    return obs_mode
+
+
+def _state_space() -> spaces.Box:
+    low = np.array(_core.STATE_LOW, dtype=np.float32)
+    high = np.array(_core.STATE_HIGH, dtype=np.float32)
+    return spaces.Box(low, high, (len(STATE_NAMES),), np.float32)
+
+
+def _observation_space(obs_mode: str = "pixels") -> spaces.Space:
+    if obs_mode == "state":
+        return _state_space()
+    parts = {
+        "pixels": spaces.Box(0, 255, (OBS_HEIGHT, OBS_WIDTH, 3), np.uint8),
+        "proprio": spaces.Box(
+            np.array(_core.PROPRIO_LOW, dtype=np.float32), np.array(_core.PROPRIO_HIGH, dtype=np.float32), (8,), np.float32
+        ),
+    }
+    if obs_mode == "pixels_state":
+        parts["state"] = _state_space()
+    return spaces.Dict(parts)
+
+
+def _observation(obs_mode: str, pixels, proprio, state):
+    """The observation of `obs_mode` from the core's arrays (single or batched)."""
+    if obs_mode == "state":
+        return state
+    obs = {"pixels": pixels, "proprio": proprio}
+    if obs_mode == "pixels_state":
+        obs["state"] = state
+    return obs
+
+
+def _core_mode(obs_mode: str) -> str:
+    # The core renders in "pixels"; "pixels_state" needs the image too.
+    return "state" if obs_mode == "state" else "pixels"
 
 
 def _action_space() -> spaces.Box:
@@ -76,6 +117,7 @@ class ReachDragEnv(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns a 440x384x3 frame).
         tool_shape: optional TOML description of a custom tool (see ``crates/env/src/tool.rs``);
             overrides ``tool``.
+        obs_mode: ``"pixels"`` (the paper's), ``"state"`` or ``"pixels_state"`` (see the module).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -86,14 +128,18 @@ class ReachDragEnv(gymnasium.Env):
         render_mode: Optional[str] = None,
         tool_shape: Optional[str] = None,
         reward_shaping_scale: Optional[float] = None,
+        obs_mode: str = "pixels",
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.tool = _check_tool(tool) if tool_shape is None else tool
+        self.obs_mode = _check_obs_mode(obs_mode)
         self.render_mode = render_mode
-        self.observation_space = _observation_space()
+        self.observation_space = _observation_space(self.obs_mode)
         self.action_space = _action_space()
-        self._env = _core.RustEnv(self.tool if tool_shape is None else "T", tool_shape, RENDER_SCALE)
+        self._env = _core.RustEnv(
+            self.tool if tool_shape is None else "T", tool_shape, RENDER_SCALE, _core_mode(self.obs_mode)
+        )
         if reward_shaping_scale is not None:
             # k_w of the shaping terms (m); None keeps the paper's (the arena width, 1.15 m).
             self._env.set_shaping_scale(float(reward_shaping_scale))
@@ -114,13 +160,14 @@ class ReachDragEnv(gymnasium.Env):
             if unknown:
                 raise ValueError(f"unknown reset options {sorted(unknown)} (known: 'tool')")
             tool = _check_tool(options.get("tool", self.tool))
-        pixels, proprio, info = self._env.reset(None if seed is None else int(seed), tool)
-        return {"pixels": pixels, "proprio": proprio}, info
+        pixels, proprio, state, info = self._env.reset(None if seed is None else int(seed), tool)
+        return _observation(self.obs_mode, pixels, proprio, state), info
 
     def step(self, action):
         act = _as_action(action, (4,))
-        pixels, proprio, reward, terminated, truncated, info = self._env.step(act.tolist())
-        return {"pixels": pixels, "proprio": proprio}, float(reward), bool(terminated), bool(truncated), info
+        pixels, proprio, state, reward, terminated, truncated, info = self._env.step(act.tolist())
+        obs = _observation(self.obs_mode, pixels, proprio, state)
+        return obs, float(reward), bool(terminated), bool(truncated), info
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -139,11 +186,12 @@ class ReachDragVectorEnv(VectorEnv):
     Args:
         num_envs: number of sub-environments.
         tool: a tool name for all, or a sequence of ``num_envs`` names.
+        obs_mode: ``"pixels"``, ``"state"`` or ``"pixels_state"`` (see the module).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int, tool: Union[str, Sequence[str]] = "random"):
+    def __init__(self, num_envs: int, tool: Union[str, Sequence[str]] = "random", obs_mode: str = "pixels"):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         tools = [tool] * num_envs if isinstance(tool, str) else list(tool)
@@ -151,11 +199,12 @@ class ReachDragVectorEnv(VectorEnv):
             raise ValueError(f"expected {num_envs} tools, got {len(tools)}")
         self.tools = [_check_tool(t) for t in tools]
         self.num_envs = int(num_envs)
-        self.single_observation_space = _observation_space()
+        self.obs_mode = _check_obs_mode(obs_mode)
+        self.single_observation_space = _observation_space(self.obs_mode)
         self.single_action_space = _action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._envs = _core.RustVecEnv(self.tools)
+        self._envs = _core.RustVecEnv(self.tools, _core_mode(self.obs_mode))
         self._seeded = False
 
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None, options: Optional[dict] = None):
@@ -175,13 +224,14 @@ class ReachDragVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
         self._seeded = True
-        pixels, proprio, infos = self._envs.reset(seeds)
-        return {"pixels": pixels, "proprio": proprio}, infos
+        pixels, proprio, states, infos = self._envs.reset(seeds)
+        return _observation(self.obs_mode, pixels, proprio, states), infos
 
     def step(self, actions):
         acts = _as_action(actions, (self.num_envs, 4))
-        pixels, proprio, rewards, terminated, truncated, infos = self._envs.step(acts)
-        return {"pixels": pixels, "proprio": proprio}, rewards.astype(np.float64), terminated, truncated, infos
+        pixels, proprio, states, rewards, terminated, truncated, infos = self._envs.step(acts)
+        obs = _observation(self.obs_mode, pixels, proprio, states)
+        return obs, rewards.astype(np.float64), terminated, truncated, infos
 
 
 gymnasium.register(id=ENV_ID, entry_point="corvid:ReachDragEnv")
