@@ -107,6 +107,24 @@ fn obs_mode(name: &str) -> PyResult<ObsMode> {
 struct RustEnv {
     env: Env,
     renderer_scale: u32,
+    /// How it was built and what it did since its last reset: enough to rebuild it exactly.
+    replay: Replay,
+}
+
+/// An env's pickled form: its construction, the generator as it was at the current episode's
+/// reset, and the actions since. Unpickling rebuilds the env and replays them (the determinism
+/// contract makes that exact), the way checkpoints restore the trainer's envs.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Replay {
+    tool: String,
+    shape_toml: Option<String>,
+    obs_mode: String,
+    shaping_scale_m: Option<f32>,
+    /// The generator before the current episode's reset (or now, before any reset).
+    rng_at_reset: corvid_env::rng::Rng,
+    /// The seed and tool of the current episode's reset (`None`: not reset yet).
+    reset: Option<(Option<u64>, Option<String>)>,
+    actions: Vec<Vec<f32>>,
 }
 
 #[pymethods]
@@ -127,15 +145,70 @@ impl RustEnv {
         }
         let mut env = Env::new(tool_choice(tool, shape_toml)?);
         env.set_obs_mode(mode);
+        let replay = Replay {
+            tool: tool.to_string(),
+            shape_toml: shape_toml.map(str::to_string),
+            obs_mode: obs_mode.to_string(),
+            shaping_scale_m: None,
+            rng_at_reset: env.rng().clone(),
+            reset: None,
+            actions: Vec::new(),
+        };
         Ok(RustEnv {
             env,
             renderer_scale: render_scale,
+            replay,
         })
     }
 
     /// Sets k_w of the reward's shaping terms (m); the paper's is the arena width.
     fn set_shaping_scale(&mut self, metres: f32) -> PyResult<()> {
-        self.env.set_shaping_scale(metres).map_err(err)
+        self.env.set_shaping_scale(metres).map_err(err)?;
+        self.replay.shaping_scale_m = Some(metres);
+        Ok(())
+    }
+
+    /// Arguments that rebuild the env before `__setstate__` (pickle's protocol).
+    fn __getnewargs__(&self) -> (String, Option<String>, u32, String) {
+        (
+            self.replay.tool.clone(),
+            self.replay.shape_toml.clone(),
+            self.renderer_scale,
+            self.replay.obs_mode.clone(),
+        )
+    }
+
+    /// The pickled state: the construction, the generator at the last reset and the actions
+    /// since, as JSON.
+    fn __getstate__(&self) -> PyResult<String> {
+        serde_json::to_string(&self.replay).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+
+    /// Rebuilds the env from `__getstate__`'s state: the same settings, the episode reset from
+    /// the same generator and its actions replayed, so the next steps equal the original's.
+    fn __setstate__(&mut self, state: &str) -> PyResult<()> {
+        let replay: Replay = serde_json::from_str(state)
+            .map_err(|e| PyValueError::new_err(format!("bad pickled RustEnv state: {e}")))?;
+        let mut env = Env::new(tool_choice(&replay.tool, replay.shape_toml.as_deref())?);
+        env.set_obs_mode(obs_mode(&replay.obs_mode)?);
+        if let Some(m) = replay.shaping_scale_m {
+            env.set_shaping_scale(m).map_err(err)?;
+        }
+        env.set_rng(replay.rng_at_reset.clone());
+        if let Some((seed, tool)) = &replay.reset {
+            let options = tool
+                .as_deref()
+                .map(|t| tool_choice(t, None))
+                .transpose()?
+                .map(|t| ResetOptions { tool: Some(t) });
+            env.reset(*seed, options).map_err(err)?;
+            for a in &replay.actions {
+                env.step(a).map_err(err)?;
+            }
+        }
+        self.env = env;
+        self.replay = replay;
+        Ok(())
     }
 
     /// Resets; returns (pixels or None, proprio, state, info).
@@ -152,7 +225,17 @@ impl RustEnv {
             }),
             None => None,
         };
+        let rng_before = self.env.rng().clone();
         let (obs, info) = self.env.reset(seed, options).map_err(err)?;
+        self.replay.rng_at_reset = rng_before;
+        // A reset's tool option sticks for later episodes (see `Env::reset`): keep it as the
+        // env's tool, so a replay without the option builds the same choice.
+        if let Some(t) = tool {
+            self.replay.tool = t.to_string();
+            self.replay.shape_toml = None;
+        }
+        self.replay.reset = Some((seed, tool.map(str::to_string)));
+        self.replay.actions.clear();
         let (pix, pro, st) = obs_arrays(py, obs)?;
         (pix, pro, st, info_dict(py, &info)?).into_pyobject(py)
     }
@@ -171,6 +254,7 @@ impl RustEnv {
             truncated,
             info,
         } = self.env.step(&action).map_err(err)?;
+        self.replay.actions.push(action);
         let (pix, pro, st) = obs_arrays(py, obs)?;
         (
             pix,

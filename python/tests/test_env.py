@@ -77,6 +77,35 @@ def test_vector_env_state_mode():
     assert obs.shape == (3, len(corvid.STATE_NAMES)) and rewards.shape == (3,)
 
 
+@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+def test_pickle_and_deepcopy_rebuild_the_env_exactly(obs_mode):
+    import copy
+    import pickle
+
+    env = gymnasium.make("corvid/ReachDrag-v0", tool="random", obs_mode=obs_mode, reward_shaping_scale=0.2)
+    env.reset(seed=11)
+    env.reset()  # an unseeded episode: the stream continues, the copy must continue it too
+    for a in actions(37, seed=1):
+        env.step(a)
+    copies = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    for a in actions(50, seed=2):
+        want = env.step(a)
+        for c in copies:
+            got = c.step(a)
+            if obs_mode == "pixels":
+                assert np.array_equal(got[0]["pixels"], want[0]["pixels"])
+                assert np.array_equal(got[0]["proprio"], want[0]["proprio"])
+            else:
+                assert np.array_equal(got[0], want[0])
+            assert got[1:4] == want[1:4] and got[4] == want[4]
+    # A fresh, never reset env pickles too, and its first episode is the original's.
+    fresh = corvid.ReachDragEnv(tool="I")
+    twin = pickle.loads(pickle.dumps(fresh))
+    assert np.array_equal(fresh.reset(seed=4)[0]["pixels"], twin.reset(seed=4)[0]["pixels"])
+    with pytest.raises(ValueError, match="pickled"):
+        fresh._env.__setstate__("{not json")
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]
