@@ -56,6 +56,9 @@ fn analysis_commands_reject_bad_input_clearly() {
         &["render", "--trace", "/nonexistent.json", "--out", o],
         "nonexistent",
     );
+    // JSON that is not a trace is skipped with a notice (here nothing else is left).
+    std::fs::write(empty.join("eval.json"), "{\"tools\": {}}").unwrap();
+    fails_with(&["analyze", "--traces", e], "no trace files");
     std::fs::write(empty.join("bad.json"), "{\"format\": \"corvid-trace\"").unwrap();
     fails_with(&["analyze", "--traces", e], "bad.json");
     let _ = std::fs::remove_dir_all(&empty);

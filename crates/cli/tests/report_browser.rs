@@ -81,6 +81,9 @@ fn the_report_of_a_short_run_opens_in_a_browser_with_every_image() {
     let a = corvid(&["analyze", "--traces", &s(&ev.join("traces")), "--json"]);
     let a: serde_json::Value = serde_json::from_str(&a).unwrap();
     assert_eq!(a["episodes"].as_array().unwrap().len(), 6);
+    // The eval folder itself (eval.json beside traces/) is accepted too, with the same result.
+    let b = corvid(&["analyze", "--traces", &s(&ev), "--json"]);
+    assert_eq!(serde_json::from_str::<serde_json::Value>(&b).unwrap(), a);
     assert!(a["tables"]["table4_correct_throw"].is_object());
     let trace = ev.join("traces/T_000.json");
     corvid(&[
