@@ -16,7 +16,7 @@ use corvid_rl::network::Network;
 use corvid_rl::normalizer::RunningNorm;
 use corvid_rl::policy;
 
-use crate::stats::{mean_ci, wilson, MeanCi};
+use crate::stats::{bootstrap_mean_ci, wilson, MeanCi};
 
 /// How a network policy picks its action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -234,7 +234,8 @@ pub struct ToolSummary {
     pub success_rate_ci95: [f64; 2],
     /// Mean episode reward.
     pub mean_reward: f64,
-    /// Its 95 % interval.
+    /// Its 95 % percentile-bootstrap interval (rewards are skewed: a few successes are worth
+    /// 10–20 failures).
     pub mean_reward_ci95: [f64; 2],
     /// Share of episodes that reached req2 (the grasp) at some step.
     pub grasp_rate: f64,
@@ -242,7 +243,7 @@ pub struct ToolSummary {
     pub grasp_rate_ci95: [f64; 2],
     /// Mean episode length (steps).
     pub mean_length: f64,
-    /// Its 95 % interval.
+    /// Its 95 % percentile-bootstrap interval.
     pub mean_length_ci95: [f64; 2],
     /// Episodes.
     pub episodes: usize,
@@ -258,8 +259,8 @@ pub fn table1(episodes: &[Episode]) -> BTreeMap<String, ToolSummary> {
         .map(|(g, eps)| {
             let k = eps.iter().filter(|e| e.success()).count();
             let grasped = eps.iter().filter(|e| e.grasped()).count();
-            let r: MeanCi = mean_ci(&eps.iter().map(|e| e.reward()).collect::<Vec<_>>());
-            let l = mean_ci(&eps.iter().map(|e| e.length() as f64).collect::<Vec<_>>());
+            let r: MeanCi = bootstrap_mean_ci(&eps.iter().map(|e| e.reward()).collect::<Vec<_>>());
+            let l = bootstrap_mean_ci(&eps.iter().map(|e| e.length() as f64).collect::<Vec<_>>());
             (
                 g,
                 ToolSummary {
@@ -301,6 +302,7 @@ pub fn table1_text(table: &BTreeMap<String, ToolSummary>) -> String {
             r.episodes
         );
     }
+    s += "95% intervals: success and grasp rates Wilson score; reward and length percentile bootstrap of the mean (10,000 resamples)\n";
     s
 }
 

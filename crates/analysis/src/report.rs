@@ -142,7 +142,8 @@ figure img{{width:240px;image-rendering:pixelated;border:1px solid #999}}code{{f
             r.mean_length_ci95[1]
         );
     }
-    s += "</table><h2>Behaviours (Tables 2–4) and failure modes</h2>";
+    s += "</table><p>95 % intervals: success, Wilson score; reward and length, percentile bootstrap of the mean (10,000 resamples).</p>";
+    s += "<h2>Behaviours (Tables 2–4) and failure modes</h2>";
     s += "<p>Definitions and thresholds: <code>docs/BEHAVIOURS.md</code>.</p>";
     s += &counts_table(
         "Table 2 — L tool with its tip facing away from the object, by arena half",

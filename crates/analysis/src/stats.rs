@@ -49,6 +49,40 @@ pub fn mean_ci(xs: &[f64]) -> MeanCi {
     }
 }
 
+/// Resamples of [`bootstrap_mean_ci`].
+pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
+
+/// Seed of [`bootstrap_mean_ci`]'s resampling: fixed, so the same episodes give the same
+/// interval in every run.
+const BOOTSTRAP_SEED: u64 = 0xB007_57A9;
+
+/// Mean of `xs` with a 95 % percentile-bootstrap interval ([`BOOTSTRAP_RESAMPLES`] resamples
+/// with replacement, the 2.5th and 97.5th percentiles of their means): for skewed quantities
+/// such as episode rewards, where the normal interval of [`mean_ci`] can leave the values'
+/// range (a reward interval below zero). The interval always lies within [min, max] of `xs`.
+pub fn bootstrap_mean_ci(xs: &[f64]) -> MeanCi {
+    let n = xs.len();
+    if n == 0 {
+        return mean_ci(xs);
+    }
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    let mut rng = corvid_env::rng::Rng::new(BOOTSTRAP_SEED);
+    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            (0..n)
+                .map(|_| xs[rng.below(n as u64) as usize])
+                .sum::<f64>()
+                / n as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[(q * (BOOTSTRAP_RESAMPLES - 1) as f64).round() as usize];
+    MeanCi {
+        mean,
+        ci95: [at(0.025), at(0.975)],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,5 +101,18 @@ mod tests {
         // sd = 1.291, se = 0.6455, half = 1.265.
         assert!((m.mean - 2.5).abs() < 1e-12 && (m.ci95[1] - 3.7652).abs() < 1e-3);
         assert!(mean_ci(&[]).mean.is_nan());
+        // A skewed reward: 17 failures near 40 and 3 successes near 900 (the normal interval of
+        // such a sample reaches below zero; the bootstrap's stays within the values).
+        let mut r: Vec<f64> = (0..17).map(|i| 35.0 + i as f64 * 0.5).collect();
+        r.extend([850.0, 900.0, 950.0]);
+        let normal = mean_ci(&r);
+        let boot = bootstrap_mean_ci(&r);
+        assert!((boot.mean - normal.mean).abs() < 1e-9);
+        assert!(boot.ci95[0] >= 35.0 && boot.ci95[1] <= 950.0, "{boot:?}");
+        assert!(boot.ci95[0] < boot.mean && boot.mean < boot.ci95[1]);
+        assert!(boot.ci95[0] > normal.ci95[0], "{boot:?} vs {normal:?}");
+        assert_eq!(bootstrap_mean_ci(&r), boot, "deterministic");
+        let one = bootstrap_mean_ci(&[7.0]);
+        assert_eq!(one.ci95, [7.0, 7.0]);
     }
 }
