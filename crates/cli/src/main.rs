@@ -462,265 +462,50 @@ fn cmd_bench_env(as_json: bool, trials: usize) -> Result<()> {
     Ok(())
 }
 
-/// Checkpoints kept in a run folder (older ones are deleted; each is ≈ 21 MB with ACKTR).
-const KEEP_CHECKPOINTS: usize = 3;
-
-/// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-const METRIC_COLUMNS: [&str; 25] = [
-    "update",
-    "global_step",
-    "mean_episode_reward",
-    "mean_episode_length",
-    "grasp_rate",
-    "success_rate",
-    "success_rate_T",
-    "success_rate_L",
-    "success_rate_I",
-    "episodes",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "kl_scale",
-    "skipped_steps",
-    "env_steps_per_s",
-    "reach_rate",
-    "mean_episode_reward_paper",
-    "expert_start_rate",
-    "grasp_rate_expert_start",
-    "success_rate_expert_start",
-    "grasp_rate_from_reset",
-    "kl",
-    "kl_predicted",
-    "kl_value",
-];
-
-fn metric_values(m: &corvid_rl::trainer::Metrics) -> [f64; 25] {
-    [
-        m.update as f64,
-        m.global_step as f64,
-        m.mean_episode_reward as f64,
-        m.mean_episode_length as f64,
-        m.grasp_rate as f64,
-        m.success_rate as f64,
-        m.success_rate_t as f64,
-        m.success_rate_l as f64,
-        m.success_rate_i as f64,
-        m.episodes as f64,
-        m.policy_loss as f64,
-        m.value_loss as f64,
-        m.entropy as f64,
-        m.kl_scale as f64,
-        m.skipped_steps as f64,
-        m.env_steps_per_s as f64,
-        m.reach_rate as f64,
-        m.mean_episode_reward_paper as f64,
-        m.expert_start_rate as f64,
-        m.grasp_rate_expert_start as f64,
-        m.success_rate_expert_start as f64,
-        m.grasp_rate_from_reset as f64,
-        m.kl as f64,
-        m.kl_predicted as f64,
-        m.kl_value as f64,
-    ]
-}
-
-/// One CSV row: integers as integers, the rest in f32's shortest round-trip form.
-fn metric_row(m: &corvid_rl::trainer::Metrics) -> String {
-    let f = |v: f32| format!("{v}");
-    [
-        m.update.to_string(),
-        m.global_step.to_string(),
-        f(m.mean_episode_reward),
-        f(m.mean_episode_length),
-        f(m.grasp_rate),
-        f(m.success_rate),
-        f(m.success_rate_t),
-        f(m.success_rate_l),
-        f(m.success_rate_i),
-        m.episodes.to_string(),
-        f(m.policy_loss),
-        f(m.value_loss),
-        f(m.entropy),
-        f(m.kl_scale),
-        m.skipped_steps.to_string(),
-        f(m.env_steps_per_s),
-        f(m.reach_rate),
-        f(m.mean_episode_reward_paper),
-        f(m.expert_start_rate),
-        f(m.grasp_rate_expert_start),
-        f(m.success_rate_expert_start),
-        f(m.grasp_rate_from_reset),
-        f(m.kl),
-        f(m.kl_predicted),
-        f(m.kl_value),
-    ]
-    .join(",")
-}
-
-/// Writes one row's scalars to TensorBoard (the update number is the step).
-fn tb_row(tb: &mut corvid_rl::tensorboard::EventWriter, values: &[f64]) -> std::io::Result<()> {
-    let scalars: Vec<(&str, f32)> = METRIC_COLUMNS
-        .iter()
-        .zip(values)
-        .skip(1)
-        .map(|(c, v)| (*c, *v as f32))
-        .collect();
-    tb.scalars(values[0] as i64, &scalars)
-}
-
-/// On resume: keeps the rows of `metrics.csv` up to the checkpoint's update (rows written after
-/// it are redone), replaced atomically, and rewrites TensorBoard's events from them.
-fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>> {
-    let path = run_dir.join("metrics.csv");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("resuming needs {}", path.display()))?;
-    let mut lines = text.lines();
-    let header = lines.next().unwrap_or_default();
-    if header != METRIC_COLUMNS.join(",") {
-        bail!("{}: unexpected header {header:?}", path.display());
-    }
-    let mut kept = vec![header.to_string()];
-    let mut rows = Vec::new();
-    for (k, line) in lines.enumerate() {
-        let values: Vec<f64> = line
-            .split(',')
-            .map(|v| v.parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", path.display(), k + 2))?;
-        if values.len() != METRIC_COLUMNS.len() {
-            bail!(
-                "{} line {}: {} columns",
-                path.display(),
-                k + 2,
-                values.len()
-            );
-        }
-        if values[0] as u64 <= upto {
-            kept.push(line.to_string());
-            rows.push(values);
-        }
-    }
-    let tmp = path.with_extension("csv.tmp");
-    std::fs::write(&tmp, kept.join("\n") + "\n")?;
-    std::fs::rename(&tmp, &path)?;
-    Ok(rows)
-}
-
-#[allow(clippy::too_many_arguments)]
 fn cmd_train(
     config: &Path,
     run_dir: &Path,
-    updates: Option<u64>,
-    seed: Option<u64>,
+    overrides: corvid_rl::run::Overrides,
     resume: bool,
     checkpoint_every: u64,
-    reward_shaping_scale: Option<f32>,
 ) -> Result<()> {
-    use corvid_rl::checkpoint;
-    use corvid_rl::tensorboard::EventWriter;
-    use corvid_rl::trainer::{TrainConfig, Trainer};
-    use std::io::Write as _;
-    if checkpoint_every == 0 {
-        bail!("--checkpoint-every must be at least 1");
-    }
-    let tb_dir = run_dir.join("tb");
-    let (mut trainer, cfg, kept_rows) = if resume {
-        if seed.is_some() {
-            bail!("--seed cannot change a resumed run (its seed is in the checkpoint)");
-        }
-        let dir = checkpoint::latest(run_dir)?;
-        let mut trainer = checkpoint::load(&dir)?;
-        if let Some(u) = updates {
-            trainer.config.updates = u;
-        }
-        if let Some(k) = reward_shaping_scale {
-            let was = trainer.config.reward_shaping_scale_m;
-            trainer
-                .set_reward_shaping_scale(k)
-                .map_err(|e| anyhow::anyhow!("--reward-shaping-scale: {e}"))?;
-            let line = format!(
-                "update {}: reward_shaping_scale_m {was} -> {k}\n",
-                trainer.updates_done
+    use corvid_rl::run::{load_config, Run};
+    use corvid_rl::trainer::Metrics;
+    let mut run = if resume {
+        let run = Run::resume(run_dir, overrides, checkpoint_every)?;
+        if let Some(k) = overrides.reward_shaping_scale_m {
+            say!(
+                "update {}: reward_shaping_scale_m -> {k} (logged in {})",
+                run.updates_done(),
+                run_dir.join("config_changes.txt").display()
             );
-            let mut log = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(run_dir.join("config_changes.txt"))?;
-            log.write_all(line.as_bytes())?;
-            say!("{}", line.trim_end());
         }
-        let cfg = trainer.config.clone();
-        let rows = trim_metrics(run_dir, trainer.updates_done)?;
         say!(
             "resuming {} at update {}",
-            dir.display(),
-            trainer.updates_done
+            corvid_rl::checkpoint::latest(run_dir)?.display(),
+            run.updates_done()
         );
-        (trainer, cfg, rows)
+        run
     } else {
-        let text = std::fs::read_to_string(config)
-            .with_context(|| format!("reading {}", config.display()))?;
-        let mut cfg: TrainConfig =
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
-        if let Some(u) = updates {
-            cfg.updates = u;
-        }
-        if let Some(s) = seed {
-            cfg.seed = s;
-        }
-        if let Some(k) = reward_shaping_scale {
-            cfg.reward_shaping_scale_m = k;
-        }
-        cfg.validate()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
-        if run_dir.join("checkpoints").exists() {
-            bail!(
-                "{} already holds a run: pass --resume to continue it, or choose another --run-dir",
-                run_dir.display()
-            );
-        }
-        std::fs::create_dir_all(run_dir)
-            .with_context(|| format!("creating {}", run_dir.display()))?;
-        std::fs::write(run_dir.join("metrics.csv"), METRIC_COLUMNS.join(",") + "\n")?;
-        (Trainer::new(cfg.clone())?, cfg, Vec::new())
+        Run::create(run_dir, load_config(config)?, overrides, checkpoint_every)?
     };
-    std::fs::write(run_dir.join("config.toml"), toml::to_string(&cfg)?)?;
-    if tb_dir.exists() {
-        std::fs::remove_dir_all(&tb_dir)?;
-    }
-    let mut tb = EventWriter::create(&tb_dir)?;
-    for row in &kept_rows {
-        tb_row(&mut tb, row)?;
-    }
-    tb.flush()?;
-    let mut csv = std::fs::OpenOptions::new()
-        .append(true)
-        .open(run_dir.join("metrics.csv"))?;
-    let bar = indicatif::ProgressBar::new(cfg.updates);
-    bar.set_position(trainer.updates_done.min(cfg.updates));
+    let total = run.trainer.config.updates;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_position(run.updates_done().min(total));
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{bar:30} {pos}/{len} updates {elapsed_precise} eta {eta} {msg}",
         )
         .expect("the template is valid"), // a constant
     );
-    let mut recent: std::collections::VecDeque<corvid_rl::trainer::Metrics> =
-        std::collections::VecDeque::new();
-    while trainer.updates_done < cfg.updates {
-        let m = trainer.update()?;
-        writeln!(csv, "{}", metric_row(&m))?;
-        tb_row(&mut tb, &metric_values(&m))?;
-        if m.update % checkpoint_every == 0 || m.update == cfg.updates {
-            csv.flush()?;
-            tb.flush()?;
-            checkpoint::save(&trainer, run_dir)?;
-            checkpoint::prune(run_dir, KEEP_CHECKPOINTS)?;
-        }
+    let mut recent: std::collections::VecDeque<Metrics> = std::collections::VecDeque::new();
+    while !run.is_done() {
+        let m = run.step()?;
         recent.push_back(m);
         if recent.len() > 50 {
             recent.pop_front();
         }
-        let avg = |f: &dyn Fn(&corvid_rl::trainer::Metrics) -> f32| {
+        let avg = |f: &dyn Fn(&Metrics) -> f32| {
             let v: Vec<f32> = recent.iter().map(f).filter(|x| x.is_finite()).collect();
             if v.is_empty() {
                 f32::NAN
@@ -741,12 +526,12 @@ fn cmd_train(
         bar.inc(1);
     }
     bar.finish();
-    tb.flush()?;
+    run.flush()?;
     say!(
         "wrote {} ({} updates), TensorBoard events in {}, checkpoints in {}",
         run_dir.join("metrics.csv").display(),
-        trainer.updates_done,
-        tb_dir.display(),
+        run.updates_done(),
+        run_dir.join("tb").display(),
         run_dir.join("checkpoints").display()
     );
     Ok(())
@@ -1251,11 +1036,13 @@ fn run(cli: Cli) -> Result<()> {
         } => cmd_train(
             &config,
             &run_dir,
-            updates,
-            seed,
+            corvid_rl::run::Overrides {
+                updates,
+                seed,
+                reward_shaping_scale_m: reward_shaping_scale,
+            },
             resume,
             checkpoint_every,
-            reward_shaping_scale,
         ),
         Command::Eval {
             checkpoint,

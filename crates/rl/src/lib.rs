@@ -15,5 +15,6 @@ pub mod network;
 pub mod normalizer;
 pub mod policy;
 pub mod rmsprop;
+pub mod run;
 pub mod tensorboard;
 pub mod trainer;

@@ -1,0 +1,477 @@
+//! A training run's folder: one implementation for every front end (the `corvid train` command,
+//! Python's `corvid.train`, a Ray Tune trial).
+//!
+//! ```text
+//! RUN/config.toml          the resolved config (every field)
+//! RUN/metrics.csv          one row per update (METRIC_COLUMNS)
+//! RUN/tb/                  TensorBoard events of the same rows
+//! RUN/checkpoints/         update-NNNNNNN/ folders and `latest` (see `checkpoint`)
+//! RUN/config_changes.txt   settings changed on resume (a curriculum), one line each
+//! ```
+//!
+//! [`Run::create`] starts a fresh folder, [`Run::resume`] continues one from its latest
+//! checkpoint: the rows of `metrics.csv` written after that checkpoint are cut (they are redone,
+//! and the redone rows equal them but for the wall-clock column), and TensorBoard's events are
+//! rewritten from the rows kept. [`Run::step`] runs one update and writes its row, and a
+//! checkpoint every `checkpoint_every` updates and at the last one.
+
+use std::fs::File;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::checkpoint::{self, CheckpointError};
+use crate::tensorboard::EventWriter;
+use crate::trainer::{Metrics, TrainConfig, Trainer};
+
+/// Checkpoints kept in a run folder (older ones are deleted; each is ≈ 21 MB with ACKTR).
+pub const KEEP_CHECKPOINTS: usize = 3;
+
+/// The columns of `metrics.csv` (and the TensorBoard tags), in order.
+pub const METRIC_COLUMNS: [&str; 25] = [
+    "update",
+    "global_step",
+    "mean_episode_reward",
+    "mean_episode_length",
+    "grasp_rate",
+    "success_rate",
+    "success_rate_T",
+    "success_rate_L",
+    "success_rate_I",
+    "episodes",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "kl_scale",
+    "skipped_steps",
+    "env_steps_per_s",
+    "reach_rate",
+    "mean_episode_reward_paper",
+    "expert_start_rate",
+    "grasp_rate_expert_start",
+    "success_rate_expert_start",
+    "grasp_rate_from_reset",
+    "kl",
+    "kl_predicted",
+    "kl_value",
+];
+
+/// The only column that differs between a run and its resumed twin (wall clock).
+pub const WALL_CLOCK_COLUMN: &str = "env_steps_per_s";
+
+/// Why a run could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A config that does not parse or is out of range (the message names the field).
+    #[error("{path}: {why}")]
+    Config {
+        /// The config file (or `<dict>` for one given in memory).
+        path: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// A file of the run folder could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The run folder does not hold what it should (a foreign `metrics.csv`, a run already
+    /// there when starting a fresh one, a bad setting on resume).
+    #[error("{0}")]
+    Folder(String),
+    /// A checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The environment refused a setting or a step.
+    #[error(transparent)]
+    Env(#[from] corvid_env::EnvError),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Parses a training config from TOML text and checks it; `origin` names it in errors.
+pub fn parse_config(text: &str, origin: &str) -> Result<TrainConfig, RunError> {
+    let cfg: TrainConfig = toml::from_str(text).map_err(|e| RunError::Config {
+        path: origin.to_string(),
+        why: e.to_string(),
+    })?;
+    cfg.validate().map_err(|why| RunError::Config {
+        path: origin.to_string(),
+        why,
+    })?;
+    Ok(cfg)
+}
+
+/// Reads and checks a training config file.
+pub fn load_config(path: &Path) -> Result<TrainConfig, RunError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    parse_config(&text, &path.display().to_string())
+}
+
+/// Settings that override a fresh run's config, or change a resumed one.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Overrides {
+    /// The total number of updates (a resumed run may be extended).
+    pub updates: Option<u64>,
+    /// The seed (fresh runs only: a resumed run's seed is in its checkpoint).
+    pub seed: Option<u64>,
+    /// k_w of the reward's shaping terms (m); on resume, a change logged in
+    /// `config_changes.txt` (a curriculum).
+    pub reward_shaping_scale_m: Option<f32>,
+}
+
+/// A run folder with its trainer, writing one row per update.
+pub struct Run {
+    /// The trainer (its `config` is the run's resolved config).
+    pub trainer: Trainer,
+    dir: PathBuf,
+    csv: File,
+    tb: EventWriter,
+    checkpoint_every: u64,
+}
+
+impl Run {
+    /// Starts a fresh run of `config` (overrides applied) in `dir`, which must not hold a run.
+    pub fn create(
+        dir: &Path,
+        mut config: TrainConfig,
+        overrides: Overrides,
+        checkpoint_every: u64,
+    ) -> Result<Run, RunError> {
+        check_every(checkpoint_every)?;
+        if let Some(u) = overrides.updates {
+            config.updates = u;
+        }
+        if let Some(s) = overrides.seed {
+            config.seed = s;
+        }
+        if let Some(k) = overrides.reward_shaping_scale_m {
+            config.reward_shaping_scale_m = k;
+        }
+        config.validate().map_err(|why| RunError::Config {
+            path: dir.join("config.toml").display().to_string(),
+            why,
+        })?;
+        if dir.join("checkpoints").exists() {
+            return Err(RunError::Folder(format!(
+                "{} already holds a run: resume it (`corvid train --resume`; Python: `resume=True`), or choose another run folder",
+                dir.display()
+            )));
+        }
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let metrics = dir.join("metrics.csv");
+        std::fs::write(&metrics, METRIC_COLUMNS.join(",") + "\n").map_err(io(&metrics))?;
+        let trainer = Trainer::new(config)?;
+        Run::open(dir, trainer, &[], checkpoint_every)
+    }
+
+    /// Continues the run in `dir` from its latest checkpoint, with the config saved in it
+    /// (`overrides.updates` may extend it; `overrides.reward_shaping_scale_m` changes the
+    /// shaping from here on and is logged in `config_changes.txt`).
+    pub fn resume(
+        dir: &Path,
+        overrides: Overrides,
+        checkpoint_every: u64,
+    ) -> Result<Run, RunError> {
+        check_every(checkpoint_every)?;
+        if overrides.seed.is_some() {
+            return Err(RunError::Folder(
+                "the seed cannot change a resumed run (its seed is in the checkpoint)".into(),
+            ));
+        }
+        let latest = checkpoint::latest(dir)?;
+        let mut trainer = checkpoint::load(&latest)?;
+        if let Some(u) = overrides.updates {
+            trainer.config.updates = u;
+        }
+        if let Some(k) = overrides.reward_shaping_scale_m {
+            let was = trainer.config.reward_shaping_scale_m;
+            trainer
+                .set_reward_shaping_scale(k)
+                .map_err(|e| RunError::Folder(format!("reward shaping scale: {e}")))?;
+            let line = format!(
+                "update {}: reward_shaping_scale_m {was} -> {k}\n",
+                trainer.updates_done
+            );
+            let path = dir.join("config_changes.txt");
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .and_then(|mut f| f.write_all(line.as_bytes()))
+                .map_err(io(&path))?;
+        }
+        let rows = trim_metrics(dir, trainer.updates_done)?;
+        Run::open(dir, trainer, &rows, checkpoint_every)
+    }
+
+    fn open(
+        dir: &Path,
+        trainer: Trainer,
+        kept_rows: &[Vec<f64>],
+        checkpoint_every: u64,
+    ) -> Result<Run, RunError> {
+        let config_path = dir.join("config.toml");
+        let text = toml::to_string(&trainer.config).map_err(|e| RunError::Config {
+            path: config_path.display().to_string(),
+            why: e.to_string(),
+        })?;
+        std::fs::write(&config_path, text).map_err(io(&config_path))?;
+        let tb_dir = dir.join("tb");
+        if tb_dir.exists() {
+            std::fs::remove_dir_all(&tb_dir).map_err(io(&tb_dir))?;
+        }
+        let mut tb = EventWriter::create(&tb_dir).map_err(io(&tb_dir))?;
+        for row in kept_rows {
+            tb_row(&mut tb, row).map_err(io(&tb_dir))?;
+        }
+        tb.flush().map_err(io(&tb_dir))?;
+        let metrics = dir.join("metrics.csv");
+        let csv = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&metrics)
+            .map_err(io(&metrics))?;
+        Ok(Run {
+            trainer,
+            dir: dir.to_path_buf(),
+            csv,
+            tb,
+            checkpoint_every,
+        })
+    }
+
+    /// The run folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Updates done so far.
+    pub fn updates_done(&self) -> u64 {
+        self.trainer.updates_done
+    }
+
+    /// Whether the config's number of updates is done.
+    pub fn is_done(&self) -> bool {
+        self.trainer.updates_done >= self.trainer.config.updates
+    }
+
+    /// One update: its row in `metrics.csv` and TensorBoard, and a checkpoint when one is due
+    /// (every `checkpoint_every` updates and at the last).
+    pub fn step(&mut self) -> Result<Metrics, RunError> {
+        let m = self.trainer.update()?;
+        let metrics = self.dir.join("metrics.csv");
+        writeln!(self.csv, "{}", metric_row(&m)).map_err(io(&metrics))?;
+        let tb_dir = self.dir.join("tb");
+        tb_row(&mut self.tb, &metric_values(&m)).map_err(io(&tb_dir))?;
+        if m.update % self.checkpoint_every == 0 || m.update == self.trainer.config.updates {
+            self.checkpoint()?;
+        }
+        Ok(m)
+    }
+
+    /// Flushes the rows and writes a checkpoint of the current update (keeping the last
+    /// [`KEEP_CHECKPOINTS`]).
+    pub fn checkpoint(&mut self) -> Result<PathBuf, RunError> {
+        self.flush()?;
+        let dir = checkpoint::save(&self.trainer, &self.dir)?;
+        checkpoint::prune(&self.dir, KEEP_CHECKPOINTS)?;
+        Ok(dir)
+    }
+
+    /// Flushes `metrics.csv` and TensorBoard.
+    pub fn flush(&mut self) -> Result<(), RunError> {
+        let metrics = self.dir.join("metrics.csv");
+        self.csv.flush().map_err(io(&metrics))?;
+        let tb_dir = self.dir.join("tb");
+        self.tb.flush().map_err(io(&tb_dir))
+    }
+}
+
+fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
+    if checkpoint_every == 0 {
+        return Err(RunError::Folder(
+            "checkpoint_every must be at least 1".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// A row's values in [`METRIC_COLUMNS`] order.
+pub fn metric_values(m: &Metrics) -> [f64; 25] {
+    [
+        m.update as f64,
+        m.global_step as f64,
+        m.mean_episode_reward as f64,
+        m.mean_episode_length as f64,
+        m.grasp_rate as f64,
+        m.success_rate as f64,
+        m.success_rate_t as f64,
+        m.success_rate_l as f64,
+        m.success_rate_i as f64,
+        m.episodes as f64,
+        m.policy_loss as f64,
+        m.value_loss as f64,
+        m.entropy as f64,
+        m.kl_scale as f64,
+        m.skipped_steps as f64,
+        m.env_steps_per_s as f64,
+        m.reach_rate as f64,
+        m.mean_episode_reward_paper as f64,
+        m.expert_start_rate as f64,
+        m.grasp_rate_expert_start as f64,
+        m.success_rate_expert_start as f64,
+        m.grasp_rate_from_reset as f64,
+        m.kl as f64,
+        m.kl_predicted as f64,
+        m.kl_value as f64,
+    ]
+}
+
+/// One CSV row: integers as integers, the rest in f32's shortest round-trip form.
+pub fn metric_row(m: &Metrics) -> String {
+    let f = |v: f32| format!("{v}");
+    [
+        m.update.to_string(),
+        m.global_step.to_string(),
+        f(m.mean_episode_reward),
+        f(m.mean_episode_length),
+        f(m.grasp_rate),
+        f(m.success_rate),
+        f(m.success_rate_t),
+        f(m.success_rate_l),
+        f(m.success_rate_i),
+        m.episodes.to_string(),
+        f(m.policy_loss),
+        f(m.value_loss),
+        f(m.entropy),
+        f(m.kl_scale),
+        m.skipped_steps.to_string(),
+        f(m.env_steps_per_s),
+        f(m.reach_rate),
+        f(m.mean_episode_reward_paper),
+        f(m.expert_start_rate),
+        f(m.grasp_rate_expert_start),
+        f(m.success_rate_expert_start),
+        f(m.grasp_rate_from_reset),
+        f(m.kl),
+        f(m.kl_predicted),
+        f(m.kl_value),
+    ]
+    .join(",")
+}
+
+/// Writes one row's scalars to TensorBoard (the update number is the step).
+fn tb_row(tb: &mut EventWriter, values: &[f64]) -> std::io::Result<()> {
+    let scalars: Vec<(&str, f32)> = METRIC_COLUMNS
+        .iter()
+        .zip(values)
+        .skip(1)
+        .map(|(c, v)| (*c, *v as f32))
+        .collect();
+    tb.scalars(values[0] as i64, &scalars)
+}
+
+/// On resume: keeps the rows of `metrics.csv` up to the checkpoint's update (rows written after
+/// it are redone), replaced atomically, and returns them.
+fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>, RunError> {
+    let path = run_dir.join("metrics.csv");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default();
+    if header != METRIC_COLUMNS.join(",") {
+        return Err(RunError::Folder(format!(
+            "{}: unexpected header {header:?}",
+            path.display()
+        )));
+    }
+    let mut kept = vec![header.to_string()];
+    let mut rows = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let values: Vec<f64> = line
+            .split(',')
+            .map(|v| v.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| RunError::Folder(format!("{} line {}: {e}", path.display(), k + 2)))?;
+        if values.len() != METRIC_COLUMNS.len() {
+            return Err(RunError::Folder(format!(
+                "{} line {}: {} columns",
+                path.display(),
+                k + 2,
+                values.len()
+            )));
+        }
+        if values[0] as u64 <= upto {
+            kept.push(line.to_string());
+            rows.push(values);
+        }
+    }
+    let tmp = path.with_extension("csv.tmp");
+    std::fs::write(&tmp, kept.join("\n") + "\n").map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resumed_run_writes_the_rows_an_unbroken_one_does() {
+        let root = std::env::temp_dir().join(format!("corvid-run-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let cfg = TrainConfig {
+            updates: 4,
+            num_steps: 2,
+            workers: vec!["T".into(), "I".into()],
+            ..TrainConfig::default()
+        };
+        let (a, b) = (root.join("a"), root.join("b"));
+        let mut unbroken = Run::create(&a, cfg.clone(), Overrides::default(), 2).unwrap();
+        while !unbroken.is_done() {
+            unbroken.step().unwrap();
+        }
+        let mut first = Run::create(&b, cfg.clone(), Overrides::default(), 2).unwrap();
+        for _ in 0..3 {
+            first.step().unwrap(); // update 3's row is written after the checkpoint of 2
+        }
+        drop(first);
+        assert!(matches!(
+            Run::create(&b, cfg.clone(), Overrides::default(), 2),
+            Err(RunError::Folder(_))
+        ));
+        let mut resumed = Run::resume(&b, Overrides::default(), 2).unwrap();
+        assert_eq!(resumed.updates_done(), 2);
+        while !resumed.is_done() {
+            resumed.step().unwrap();
+        }
+        let rows = |d: &Path| -> Vec<Vec<String>> {
+            let wall = METRIC_COLUMNS
+                .iter()
+                .position(|c| *c == WALL_CLOCK_COLUMN)
+                .unwrap();
+            std::fs::read_to_string(d.join("metrics.csv"))
+                .unwrap()
+                .lines()
+                .map(|l| {
+                    let mut v: Vec<String> = l.split(',').map(str::to_string).collect();
+                    v.remove(wall);
+                    v
+                })
+                .collect()
+        };
+        assert_eq!(rows(&a).len(), 5);
+        assert_eq!(rows(&a), rows(&b));
+        let bad = parse_config("kfac_lr = -1.0", "<test>")
+            .unwrap_err()
+            .to_string();
+        assert!(bad.contains("<test>") && bad.contains("kfac_lr"), "{bad}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
