@@ -569,6 +569,71 @@ fn batch(py: Python<'_>, outs: Vec<Outcome>) -> PyResult<Batch<'_>> {
     ))
 }
 
+/// One training run through the run-folder library (`corvid_rl::run`), the same code as
+/// `corvid train`. `config` is a TOML file's path or its text (the Python side turns a dict into
+/// TOML). The GIL is released while each update runs; `on_update(row)` gets every update's
+/// metrics row as a dict of the `metrics.csv` columns. Returns the number of updates done.
+#[pyfunction]
+#[pyo3(signature = (config, run_dir, updates=None, resume=false, on_update=None, checkpoint_every=100, config_is_text=false))]
+#[allow(clippy::too_many_arguments)]
+fn train(
+    py: Python<'_>,
+    config: &str,
+    run_dir: &str,
+    updates: Option<u64>,
+    resume: bool,
+    on_update: Option<Bound<'_, PyAny>>,
+    checkpoint_every: u64,
+    config_is_text: bool,
+) -> PyResult<u64> {
+    use corvid_rl::checkpoint::CheckpointError;
+    use corvid_rl::run::{load_config, metric_values, parse_config, Overrides, Run, RunError};
+    let run_err = |e: RunError| match e {
+        RunError::Config { .. }
+        | RunError::Folder(_)
+        | RunError::Checkpoint(CheckpointError::Corrupt { .. }) => {
+            PyValueError::new_err(e.to_string())
+        }
+        RunError::Checkpoint(CheckpointError::Missing(_)) => {
+            pyo3::exceptions::PyFileNotFoundError::new_err(e.to_string())
+        }
+        RunError::Io { .. } | RunError::Checkpoint(CheckpointError::Io { .. }) => {
+            pyo3::exceptions::PyOSError::new_err(e.to_string())
+        }
+        RunError::Env(_) => PyRuntimeError::new_err(e.to_string()),
+    };
+    let dir = std::path::Path::new(run_dir);
+    let overrides = Overrides {
+        updates,
+        ..Overrides::default()
+    };
+    let mut run = if resume {
+        py.detach(|| Run::resume(dir, overrides, checkpoint_every))
+            .map_err(run_err)?
+    } else {
+        let cfg = if config_is_text {
+            parse_config(config, "<config>")
+        } else {
+            load_config(std::path::Path::new(config))
+        }
+        .map_err(run_err)?;
+        py.detach(|| Run::create(dir, cfg, overrides, checkpoint_every))
+            .map_err(run_err)?
+    };
+    while !run.is_done() {
+        let m = py.detach(|| run.step()).map_err(run_err)?;
+        if let Some(cb) = &on_update {
+            let row = PyDict::new(py);
+            for (k, v) in corvid_rl::run::METRIC_COLUMNS.iter().zip(metric_values(&m)) {
+                row.set_item(*k, v)?;
+            }
+            cb.call1((row,))?;
+        }
+    }
+    run.flush().map_err(run_err)?;
+    Ok(run.updates_done())
+}
+
 /// Width and height of a render at `scale`.
 #[pyfunction]
 fn render_size(scale: u32) -> (u32, u32) {
@@ -581,6 +646,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<RustEnv>()?;
     m.add_class::<RustVecEnv>()?;
     m.add_function(wrap_pyfunction!(render_size, m)?)?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add("ENV_ID", corvid_env::env::ENV_ID)?;
     m.add("PROPRIO_LOW", corvid_env::env::PROPRIO_LOW.to_vec())?;
     m.add("PROPRIO_HIGH", corvid_env::env::PROPRIO_HIGH.to_vec())?;

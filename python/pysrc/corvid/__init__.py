@@ -29,7 +29,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import _core
 
-__all__ = ["ReachDragEnv", "ReachDragVectorEnv", "TOOLS", "ENV_ID", "OBS_MODES", "STATE_NAMES"]
+__all__ = ["ReachDragEnv", "ReachDragVectorEnv", "TOOLS", "ENV_ID", "OBS_MODES", "STATE_NAMES", "train"]
 
 #: Tool names accepted by ``tool=``.
 TOOLS = ("T", "L_left", "L_right", "I", "random")
@@ -232,6 +232,79 @@ class ReachDragVectorEnv(VectorEnv):
         pixels, proprio, states, rewards, terminated, truncated, infos = self._envs.step(acts)
         obs = _observation(self.obs_mode, pixels, proprio, states)
         return obs, rewards.astype(np.float64), terminated, truncated, infos
+
+
+def _toml_value(key: str, v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            raise ValueError(f"config field {key!r} must be finite, got {v!r}")
+        return repr(float(v))
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(key, x) for x in v) + "]"
+    raise ValueError(f"config field {key!r} has an unsupported value {v!r} (use numbers, strings, booleans or lists)")
+
+
+def _config_text(config: dict) -> str:
+    """A flat config dict as TOML (the trainer's config has no tables)."""
+    lines = []
+    for k, v in config.items():
+        if not isinstance(k, str):
+            raise ValueError(f"config keys must be strings, got {k!r}")
+        lines.append(f"{k} = {_toml_value(k, v)}")
+    return "\n".join(lines) + "\n"
+
+
+def train(
+    config: Union[str, "os.PathLike[str]", dict, None],
+    run_dir: Union[str, "os.PathLike[str]"],
+    updates: Optional[int] = None,
+    resume: bool = False,
+    on_update: Optional[Any] = None,
+    checkpoint_every: int = 100,
+) -> int:
+    """Trains in ``run_dir`` as ``corvid train`` does, through the same Rust run-folder code.
+
+    Args:
+        config: a TOML config's path (e.g. ``"configs/fast.toml"``) or a dict of its fields;
+            ignored with ``resume=True`` (the run's own config is used).
+        run_dir: the run folder (``config.toml``, ``metrics.csv``, ``tb/``, ``checkpoints/``).
+        updates: overrides the config's number of updates (on resume: may extend the run).
+        resume: continue the run in ``run_dir`` from its latest checkpoint.
+        on_update: called after every update with its ``metrics.csv`` row as a dict.
+        checkpoint_every: a checkpoint every this many updates, and at the end.
+
+    Returns the number of updates done. The GIL is released while each update runs. A bad config
+    raises ``ValueError`` naming the field.
+    """
+    import os
+
+    if isinstance(config, dict):
+        text, is_text = _config_text(config), True
+    elif config is None:
+        if not resume:
+            raise ValueError("config is needed for a fresh run (None is only for resume=True)")
+        text, is_text = "", False
+    else:
+        text, is_text = os.fspath(config), False
+    if updates is not None and (not isinstance(updates, (int, np.integer)) or updates < 0):
+        raise ValueError(f"updates must be a non-negative integer, got {updates!r}")
+    if not isinstance(checkpoint_every, (int, np.integer)) or checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+    return _core.train(
+        text,
+        os.fspath(run_dir),
+        None if updates is None else int(updates),
+        bool(resume),
+        on_update,
+        int(checkpoint_every),
+        is_text,
+    )
 
 
 gymnasium.register(id=ENV_ID, entry_point="corvid:ReachDragEnv")
