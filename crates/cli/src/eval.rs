@@ -1,0 +1,107 @@
+//! `corvid eval`: Table 1 of a checkpoint or the expert, with traces.
+
+use super::*;
+
+/// A checkpoint folder from a path that is one, or a run folder holding checkpoints.
+pub(crate) fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
+    if path.join("state.json").exists() {
+        return Ok(path.to_path_buf());
+    }
+    if path.join("checkpoints").exists() {
+        return Ok(corvid_rl::checkpoint::latest(path)?);
+    }
+    bail!(
+        "{}: neither a checkpoint folder (state.json) nor a run folder (checkpoints/)",
+        path.display()
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn cmd_eval(
+    checkpoint: Option<&Path>,
+    use_expert: bool,
+    episodes: usize,
+    tools: &str,
+    tool_files: &[PathBuf],
+    policy: &str,
+    seed: u64,
+    expert_handover: Option<u32>,
+    out: &Path,
+    as_json: bool,
+) -> Result<()> {
+    use corvid_analysis::eval::{self, ActionMode, Agent, ToolGroup};
+    if expert_handover.is_some() && use_expert {
+        bail!("--expert-handover evaluates a checkpoint from the expert's states, not the expert");
+    }
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let mode = match policy {
+        "mean" => ActionMode::Mean,
+        "sample" => ActionMode::Sample,
+        other => bail!("--policy must be mean or sample, got {other:?}"),
+    };
+    let mut groups = Vec::new();
+    for t in tools.split(',').map(str::trim).filter(|t| !t.is_empty()) {
+        groups.push(ToolGroup::builtin(t, episodes).map_err(|e| anyhow::anyhow!("--tools: {e}"))?);
+    }
+    for f in tool_files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let shape = corvid_env::ToolShape::from_toml(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+        groups.push(ToolGroup::custom(shape, episodes));
+    }
+    if groups.is_empty() {
+        bail!("no tools to evaluate: give --tools or --tool-file");
+    }
+    let loaded;
+    let (agent, source) = if use_expert {
+        (Agent::Expert, "expert".to_string())
+    } else {
+        let dir = resolve_checkpoint(checkpoint.context("--checkpoint or --expert is needed")?)?;
+        loaded = corvid_rl::checkpoint::load_policy(&dir)?;
+        (
+            Agent::Network {
+                net: &loaded.1,
+                norm: &loaded.2,
+                mode,
+            },
+            dir.display().to_string(),
+        )
+    };
+    let t0 = Instant::now();
+    let eps = eval::evaluate_from(&agent, &groups, seed, expert_handover)?;
+    eval::save_traces(&eps, &out.join("traces"))?;
+    let table = eval::table1(&eps);
+    let handed_over = eps.iter().filter(|e| e.expert_steps > 0).count();
+    let report = json!({
+        "agent": source,
+        "policy": if use_expert { "expert" } else { policy },
+        "seed": seed,
+        "expert_handover_max_rewind": expert_handover,
+        "episodes_handed_over": handed_over,
+        "tools": table,
+    });
+    std::fs::write(
+        out.join("eval.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    if as_json {
+        say!("{report}");
+    } else {
+        say!(
+            "Table 1 — {source} ({policy} actions, seeds {seed}…)",
+            policy = if use_expert { "expert" } else { policy }
+        );
+        say!("{}", eval::table1_text(&table));
+        say!(
+            "{} episodes in {:.1} s; traces in {}, summary in {}",
+            eps.len(),
+            t0.elapsed().as_secs_f64(),
+            out.join("traces").display(),
+            out.join("eval.json").display()
+        );
+    }
+    Ok(())
+}
