@@ -1,10 +1,10 @@
 //! Pictures: episode GIFs and ghosted frame strips from traces, and the training-curve figure
-//! (the paper's Figure 2) as a PNG. Text is drawn with the 8×8 bitmap font of `font8x8`, so no
-//! font file is needed.
+//! (the paper's Figure 2) as a PNG. Text is DejaVu Sans, shipped with the crate and rasterised
+//! anti-aliased by `ab_glyph`, so no system font is needed.
 
 use std::path::{Path, PathBuf};
 
-use font8x8::{UnicodeFonts, BASIC_FONTS};
+use ab_glyph::{Font, FontRef, PxScale, ScaleFont};
 use tiny_skia::{Color, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
 use corvid_env::render::Renderer;
@@ -214,26 +214,80 @@ fn colour(r: u8, g: u8, b: u8, a: u8) -> Paint<'static> {
     p
 }
 
-/// Draws `text` with the 8×8 font at (x, y) (top-left), `size` pixels per font pixel.
-pub fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, size: f32, paint: &Paint) {
-    for (k, ch) in s.chars().enumerate() {
-        let Some(glyph) = BASIC_FONTS.get(ch) else {
-            continue;
-        };
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    if let Some(r) = Rect::from_xywh(
-                        x + (k as f32 * 8.0 + col as f32) * size,
-                        y + row as f32 * size,
-                        size,
-                        size,
-                    ) {
-                        pm.fill_rect(r, paint, Transform::identity(), None);
-                    }
-                }
-            }
+/// The figures' typeface: DejaVu Sans, shipped with the crate (`fonts/`, licence beside it), so
+/// no system font is needed at run time.
+static FONT_TTF: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+
+fn font() -> &'static FontRef<'static> {
+    static FONT: std::sync::OnceLock<FontRef<'static>> = std::sync::OnceLock::new();
+    FONT.get_or_init(|| FontRef::try_from_slice(FONT_TTF).expect("the shipped font parses")) // a constant file
+}
+
+/// Pixel height of text of `size` 1 (the figures' small labels).
+const TEXT_PX: f32 = 11.0;
+
+/// Width in pixels of `s` at `size` (see [`text`]).
+pub fn text_width(s: &str, size: f32) -> f32 {
+    let f = font().as_scaled(PxScale::from(TEXT_PX * size));
+    let mut w = 0.0;
+    let mut prev = None;
+    for ch in s.chars() {
+        let id = f.glyph_id(ch);
+        if let Some(p) = prev {
+            w += f.kern(p, id);
         }
+        w += f.h_advance(id);
+        prev = Some(id);
+    }
+    w
+}
+
+/// Draws `s` at (x, y) (the top-left of its line), anti-aliased, `size` × the small labels'
+/// height, in the paint's colour.
+pub fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, size: f32, paint: &Paint) {
+    let color = match &paint.shader {
+        tiny_skia::Shader::SolidColor(c) => *c,
+        _ => Color::BLACK,
+    };
+    let f = font().as_scaled(PxScale::from(TEXT_PX * size));
+    let (w, h) = (pm.width() as i32, pm.height() as i32);
+    let baseline = y + f.ascent();
+    let mut pen = x;
+    let mut prev = None;
+    for ch in s.chars() {
+        let id = f.glyph_id(ch);
+        if let Some(p) = prev {
+            pen += f.kern(p, id);
+        }
+        let glyph = id.with_scale_and_position(f.scale(), ab_glyph::point(pen, baseline));
+        pen += f.h_advance(id);
+        prev = Some(id);
+        let Some(outline) = font().outline_glyph(glyph) else {
+            continue; // a space
+        };
+        let bounds = outline.px_bounds();
+        let pixels = pm.pixels_mut();
+        outline.draw(|gx, gy, coverage| {
+            let (px, py) = (bounds.min.x as i32 + gx as i32, bounds.min.y as i32 + gy as i32);
+            if px < 0 || py < 0 || px >= w || py >= h {
+                return;
+            }
+            let a = (coverage.clamp(0.0, 1.0) * color.alpha()).clamp(0.0, 1.0);
+            let dst = &mut pixels[(py * w + px) as usize];
+            // Source-over in premultiplied 8-bit.
+            let blend = |src: f32, d: u8| -> u8 {
+                (src * a * 255.0 + d as f32 * (1.0 - a)).round().clamp(0.0, 255.0) as u8
+            };
+            let out = tiny_skia::PremultipliedColorU8::from_rgba(
+                blend(color.red(), dst.red()),
+                blend(color.green(), dst.green()),
+                blend(color.blue(), dst.blue()),
+                blend(1.0, dst.alpha()),
+            );
+            if let Some(c) = out {
+                *dst = c;
+            }
+        });
     }
 }
 
@@ -327,7 +381,7 @@ fn panel(
         let s = fmt_tick(t);
         text(
             pm,
-            sx(t) - 4.0 * s.len() as f32,
+            sx(t) - text_width(&s, 1.0) / 2.0,
             py + ph + 6.0,
             &s,
             1.0,
@@ -512,6 +566,23 @@ fn encode_png(pm: &Pixmap) -> Result<Vec<u8>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn text_is_a_proportional_anti_aliased_font() {
+        // Proportional: "iiii" is far narrower than "MMMM" (a bitmap font gives them one width).
+        assert!(text_width("iiii", 1.0) * 2.5 < text_width("MMMM", 1.0));
+        assert!((text_width("ab", 2.0) - 2.0 * text_width("ab", 1.0)).abs() < 0.5);
+        let mut pm = Pixmap::new(120, 40).unwrap();
+        pm.fill(Color::WHITE);
+        text(&mut pm, 4.0, 4.0, "Reward 58", 1.5, &colour(0, 0, 0, 255));
+        let lum: Vec<u8> = pm.pixels().iter().map(|p| p.green()).collect();
+        let ink = lum.iter().filter(|&&v| v < 64).count();
+        let edge = lum.iter().filter(|&&v| (64..224).contains(&v)).count();
+        assert!(ink > 40, "glyphs are drawn ({ink} dark pixels)");
+        assert!(edge > 20, "edges are anti-aliased ({edge} grey pixels)");
+        // Clipped at the border without a panic.
+        text(&mut pm, 110.0, 35.0, "overflow", 2.0, &colour(0, 0, 0, 255));
+    }
 
     #[test]
     fn running_average_and_ticks() {
