@@ -220,7 +220,8 @@ static FONT_TTF: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
 
 fn font() -> &'static FontRef<'static> {
     static FONT: std::sync::OnceLock<FontRef<'static>> = std::sync::OnceLock::new();
-    FONT.get_or_init(|| FontRef::try_from_slice(FONT_TTF).expect("the shipped font parses")) // a constant file
+    FONT.get_or_init(|| FontRef::try_from_slice(FONT_TTF).expect("the shipped font parses"))
+    // a constant file
 }
 
 /// Pixel height of text of `size` 1 (the figures' small labels).
@@ -268,7 +269,10 @@ pub fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, size: f32, paint: &Paint) 
         let bounds = outline.px_bounds();
         let pixels = pm.pixels_mut();
         outline.draw(|gx, gy, coverage| {
-            let (px, py) = (bounds.min.x as i32 + gx as i32, bounds.min.y as i32 + gy as i32);
+            let (px, py) = (
+                bounds.min.x as i32 + gx as i32,
+                bounds.min.y as i32 + gy as i32,
+            );
             if px < 0 || py < 0 || px >= w || py >= h {
                 return;
             }
@@ -276,7 +280,9 @@ pub fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, size: f32, paint: &Paint) 
             let dst = &mut pixels[(py * w + px) as usize];
             // Source-over in premultiplied 8-bit.
             let blend = |src: f32, d: u8| -> u8 {
-                (src * a * 255.0 + d as f32 * (1.0 - a)).round().clamp(0.0, 255.0) as u8
+                (src * a * 255.0 + d as f32 * (1.0 - a))
+                    .round()
+                    .clamp(0.0, 255.0) as u8
             };
             let out = tiny_skia::PremultipliedColorU8::from_rgba(
                 blend(color.red(), dst.red()),

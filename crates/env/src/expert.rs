@@ -1060,6 +1060,31 @@ pub fn approach_actions(
     }
 }
 
+/// Plays the expert on `env`, whose episode has just been reset (`info` is the reset's), to the
+/// episode's end, and returns its actions if it succeeded (the last one reaches req4); `None` if
+/// the episode ran out of time. Leaves `env` at the episode's end. The start states of the
+/// reverse curriculum (`vec_env::StartAnchor::Success`).
+pub fn solve_actions(
+    env: &mut crate::Env,
+    mut info: Info,
+) -> Result<Option<Vec<[f32; 4]>>, crate::EnvError> {
+    let shape = env.tool_shape().cloned().ok_or(crate::EnvError::NotReset)?;
+    let mut expert = Expert::new();
+    let mut actions = Vec::new();
+    loop {
+        let action = expert.act(&info, &shape);
+        let step = env.step(&action)?;
+        actions.push(action);
+        info = step.info;
+        if step.terminated {
+            return Ok(Some(actions));
+        }
+        if step.truncated {
+            return Ok(None);
+        }
+    }
+}
+
 /// Runs one expert episode on `env` from `seed`; with `record` the env keeps its trace.
 pub fn run_episode(
     env: &mut crate::Env,

@@ -56,9 +56,31 @@ pub struct EpisodeLog {
 pub struct ExpertStarts {
     /// Share of episodes that begin with the expert's approach (0 = off, the paper).
     pub probability: f32,
-    /// The handover is this many steps or fewer (uniform, 0 included) before the step on which
-    /// the expert would start closing the claws.
+    /// The handover is this many steps or fewer (uniform, `min_rewind_steps` included) before
+    /// the anchor.
     pub max_rewind_steps: u32,
+    /// The handover is at least this many steps before the anchor (0 by default).
+    #[serde(default)]
+    pub min_rewind_steps: u32,
+    /// What the rewind counts back from.
+    #[serde(default)]
+    pub anchor: StartAnchor,
+}
+
+/// The expert's step that [`ExpertStarts`] hands over before.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartAnchor {
+    /// The step on which the expert would start closing the claws on the handle: the learner
+    /// takes over the grasp and everything after it.
+    #[default]
+    Grasp,
+    /// The step on which the expert's episode succeeds (the object in the strip): with the
+    /// rewind anywhere along the expert's whole episode, the reverse curriculum's starts
+    /// (drag first, then the sweep, the turn, the grasp, the approach). Episodes the expert
+    /// fails start from the reset. The rewind is at least 1 step (the success itself is not a
+    /// start), and a rewind past the expert's first step is the reset.
+    Success,
 }
 
 impl ExpertStarts {
@@ -68,6 +90,12 @@ impl ExpertStarts {
             return Err(EnvError::BadSetting(format!(
                 "expert start probability must be in [0, 1], got {}",
                 self.probability
+            )));
+        }
+        if self.min_rewind_steps > self.max_rewind_steps {
+            return Err(EnvError::BadSetting(format!(
+                "expert start min_rewind_steps {} exceeds max_rewind_steps {}",
+                self.min_rewind_steps, self.max_rewind_steps
             )));
         }
         Ok(())
@@ -288,11 +316,25 @@ fn start_episode(
     if draw.unit() >= starts.probability {
         return Ok(first);
     }
-    let rewind = draw.below(starts.max_rewind_steps as u64 + 1) as usize;
+    let span = starts
+        .max_rewind_steps
+        .saturating_sub(starts.min_rewind_steps);
+    let rewind = (starts.min_rewind_steps as u64 + draw.below(span as u64 + 1)) as usize;
     // Steps do not draw from the env's generator, so resetting from `rng_at_reset` again gives
-    // the same episode; an expert that does not get to the handle leaves no prefix.
-    let mut actions = expert::approach_actions(env, first.1)?.unwrap_or_default();
-    actions.truncate(actions.len().saturating_sub(rewind));
+    // the same episode; an expert that does not get to its anchor leaves no prefix.
+    let mut actions = match starts.anchor {
+        StartAnchor::Grasp => expert::approach_actions(env, first.1)?.unwrap_or_default(),
+        StartAnchor::Success => {
+            let mut a = expert::solve_actions(env, first.1)?.unwrap_or_default();
+            if !a.is_empty() {
+                a.truncate(a.len().saturating_sub(rewind.max(1)));
+            }
+            a
+        }
+    };
+    if starts.anchor == StartAnchor::Grasp {
+        actions.truncate(actions.len().saturating_sub(rewind));
+    }
     env.set_rng(log.rng_at_reset.clone());
     let (obs, mut info) = env.reset(None, None)?;
     let mut stacked = stack.reset(&obs);

@@ -237,6 +237,81 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
 }
 
 #[test]
+fn success_anchored_starts_begin_k_steps_before_the_experts_success() {
+    use corvid_env::vec_env::StartAnchor;
+    let tools = || {
+        [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I]
+            .map(ToolChoice::Fixed)
+            .to_vec()
+    };
+    let k = 7;
+    let starts = ExpertStarts {
+        probability: 1.0,
+        max_rewind_steps: k,
+        min_rewind_steps: k,
+        anchor: StartAnchor::Success,
+    };
+    let mut venv = VecEnv::new(tools(), PAPER_STACK);
+    assert!(venv
+        .set_expert_starts(ExpertStarts {
+            min_rewind_steps: k + 1,
+            ..starts
+        })
+        .is_err());
+    venv.set_expert_starts(starts).unwrap();
+    let first = venv.reset(5).unwrap();
+    let mut started = 0;
+    for (i, ((_, info), log)) in first.iter().zip(venv.logs()).enumerate() {
+        // The expert's own episode from the same reset.
+        let mut env = Env::new(tools()[i].clone());
+        env.set_rng(log.rng_at_reset.clone());
+        let (_, reset_info) = env.reset(None, None).unwrap();
+        match corvid_env::expert::solve_actions(&mut env, reset_info).unwrap() {
+            Some(solved) => {
+                started += 1;
+                assert_eq!(
+                    log.expert_steps as usize,
+                    solved.len() - k as usize,
+                    "env {i}"
+                );
+                assert_eq!(&log.actions[..], &solved[..solved.len() - k as usize]);
+                assert_eq!(info.step, log.expert_steps);
+                assert!(!info.req.object_reach_target, "not yet a success");
+            }
+            None => assert_eq!(log.expert_steps, 0, "a failed expert episode is no start"),
+        }
+    }
+    assert!(started >= 3, "only {started} of 4 experts succeeded");
+    // Replaying the expert's last k actions from the handover succeeds.
+    let mut replay = VecEnv::new(tools(), PAPER_STACK);
+    replay.set_expert_starts(starts).unwrap();
+    replay.reset(5).unwrap();
+    for i in 0..4 {
+        let mut env = Env::new(tools()[i].clone());
+        env.set_rng(venv.logs()[i].rng_at_reset.clone());
+        let (_, reset_info) = env.reset(None, None).unwrap();
+        if let Some(solved) = corvid_env::expert::solve_actions(&mut env, reset_info).unwrap() {
+            let tail = &solved[solved.len() - k as usize..];
+            let mut ended = false;
+            for a in tail {
+                let mut acts = [[0.0, 0.0, 0.0, -1.0]; 4];
+                acts[i] = *a;
+                let out = replay.step(&acts).unwrap();
+                ended = out[i].terminated;
+                if ended {
+                    break;
+                }
+            }
+            assert!(
+                ended,
+                "env {i}: the expert's last {k} actions succeed from the start"
+            );
+            break;
+        }
+    }
+}
+
+#[test]
 fn expert_starts_hand_over_at_the_handle_deterministically() {
     let tools = || {
         [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I]
@@ -246,12 +321,13 @@ fn expert_starts_hand_over_at_the_handle_deterministically() {
     let all = ExpertStarts {
         probability: 1.0,
         max_rewind_steps: 0,
+        ..ExpertStarts::default()
     };
     let mut venv = VecEnv::new(tools(), PAPER_STACK);
     assert!(venv
         .set_expert_starts(ExpertStarts {
             probability: 1.5,
-            max_rewind_steps: 0
+            ..all
         })
         .is_err());
     venv.set_expert_starts(all).unwrap();

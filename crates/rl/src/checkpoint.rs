@@ -110,6 +110,9 @@ struct StateJson {
     /// Batches of K-FAC statistics folded in (checkpoints before it existed: 0).
     #[serde(default)]
     kfac_stat_batches: u64,
+    /// The reverse curriculum's state (runs without one, and checkpoints before it: none).
+    #[serde(default)]
+    curriculum: Option<crate::curriculum::Curriculum>,
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
@@ -307,6 +310,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         kfac_steps,
         kfac_stats_seen,
         kfac_stat_batches,
+        curriculum: trainer.curriculum.clone(),
         envs: trainer
             .venv
             .logs()
@@ -585,8 +589,19 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs, cfg.reward_shaping_scale_m)
         .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
+    if cfg.curriculum {
+        t.curriculum = Some(
+            json.curriculum
+                .clone()
+                .unwrap_or_else(|| crate::curriculum::Curriculum::new(cfg.curriculum_config())),
+        );
+    }
+    let starts = match &t.curriculum {
+        Some(c) => c.expert_starts(),
+        None => cfg.expert_starts(),
+    };
     t.venv
-        .set_expert_starts(cfg.expert_starts())
+        .set_expert_starts(starts)
         .map_err(|e| corrupt(dir, e.to_string()))?;
     for (i, (stacked, _)) in current.into_iter().enumerate() {
         t.pixels[i] = stacked.pixels;
@@ -644,6 +659,8 @@ mod tests {
             m.grasp_rate_expert_start,
             m.success_rate_expert_start,
             m.grasp_rate_from_reset,
+            m.success_rate_from_reset,
+            m.curriculum_k,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -684,6 +701,52 @@ mod tests {
             );
             let _ = fs::remove_dir_all(&dir);
         }
+    }
+
+    #[test]
+    fn a_resumed_curriculum_continues_exactly() {
+        // Every episode an expert start a few steps before the expert's success, a window of
+        // 2 episodes: the frontier moves within the run, and its state (frontier, outcomes)
+        // must travel with the checkpoint.
+        let cfg = TrainConfig {
+            num_steps: 60,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::A2c,
+            curriculum: true,
+            curriculum_start_k: 3,
+            curriculum_step_k: 2,
+            curriculum_width: 2,
+            curriculum_window_episodes: 2,
+            curriculum_advance_threshold: 0.5,
+            curriculum_retreat_threshold: 0.0,
+            curriculum_reset_share: 0.0,
+            ..Default::default()
+        };
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-cur-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let rows: Vec<_> = (0..6).map(|_| straight.update().unwrap()).collect();
+        let ks: Vec<f32> = rows.iter().map(|m| m.curriculum_k).collect();
+        assert!(ks.iter().all(|k| k.is_finite()), "{ks:?}");
+        assert!(
+            ks[0] > 3.0,
+            "the frontier moved back from its start (3): {ks:?}"
+        );
+        assert!(rows
+            .iter()
+            .any(|m| m.episodes > 0 && m.expert_start_rate == 1.0));
+        let want: Vec<_> = rows.iter().map(key).collect();
+        let mut first = Trainer::new(cfg).unwrap();
+        for _ in 0..3 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        assert!(resumed.curriculum.is_some());
+        let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[3..], &got[..]);
+        let _ = fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod checkpoint;
+pub mod curriculum;
 pub mod gae;
 pub mod gemm_bench;
 pub mod kfac;

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 25] = [
+pub const METRIC_COLUMNS: [&str; 27] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -53,6 +53,8 @@ pub const METRIC_COLUMNS: [&str; 25] = [
     "kl",
     "kl_predicted",
     "kl_value",
+    "success_rate_from_reset",
+    "curriculum_k",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -304,7 +306,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 25] {
+pub fn metric_values(m: &Metrics) -> [f64; 27] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -331,6 +333,8 @@ pub fn metric_values(m: &Metrics) -> [f64; 25] {
         m.kl as f64,
         m.kl_predicted as f64,
         m.kl_value as f64,
+        m.success_rate_from_reset as f64,
+        m.curriculum_k as f64,
     ]
 }
 
@@ -363,6 +367,8 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.kl),
         f(m.kl_predicted),
         f(m.kl_value),
+        f(m.success_rate_from_reset),
+        f(m.curriculum_k),
     ]
     .join(",")
 }
@@ -385,20 +391,41 @@ fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>, RunError> {
     let text = std::fs::read_to_string(&path).map_err(io(&path))?;
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
-    if header != METRIC_COLUMNS.join(",") {
+    let columns: Vec<&str> = header.split(',').collect();
+    // A run from before the newest columns has a prefix of them: its rows get NaN there (the
+    // quantity was not measured), and the header is brought up to date.
+    if columns.len() > METRIC_COLUMNS.len()
+        || columns[..] != METRIC_COLUMNS[..columns.len()]
+        || columns.len() < 2
+    {
         return Err(RunError::Folder(format!(
             "{}: unexpected header {header:?}",
             path.display()
         )));
     }
-    let mut kept = vec![header.to_string()];
+    let missing = METRIC_COLUMNS.len() - columns.len();
+    let mut kept = vec![METRIC_COLUMNS.join(",")];
     let mut rows = Vec::new();
     for (k, line) in lines.enumerate() {
-        let values: Vec<f64> = line
+        let mut values: Vec<f64> = line
             .split(',')
             .map(|v| v.parse::<f64>())
             .collect::<Result<_, _>>()
             .map_err(|e| RunError::Folder(format!("{} line {}: {e}", path.display(), k + 2)))?;
+        if values.len() != columns.len() {
+            return Err(RunError::Folder(format!(
+                "{} line {}: {} columns",
+                path.display(),
+                k + 2,
+                values.len()
+            )));
+        }
+        values.extend(std::iter::repeat_n(f64::NAN, missing));
+        let line = if missing == 0 {
+            line.to_string()
+        } else {
+            format!("{line}{}", ",NaN".repeat(missing))
+        };
         if values.len() != METRIC_COLUMNS.len() {
             return Err(RunError::Folder(format!(
                 "{} line {}: {} columns",
@@ -408,7 +435,7 @@ fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>, RunError> {
             )));
         }
         if values[0] as u64 <= upto {
-            kept.push(line.to_string());
+            kept.push(line);
             rows.push(values);
         }
     }
@@ -421,6 +448,33 @@ fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>, RunError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_older_metrics_file_is_brought_up_to_date_on_resume() {
+        let dir = std::env::temp_dir().join(format!("corvid-run-old-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let old = &METRIC_COLUMNS[..25];
+        let row = |u: u32| {
+            let mut v = vec![u.to_string()];
+            v.extend((1..25).map(|i| format!("{i}.5")));
+            v.join(",")
+        };
+        let text = format!("{}\n{}\n{}\n", old.join(","), row(1), row(2));
+        std::fs::write(dir.join("metrics.csv"), text).unwrap();
+        let rows = trim_metrics(&dir, 1).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].len(), METRIC_COLUMNS.len());
+        assert!(rows[0][25].is_nan() && rows[0][26].is_nan() && rows[0][24] == 24.5);
+        let back = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let mut lines = back.lines();
+        assert_eq!(lines.next().unwrap(), METRIC_COLUMNS.join(","));
+        assert!(lines.next().unwrap().ends_with(",NaN,NaN"));
+        assert!(lines.next().is_none());
+        std::fs::write(dir.join("metrics.csv"), "update,something_else\n").unwrap();
+        assert!(trim_metrics(&dir, 1).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn a_resumed_run_writes_the_rows_an_unbroken_one_does() {

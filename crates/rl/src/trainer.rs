@@ -13,6 +13,7 @@ use corvid_env::task;
 use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind};
 
+use crate::curriculum::Curriculum;
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
@@ -133,10 +134,61 @@ pub struct TrainConfig {
     /// The handover is uniformly 0 to this many steps before the expert's closing step.
     #[serde(default)]
     pub expert_start_max_rewind_steps: u32,
+    /// A training aid, not the paper's (off = `false`): the reverse curriculum over the expert's
+    /// whole successful episode (`crate::curriculum`). It replaces `expert_start_*`: episodes
+    /// start k steps before the expert's success, the frontier k moving back along the episode
+    /// as the success rate from it holds. `metrics.csv` logs `curriculum_k`.
+    #[serde(default)]
+    pub curriculum: bool,
+    /// The first frontier (steps before the expert's success).
+    #[serde(default = "curriculum_default_k")]
+    pub curriculum_start_k: u32,
+    /// Steps the frontier moves per advance or retreat.
+    #[serde(default = "curriculum_default_k")]
+    pub curriculum_step_k: u32,
+    /// Width of the window of rewinds below the frontier.
+    #[serde(default = "curriculum_default_width")]
+    pub curriculum_width: u32,
+    /// Expert-start episodes the success rate is judged on.
+    #[serde(default = "curriculum_default_window")]
+    pub curriculum_window_episodes: u32,
+    /// Success rate over the window that moves the frontier back.
+    #[serde(default = "curriculum_default_advance")]
+    pub curriculum_advance_threshold: f32,
+    /// Success rate below which the frontier moves forward again.
+    #[serde(default = "curriculum_default_retreat")]
+    pub curriculum_retreat_threshold: f32,
+    /// Share of episodes that always start from the reset.
+    #[serde(default = "curriculum_default_reset_share")]
+    pub curriculum_reset_share: f32,
+    /// Frontier past which only the reset remains (the expert's episodes are shorter).
+    #[serde(default = "curriculum_default_max_k")]
+    pub curriculum_max_k: u32,
 }
 
 fn one() -> u64 {
     1
+}
+fn curriculum_default_k() -> u32 {
+    20
+}
+fn curriculum_default_width() -> u32 {
+    40
+}
+fn curriculum_default_window() -> u32 {
+    100
+}
+fn curriculum_default_advance() -> f32 {
+    0.5
+}
+fn curriculum_default_retreat() -> f32 {
+    0.1
+}
+fn curriculum_default_reset_share() -> f32 {
+    0.2
+}
+fn curriculum_default_max_k() -> u32 {
+    500
 }
 
 fn paper_shaping_scale() -> f32 {
@@ -181,6 +233,15 @@ impl Default for TrainConfig {
             reward_shaping_scale_m: task::K_W_M,
             expert_start_probability: 0.0,
             expert_start_max_rewind_steps: 0,
+            curriculum: false,
+            curriculum_start_k: curriculum_default_k(),
+            curriculum_step_k: curriculum_default_k(),
+            curriculum_width: curriculum_default_width(),
+            curriculum_window_episodes: curriculum_default_window(),
+            curriculum_advance_threshold: curriculum_default_advance(),
+            curriculum_retreat_threshold: curriculum_default_retreat(),
+            curriculum_reset_share: curriculum_default_reset_share(),
+            curriculum_max_k: curriculum_default_max_k(),
         }
     }
 }
@@ -223,14 +284,38 @@ impl TrainConfig {
         self.expert_starts()
             .validate()
             .map_err(|e| format!("expert_start_probability: {e}"))?;
+        if self.curriculum {
+            if self.expert_start_probability > 0.0 {
+                return Err(
+                    "curriculum: the reverse curriculum replaces expert_start_probability (set it to 0)"
+                        .into(),
+                );
+            }
+            self.curriculum_config().validate()?;
+        }
         Ok(())
     }
 
-    /// The environments' expert-start setting.
+    /// The environments' expert-start setting without a curriculum.
     pub fn expert_starts(&self) -> ExpertStarts {
         ExpertStarts {
             probability: self.expert_start_probability,
             max_rewind_steps: self.expert_start_max_rewind_steps,
+            ..ExpertStarts::default()
+        }
+    }
+
+    /// The reverse curriculum's settings.
+    pub fn curriculum_config(&self) -> crate::curriculum::CurriculumConfig {
+        crate::curriculum::CurriculumConfig {
+            start_k: self.curriculum_start_k,
+            step_k: self.curriculum_step_k,
+            width: self.curriculum_width,
+            window_episodes: self.curriculum_window_episodes,
+            advance_threshold: self.curriculum_advance_threshold,
+            retreat_threshold: self.curriculum_retreat_threshold,
+            reset_share: self.curriculum_reset_share,
+            max_k: self.curriculum_max_k,
         }
     }
 }
@@ -291,6 +376,11 @@ pub struct Metrics {
     pub success_rate_expert_start: f32,
     /// Grasp rate of the episodes the learner played from the reset (NaN if none).
     pub grasp_rate_from_reset: f32,
+    /// Their success rate (NaN if none).
+    pub success_rate_from_reset: f32,
+    /// The reverse curriculum's frontier after this update (steps before the expert's success;
+    /// 0 in its last phase, the reset alone; NaN without a curriculum).
+    pub curriculum_k: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -344,6 +434,8 @@ pub struct Trainer {
     pub(crate) return_norm: RunningNorm,
     /// conv1's patches of the last rollout, reused as the next one's buffer.
     patch_buffer: Vec<f32>,
+    /// The reverse curriculum's state (with `config.curriculum`).
+    pub curriculum: Option<Curriculum>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -392,7 +484,13 @@ impl Trainer {
             .collect::<Result<Vec<_>, _>>()?;
         let mut venv = VecEnv::new(tools, PAPER_STACK);
         venv.set_shaping_scale(config.reward_shaping_scale_m)?;
-        venv.set_expert_starts(config.expert_starts())?;
+        let curriculum = config
+            .curriculum
+            .then(|| Curriculum::new(config.curriculum_config()));
+        venv.set_expert_starts(match &curriculum {
+            Some(c) => c.expert_starts(),
+            None => config.expert_starts(),
+        })?;
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
         let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
         let n = first.len();
@@ -417,6 +515,7 @@ impl Trainer {
             discounted_return: vec![0.0; n],
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
+            curriculum,
         })
     }
 
@@ -454,6 +553,16 @@ impl Trainer {
         );
         self.updates_done += 1;
         self.skipped += report.skipped as u64;
+        // ── the curriculum: its frontier from the finished expert-start episodes ──
+        if let Some(c) = &mut self.curriculum {
+            let mut moved = false;
+            for e in rollout.finished.iter().filter(|e| e.expert_start) {
+                moved |= c.record(e.success);
+            }
+            if moved {
+                self.venv.set_expert_starts(c.expert_starts())?;
+            }
+        }
         // ── metrics ──
         Ok(self.metrics(&rollout.finished, &report, rollout_ms, t0))
     }
@@ -649,6 +758,12 @@ impl Trainer {
             grasp_rate_expert_start: share(&|e| e.expert_start, &|e| e.grasped),
             success_rate_expert_start: share(&|e| e.expert_start, &|e| e.success),
             grasp_rate_from_reset: share(&|e| !e.expert_start, &|e| e.grasped),
+            success_rate_from_reset: share(&|e| !e.expert_start, &|e| e.success),
+            curriculum_k: match &self.curriculum {
+                Some(c) if c.reset_only => 0.0,
+                Some(c) => c.k as f32,
+                None => f32::NAN,
+            },
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],

@@ -1,0 +1,234 @@
+//! The reverse curriculum over the expert's whole successful episode (Florensa et al. 2017,
+//! "reverse curriculum generation"; Salimans & Chen 2018): a training aid, off unless the config
+//! turns it on, not the paper's.
+//!
+//! An expert-start episode begins at the expert's state k steps before the expert's own success
+//! (`vec_env::StartAnchor::Success`), with k drawn from a window `[k − width, k]` around the
+//! frontier `k`. The frontier starts near the end (the drag) and moves back along the episode
+//! (the sweep, the turn, the grasp, the approach, the reset) each time the success rate of the
+//! last `window_episodes` expert-start episodes reaches `advance_threshold`, and forward again
+//! when it falls below `retreat_threshold` (never below its start). A share `reset_share` of the
+//! episodes always starts from the reset; once the frontier passes `max_k` (the expert's
+//! episodes are shorter than that), the last phase is the reset alone.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use corvid_env::vec_env::{ExpertStarts, StartAnchor};
+
+/// The schedule's settings (from the training config's `curriculum_*` fields).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurriculumConfig {
+    /// The first frontier: steps before the expert's success.
+    pub start_k: u32,
+    /// Steps the frontier moves on an advance (and back on a retreat).
+    pub step_k: u32,
+    /// Width of the window of rewinds below the frontier.
+    pub width: u32,
+    /// Expert-start episodes the success rate is measured over.
+    pub window_episodes: u32,
+    /// Success rate over the window that moves the frontier back.
+    pub advance_threshold: f32,
+    /// Success rate over the window below which the frontier moves forward again.
+    pub retreat_threshold: f32,
+    /// Share of episodes that always start from the reset.
+    pub reset_share: f32,
+    /// Frontier past which only the reset remains (longer than any expert episode).
+    pub max_k: u32,
+}
+
+impl CurriculumConfig {
+    /// Checks the values; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.step_k == 0 || self.window_episodes == 0 || self.start_k == 0 {
+            return Err(
+                "curriculum_start_k, curriculum_step_k and curriculum_window_episodes must be at least 1"
+                    .into(),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.reset_share) {
+            return Err(format!(
+                "curriculum_reset_share must be in [0, 1], got {}",
+                self.reset_share
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.advance_threshold)
+            || !(0.0..=1.0).contains(&self.retreat_threshold)
+            || self.retreat_threshold >= self.advance_threshold
+        {
+            return Err(format!(
+                "curriculum thresholds must satisfy 0 ≤ retreat ({}) < advance ({}) ≤ 1",
+                self.retreat_threshold, self.advance_threshold
+            ));
+        }
+        if self.max_k < self.start_k {
+            return Err(format!(
+                "curriculum_max_k {} is below curriculum_start_k {}",
+                self.max_k, self.start_k
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Where the schedule stands (checkpointed with the trainer).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Curriculum {
+    /// Its settings.
+    pub config: CurriculumConfig,
+    /// The frontier: expert-start episodes begin up to this many steps before the success.
+    pub k: u32,
+    /// Outcomes (success) of the latest expert-start episodes, oldest first.
+    pub outcomes: VecDeque<bool>,
+    /// The last phase: every episode from the reset.
+    pub reset_only: bool,
+}
+
+impl Curriculum {
+    /// A schedule at its first frontier.
+    pub fn new(config: CurriculumConfig) -> Curriculum {
+        Curriculum {
+            config,
+            k: config.start_k,
+            outcomes: VecDeque::new(),
+            reset_only: false,
+        }
+    }
+
+    /// The envs' expert-start setting for the current frontier.
+    pub fn expert_starts(&self) -> ExpertStarts {
+        ExpertStarts {
+            probability: if self.reset_only {
+                0.0
+            } else {
+                1.0 - self.config.reset_share
+            },
+            max_rewind_steps: self.k,
+            min_rewind_steps: self.k.saturating_sub(self.config.width).max(1),
+            anchor: StartAnchor::Success,
+        }
+    }
+
+    /// The success rate over the window (NaN until it is full).
+    pub fn window_success_rate(&self) -> f32 {
+        if self.outcomes.len() < self.config.window_episodes as usize {
+            return f32::NAN;
+        }
+        self.outcomes.iter().filter(|s| **s).count() as f32 / self.outcomes.len() as f32
+    }
+
+    /// Folds in a finished expert-start episode; returns whether the frontier moved.
+    pub fn record(&mut self, success: bool) -> bool {
+        if self.reset_only {
+            return false;
+        }
+        self.outcomes.push_back(success);
+        while self.outcomes.len() > self.config.window_episodes as usize {
+            self.outcomes.pop_front();
+        }
+        let rate = self.window_success_rate();
+        if rate.is_nan() {
+            return false;
+        }
+        let c = self.config;
+        if rate >= c.advance_threshold {
+            self.k += c.step_k;
+            if self.k > c.max_k {
+                self.reset_only = true;
+            }
+        } else if rate < c.retreat_threshold && self.k > c.start_k {
+            self.k = self.k.saturating_sub(c.step_k).max(c.start_k);
+        } else {
+            return false;
+        }
+        // A new frontier is judged on its own episodes.
+        self.outcomes.clear();
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> CurriculumConfig {
+        CurriculumConfig {
+            start_k: 20,
+            step_k: 20,
+            width: 30,
+            window_episodes: 10,
+            advance_threshold: 0.6,
+            retreat_threshold: 0.2,
+            reset_share: 0.25,
+            max_k: 60,
+        }
+    }
+
+    #[test]
+    fn advances_retreats_keeps_the_reset_floor_and_ends_on_the_reset() {
+        let mut c = Curriculum::new(config());
+        assert!(c.validate_ok());
+        let s = c.expert_starts();
+        assert_eq!((s.min_rewind_steps, s.max_rewind_steps), (1, 20));
+        assert_eq!(s.probability, 0.75, "a quarter always from the reset");
+        assert_eq!(s.anchor, StartAnchor::Success);
+        // Not judged before the window is full.
+        for _ in 0..9 {
+            assert!(!c.record(true));
+        }
+        assert!(c.record(true), "10 of 10 ≥ 0.6: advance");
+        assert_eq!(c.k, 40);
+        assert_eq!(c.expert_starts().min_rewind_steps, 10);
+        // A collapse retreats, but never below the start.
+        for _ in 0..9 {
+            c.record(false);
+        }
+        assert!(c.record(false));
+        assert_eq!(c.k, 20);
+        for _ in 0..10 {
+            c.record(false);
+        }
+        assert_eq!(c.k, 20, "the frontier never moves below its start");
+        // Between the thresholds it holds.
+        for i in 0..10 {
+            c.record(i % 2 == 0);
+        }
+        assert_eq!(c.k, 20);
+        // Past max_k: the reset alone.
+        for _ in 0..3 {
+            for _ in 0..10 {
+                c.record(true);
+            }
+        }
+        assert_eq!(c.k, 80);
+        assert!(c.reset_only && c.expert_starts().probability == 0.0);
+        assert!(!c.record(true), "the last phase is final");
+        // Serialisable for checkpoints.
+        let back: Curriculum = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let bad = CurriculumConfig {
+            retreat_threshold: 0.7,
+            ..config()
+        };
+        assert!(bad.validate().unwrap_err().contains("retreat"));
+        let bad = CurriculumConfig {
+            reset_share: 1.5,
+            ..config()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .contains("curriculum_reset_share"));
+    }
+
+    impl Curriculum {
+        fn validate_ok(&self) -> bool {
+            self.config.validate().is_ok()
+        }
+    }
+}
