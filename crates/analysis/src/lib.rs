@@ -7,6 +7,7 @@
 pub mod behaviour;
 pub mod eval;
 pub mod pictures;
+pub mod probe;
 pub mod report;
 pub mod stats;
 pub mod tables;

@@ -201,10 +201,39 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Probes of the task's difficulty.
+    Probe {
+        #[command(subcommand)]
+        what: ProbeWhat,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+enum ProbeWhat {
+    /// How discoverable the grasp is: the share of episodes in which a simple exploration policy
+    /// reaches req1 and req2, and the closest approach of the pinch point to the handle.
+    Grasp {
+        /// random (i.i.d. N(0, 1)), correlated (a ← 0.95a + 0.3ε), open-claws (correlated, claws
+        /// open), or network (a checkpoint's policy, sampled; needs --checkpoint).
+        #[arg(long, default_value = "random")]
+        policy: String,
+        /// Episodes (T, L_left, L_right, I in turn).
+        #[arg(long, default_value_t = 200)]
+        episodes: usize,
+        /// Seed of the first episode (the k-th uses seed + k).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// A checkpoint (or run folder) for --policy network.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Print JSON (every episode included).
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -259,6 +288,7 @@ mod demo;
 mod eval;
 mod expert_cmd;
 mod plot;
+mod probe;
 mod render;
 mod report;
 mod train;
@@ -270,6 +300,7 @@ use demo::*;
 use eval::*;
 use expert_cmd::*;
 use plot::*;
+use probe::*;
 use render::*;
 use report::*;
 use train::*;
@@ -387,6 +418,16 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench {
             what: BenchWhat::Env { json, trials },
         } => cmd_bench_env(json, trials),
+        Command::Probe {
+            what:
+                ProbeWhat::Grasp {
+                    policy,
+                    episodes,
+                    seed,
+                    checkpoint,
+                    json,
+                },
+        } => cmd_probe_grasp(&policy, episodes, seed, checkpoint.as_deref(), json),
         Command::Bench {
             what: BenchWhat::Gemm { json, reps },
         } => cmd_bench_gemm(json, reps),

@@ -1,0 +1,257 @@
+//! How discoverable is the grasp? Simple exploration policies on ReachDrag-v0, and the share of
+//! their episodes that reach req1 (the pinch point at the handle) and req2 (the grasp), with the
+//! distribution of the closest approach of the pinch point to the handle. The measure of the
+//! grasp's discoverability for every env variant (`corvid probe grasp`).
+//!
+//! Policies (actions in [−1, 1]⁴: three joint torques and the gripper, > 0 closes):
+//! - `random`: i.i.d. N(0, 1) per dimension each step (clipped by the env);
+//! - `correlated`: a ← 0.95·a + 0.3·ε, ε ~ N(0, 1) (temporally correlated torques);
+//! - `open-claws`: `correlated` with the gripper held open (−1);
+//! - a network: a checkpoint's policy, sampling its Gaussian (an untrained network of the
+//!   paper's is a checkpoint at update 0 or a few updates in).
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use corvid_env::rng::Rng;
+use corvid_env::{Env, EnvError, ObsMode, ToolChoice, ToolKind};
+
+use crate::eval::{self, Agent};
+use crate::stats::wilson;
+
+/// An exploration policy of the probe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProbePolicy {
+    /// I.i.d. N(0, 1) actions.
+    Random,
+    /// a ← 0.95a + 0.3ε.
+    Correlated,
+    /// `Correlated` with the claws held open.
+    OpenClaws,
+}
+
+impl ProbePolicy {
+    /// Parses `random`, `correlated` or `open-claws`.
+    pub fn parse(name: &str) -> Result<ProbePolicy, EnvError> {
+        match name {
+            "random" => Ok(ProbePolicy::Random),
+            "correlated" => Ok(ProbePolicy::Correlated),
+            "open-claws" => Ok(ProbePolicy::OpenClaws),
+            other => Err(EnvError::BadSetting(format!(
+                "probe policy must be random, correlated, open-claws or network, got {other:?}"
+            ))),
+        }
+    }
+}
+
+/// One probed episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProbeEpisode {
+    /// The tool.
+    pub tool: ToolKind,
+    /// The episode's seed.
+    pub seed: u64,
+    /// req1 at some step.
+    pub reached: bool,
+    /// req2 at some step.
+    pub grasped: bool,
+    /// Closest distance of the pinch point to the handle over the episode (m).
+    pub closest_m: f32,
+}
+
+/// Quantiles of the closest approach (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Closest {
+    /// Minimum.
+    pub min: f32,
+    /// 10th percentile.
+    pub p10: f32,
+    /// Median.
+    pub median: f32,
+    /// 90th percentile.
+    pub p90: f32,
+}
+
+/// What the probe measured.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProbeReport {
+    /// The policy's name.
+    pub policy: String,
+    /// Episodes (cycling T, L_left, L_right, I).
+    pub episodes: usize,
+    /// Share of episodes reaching req1.
+    pub reach_rate: f64,
+    /// Its 95 % Wilson interval.
+    pub reach_rate_ci95: [f64; 2],
+    /// Share of episodes reaching req2.
+    pub grasp_rate: f64,
+    /// Its 95 % Wilson interval.
+    pub grasp_rate_ci95: [f64; 2],
+    /// The closest approach's distribution.
+    pub closest_m: Closest,
+    /// Every episode.
+    pub per_episode: Vec<ProbeEpisode>,
+}
+
+/// The tools of the probe's episodes, in turn.
+const TOOLS: [ToolKind; 4] = [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I];
+
+fn gaussian(rng: &mut Rng) -> f32 {
+    // Box–Muller on the env's own generator (deterministic everywhere).
+    let u1 = rng.unit().max(f32::MIN_POSITIVE);
+    let u2 = rng.unit();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Plays one episode of `policy` from `seed` with `tool`.
+pub fn probe_episode(
+    policy: ProbePolicy,
+    tool: ToolKind,
+    seed: u64,
+) -> Result<ProbeEpisode, EnvError> {
+    let mut env = Env::new(ToolChoice::Fixed(tool));
+    env.set_obs_mode(ObsMode::State); // nothing rendered: the probe reads the state
+    let (_, mut info) = env.reset(Some(seed), None)?;
+    let mut rng = Rng::new(seed ^ 0x9E0B_E000_0000_0001);
+    let mut a = [0.0f32; 4];
+    let dist = |i: &corvid_env::Info| {
+        let (g, h) = (i.points.gripper, i.points.handle);
+        ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2)).sqrt()
+    };
+    let (mut reached, mut grasped, mut closest) = (false, false, dist(&info));
+    loop {
+        for v in a.iter_mut() {
+            let e = gaussian(&mut rng);
+            *v = match policy {
+                ProbePolicy::Random => e,
+                _ => 0.95 * *v + 0.3 * e,
+            };
+        }
+        if policy == ProbePolicy::OpenClaws {
+            a[3] = -1.0;
+        }
+        let step = env.step(&a)?;
+        info = step.info;
+        reached |= info.req.reach_tool;
+        grasped |= info.req.grasp_tool;
+        closest = closest.min(dist(&info));
+        if step.terminated || step.truncated {
+            break;
+        }
+    }
+    Ok(ProbeEpisode {
+        tool,
+        seed,
+        reached,
+        grasped,
+        closest_m: closest,
+    })
+}
+
+/// Plays one episode of a network policy (sampled actions) from `seed` with `tool`.
+pub fn probe_network_episode(
+    agent: &Agent,
+    tool: ToolKind,
+    seed: u64,
+) -> Result<ProbeEpisode, EnvError> {
+    let trace = eval::run_episode(agent, ToolChoice::Fixed(tool), seed)?;
+    let mut e = ProbeEpisode {
+        tool,
+        seed,
+        reached: false,
+        grasped: false,
+        closest_m: f32::INFINITY,
+    };
+    for s in &trace.steps {
+        let (g, h) = (s.info.points.gripper, s.info.points.handle);
+        e.closest_m = e
+            .closest_m
+            .min(((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2)).sqrt());
+        e.reached |= s.info.req.reach_tool;
+        e.grasped |= s.info.req.grasp_tool;
+    }
+    Ok(e)
+}
+
+/// Summarises probed episodes.
+pub fn report(policy: &str, per_episode: Vec<ProbeEpisode>) -> ProbeReport {
+    let n = per_episode.len();
+    let reached = per_episode.iter().filter(|e| e.reached).count();
+    let grasped = per_episode.iter().filter(|e| e.grasped).count();
+    let mut d: Vec<f32> = per_episode.iter().map(|e| e.closest_m).collect();
+    d.sort_by(f32::total_cmp);
+    let q = |p: f64| {
+        if d.is_empty() {
+            f32::NAN
+        } else {
+            d[((p * (d.len() - 1) as f64).round()) as usize]
+        }
+    };
+    ProbeReport {
+        policy: policy.to_string(),
+        episodes: n,
+        reach_rate: reached as f64 / n.max(1) as f64,
+        reach_rate_ci95: wilson(reached, n),
+        grasp_rate: grasped as f64 / n.max(1) as f64,
+        grasp_rate_ci95: wilson(grasped, n),
+        closest_m: Closest {
+            min: q(0.0),
+            p10: q(0.1),
+            median: q(0.5),
+            p90: q(0.9),
+        },
+        per_episode,
+    }
+}
+
+/// Probes `episodes` episodes of `policy` (seeds `seed`, `seed + 1`, …; tools T, L_left,
+/// L_right, I in turn), in parallel.
+pub fn probe(policy: ProbePolicy, episodes: usize, seed: u64) -> Result<ProbeReport, EnvError> {
+    let per: Vec<ProbeEpisode> = (0..episodes)
+        .into_par_iter()
+        .map(|k| probe_episode(policy, TOOLS[k % 4], seed + k as u64))
+        .collect::<Result<_, _>>()?;
+    let name = match policy {
+        ProbePolicy::Random => "random",
+        ProbePolicy::Correlated => "correlated",
+        ProbePolicy::OpenClaws => "open-claws",
+    };
+    Ok(report(name, per))
+}
+
+/// [`probe`] for a network policy.
+pub fn probe_network(agent: &Agent, episodes: usize, seed: u64) -> Result<ProbeReport, EnvError> {
+    let per: Vec<ProbeEpisode> = (0..episodes)
+        .into_par_iter()
+        .map(|k| probe_network_episode(agent, TOOLS[k % 4], seed + k as u64))
+        .collect::<Result<_, _>>()?;
+    Ok(report("network", per))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_probe_is_deterministic_and_its_distances_are_the_envs() {
+        let a = probe(ProbePolicy::OpenClaws, 8, 3).unwrap();
+        let b = probe(ProbePolicy::OpenClaws, 8, 3).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.episodes, 8);
+        assert_eq!(a.per_episode[1].tool, ToolKind::LLeft);
+        let c = &a.closest_m;
+        assert!(c.min <= c.p10 && c.p10 <= c.median && c.median <= c.p90);
+        // A closest approach is within the arena and positive.
+        assert!(c.min > 0.0 && c.p90 < 1.5, "{c:?}");
+        // Reaching the handle means coming within req1's distance of it at some step.
+        for e in &a.per_episode {
+            if e.reached {
+                assert!(e.closest_m < 0.06, "{e:?}");
+            }
+            assert!(!e.grasped || e.reached);
+        }
+        let r = probe(ProbePolicy::Random, 4, 3).unwrap();
+        assert_ne!(r.per_episode[0].closest_m, a.per_episode[0].closest_m);
+        assert!(ProbePolicy::parse("greedy").is_err());
+    }
+}
