@@ -398,13 +398,25 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
     (successes, kls)
 }
 
+/// The reach task's settings. Exploration knobs for the open item (see the test's comment),
+/// each an environment variable: `CORVID_REACH_SEED`, `CORVID_REACH_CLIP` (kfac_kl_clip),
+/// `CORVID_REACH_ENTROPY` (entropy_coef), `CORVID_REACH_WARMUP` (kfac_warmup_updates), and
+/// the switches `CORVID_REACH_MEAN_START`, `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS`
+/// (state-independent log-std).
 fn reach_config(learner: Learner) -> TrainConfig {
+    let var = |k: &str| std::env::var(format!("CORVID_REACH_{k}")).ok();
+    let num = |k: &str, d: f32| var(k).and_then(|v| v.parse().ok()).unwrap_or(d);
     TrainConfig {
-        seed: 5,
+        seed: num("SEED", 5.0) as u64,
         learner,
         num_steps: REACH_STEPS_PER_UPDATE,
         gamma: 0.95,
-        kfac_kl_clip: 0.01,
+        kfac_kl_clip: num("CLIP", 0.01),
+        entropy_coef: num("ENTROPY", 0.01),
+        kfac_warmup_updates: num("WARMUP", 0.0) as u64,
+        kfac_stat_mean_start: var("MEAN_START").is_some(),
+        normalize_advantages: var("NORM_ADV").is_some(),
+        state_independent_std: var("SIS").is_some(),
         ..TrainConfig::default()
     }
 }
@@ -416,6 +428,13 @@ fn reach_config(learner: Learner) -> TrainConfig {
 /// entropy goes 1.05 → 5.67 (σ = 1 on every action, the ceiling) within 30 updates with ACKTR,
 /// and swings 5.2 → 2.7 → 5.6 with A2C; without the entropy bonus it swings 0.9 → 5.3 → −3.5.
 /// The guards (warm-up, total-step clip, orthogonal init) did not fix it (`docs/LEARNER_NOTES.md`).
+/// Session 6 (the Fisher pass on the taken actions, faer kernels), success first → last quarter:
+/// clip 0.001: 0.01 → 0.18 (entropy 0.97 → −0.29 by update 15, then to the ceiling 5.6);
+/// with warm-up 10 and mean start too: 0.01 → 0.32; and standardised advantages: 0.14 → 0.12;
+/// with warm-up, mean start and the state-independent log-std (σ starts at 1): **0.09 → 0.47**,
+/// 0.88 at update 223, the same without the entropy bonus (0.06 → 0.47); with clip 0.01 instead
+/// the log-std (stepped by its plain gradient, not preconditioned) runs away (entropy 5.7 →
+/// 7.8) and it fails (0.18 → 0.17). Learning, but not to 0.8 within 240 updates.
 #[test]
 #[ignore]
 fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
