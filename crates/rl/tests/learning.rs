@@ -398,47 +398,52 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
     (successes, kls)
 }
 
-/// The reach task's settings. Exploration knobs for the open item (see the test's comment),
-/// each an environment variable: `CORVID_REACH_SEED`, `CORVID_REACH_CLIP` (kfac_kl_clip),
-/// `CORVID_REACH_ENTROPY` (entropy_coef), `CORVID_REACH_WARMUP` (kfac_warmup_updates), and
-/// the switches `CORVID_REACH_MEAN_START`, `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS`
-/// (state-independent log-std).
+/// The reach task's settings: the paper's learner at its clip, with two guards and the
+/// reference's state-independent log-std (the paper's tanh σ head saturates here; see the
+/// test). Each can be changed by an environment variable to explore: `CORVID_REACH_SEED`,
+/// `CORVID_REACH_CLIP` (kfac_kl_clip), `CORVID_REACH_ENTROPY` (entropy_coef),
+/// `CORVID_REACH_WARMUP` (kfac_warmup_updates), and `CORVID_REACH_MEAN_START`,
+/// `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS` (state-independent log-std) as 0 or 1.
 fn reach_config(learner: Learner) -> TrainConfig {
     let var = |k: &str| std::env::var(format!("CORVID_REACH_{k}")).ok();
     let num = |k: &str, d: f32| var(k).and_then(|v| v.parse().ok()).unwrap_or(d);
+    let on = |k: &str, d: bool| var(k).map(|v| v != "0").unwrap_or(d);
     TrainConfig {
         seed: num("SEED", 5.0) as u64,
         learner,
         num_steps: REACH_STEPS_PER_UPDATE,
         gamma: 0.95,
-        kfac_kl_clip: num("CLIP", 0.01),
+        kfac_kl_clip: num("CLIP", 0.001),
         entropy_coef: num("ENTROPY", 0.01),
-        kfac_warmup_updates: num("WARMUP", 0.0) as u64,
-        kfac_stat_mean_start: var("MEAN_START").is_some(),
-        normalize_advantages: var("NORM_ADV").is_some(),
-        state_independent_std: var("SIS").is_some(),
+        kfac_warmup_updates: num("WARMUP", 10.0) as u64,
+        kfac_stat_mean_start: on("MEAN_START", true),
+        normalize_advantages: on("NORM_ADV", false),
+        state_independent_std: on("SIS", true),
         ..TrainConfig::default()
     }
 }
 
-/// **Fails today, for ACKTR and A2C alike — the open item of the learner issue** (run it with
-/// `--ignored`; `CORVID_TRACE_LEARNING=1` prints every 4th update). Measured (seed 5, 240
-/// updates, clip 0.01): the untrained policy reaches the target in ≈ 25 % of episodes, and
-/// training makes it worse (0 % in the last quarter) because the policy's σ runs away: the
-/// entropy goes 1.05 → 5.67 (σ = 1 on every action, the ceiling) within 30 updates with ACKTR,
-/// and swings 5.2 → 2.7 → 5.6 with A2C; without the entropy bonus it swings 0.9 → 5.3 → −3.5.
-/// The guards (warm-up, total-step clip, orthogonal init) did not fix it (`docs/LEARNER_NOTES.md`).
-/// Session 6 (the Fisher pass on the taken actions, faer kernels), success first → last quarter:
-/// clip 0.001: 0.01 → 0.18 (entropy 0.97 → −0.29 by update 15, then to the ceiling 5.6);
-/// with warm-up 10 and mean start too: 0.01 → 0.32; and standardised advantages: 0.14 → 0.12;
-/// with warm-up, mean start and the state-independent log-std (σ starts at 1): **0.09 → 0.47**,
-/// 0.88 at update 223, the same without the entropy bonus (0.06 → 0.47); with clip 0.01 instead
-/// the log-std (stepped by its plain gradient, not preconditioned) runs away (entropy 5.7 →
-/// 7.8) and it fails (0.18 → 0.17). Learning, but not to 0.8 within 240 updates.
+/// ACKTR learns to reach a target that only the image shows, in the real ReachDrag physics.
+/// Measured (seed 5, 480 updates, `reach_config`): success 0.20 in the first quarter of the
+/// updates → 0.87 in the last (1.00 at updates 399 and 479; seed 6: 0.35 → 0.88); the untrained policy (σ = 1)
+/// reaches the target in about 10 % of episodes by chance. With the paper's tanh σ head instead
+/// (`CORVID_REACH_SIS=0`) it fails (0.01 → 0.32 at 240 updates): K-FAC collapses σ, then drives
+/// the tanh into saturation at σ_max, where its gradient and Fisher vanish (entropy → 5.6 and
+/// stays). Without the guards (`CORVID_REACH_WARMUP=0 CORVID_REACH_MEAN_START=0`) the first
+/// steps overshoot (real KL 0.2 at update 3, 440× the target). `docs/LEARNER_NOTES.md` has the
+/// table. About 70 s alone on 2 cores (140 s beside a training run).
 #[test]
-#[ignore]
 fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
-    let (succ, kls) = train_reach(&reach_config(Learner::Acktr), 240);
+    let num = |k: &str, d: f32| {
+        std::env::var(format!("CORVID_REACH_{k}"))
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let (succ, kls) = train_reach(
+        &reach_config(Learner::Acktr),
+        num("UPDATES", 480.0) as usize,
+    );
     let done: Vec<f32> = succ.iter().copied().filter(|s| s.is_finite()).collect();
     let k = done.len() / 4;
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
