@@ -115,15 +115,10 @@ pub fn state_vector(info: &Info) -> [f32; STATE_DIM] {
     let s = &info.state;
     let p = &info.points;
     let kind = |k: ToolKind| if info.tool == Some(k) { 1.0 } else { 0.0 };
-    [
-        s.joints[0],
-        s.joints[1],
-        s.joints[2],
-        s.claw_opening,
-        s.joint_velocities[0],
-        s.joint_velocities[1],
-        s.joint_velocities[2],
-        s.claw_opening_velocity,
+    let mut v = [0.0; STATE_DIM];
+    // The joints and the claw first, exactly as in the proprioception.
+    v[..crate::env::PROPRIO_DIM].copy_from_slice(&crate::env::proprio(s));
+    let rest = [
         p.gripper[0],
         p.gripper[1],
         s.tool_pose[0],
@@ -143,7 +138,9 @@ pub fn state_vector(info: &Info) -> [f32; STATE_DIM] {
         s.object_position[1],
         s.object_velocity[0],
         s.object_velocity[1],
-    ]
+    ];
+    v[crate::env::PROPRIO_DIM..].copy_from_slice(&rest);
+    v
 }
 
 #[cfg(test)]
