@@ -1,14 +1,15 @@
-"""A Ray Tune sweep of Corvid runs: seeds × a training setting, ASHA on the success rate.
+"""A Ray Tune sweep of Corvid runs: seeds × the reverse curriculum's advance threshold, ASHA on
+the success rate.
 
-    python python/examples/tune_sweep.py --updates 2000 --samples 1
+    python python/examples/tune_sweep.py --updates 2000 --seeds 1 2 --thresholds 0.3 0.5
     python python/examples/tune_sweep.py --address ray://HEAD:10001   # an existing Ray cluster
 
-Each trial is one `corvid.train` run of configs/fast.toml in its trial folder (its metrics.csv,
-TensorBoard events and checkpoints are there); Corvid's checkpoints are Tune's, so a failed or
-pre-empted trial continues exactly where its last checkpoint was. The swept setting is the
-shaping scale k_w (`reward_shaping_scale_m`); the reverse curriculum's thresholds of the
-learn-from-reset issue are swept the same way once they exist (add them to `param_space`).
-ASHA stops the trials whose success rate (the mean over finished episodes of each update) lags.
+Each trial is one `corvid.train` run of configs/curriculum.toml in its trial folder (its
+metrics.csv, TensorBoard events and checkpoints are there); Corvid's checkpoints are Tune's, so a
+failed or pre-empted trial continues exactly where its last checkpoint was. The swept settings
+are the seed and `curriculum_advance_threshold` (any config field can be swept the same way:
+add it to `param_space`). ASHA stops the trials whose success rate (the mean over each update's
+finished episodes; NaN on updates where none finished) lags.
 """
 
 import argparse
@@ -28,7 +29,7 @@ def main() -> None:
     ap.add_argument("--address", default=None, help="a Ray cluster's address (default: a local Ray)")
     ap.add_argument("--updates", type=int, default=2000)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--shaping", type=float, nargs="+", default=[1.15, 0.2])
+    ap.add_argument("--thresholds", type=float, nargs="+", default=[0.3, 0.5])
     ap.add_argument("--cpus-per-trial", type=float, default=2)
     ap.add_argument("--storage", default=str(ROOT / "runs" / "tune"))
     args = ap.parse_args()
@@ -36,11 +37,11 @@ def main() -> None:
     tuner = tune.Tuner(
         tune.with_resources(corvid.tune.trainable, {"cpu": args.cpus_per_trial}),
         param_space={
-            "corvid": str(ROOT / "configs" / "fast.toml"),
+            "corvid": str(ROOT / "configs" / "curriculum.toml"),
             "updates": args.updates,
             "checkpoint_every": 100,
             "seed": tune.grid_search(args.seeds),
-            "reward_shaping_scale_m": tune.grid_search(args.shaping),
+            "curriculum_advance_threshold": tune.grid_search(args.thresholds),
         },
         tune_config=tune.TuneConfig(
             metric="success_rate",
