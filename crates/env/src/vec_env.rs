@@ -322,19 +322,18 @@ fn start_episode(
     let rewind = (starts.min_rewind_steps as u64 + draw.below(span as u64 + 1)) as usize;
     // Steps do not draw from the env's generator, so resetting from `rng_at_reset` again gives
     // the same episode; an expert that does not get to its anchor leaves no prefix.
-    let mut actions = match starts.anchor {
-        StartAnchor::Grasp => expert::approach_actions(env, first.1)?.unwrap_or_default(),
-        StartAnchor::Success => {
-            let mut a = expert::solve_actions(env, first.1)?.unwrap_or_default();
-            if !a.is_empty() {
-                a.truncate(a.len().saturating_sub(rewind.max(1)));
-            }
-            a
-        }
+    // The success itself is no start: a success-anchored rewind is at least one step.
+    let (mut actions, rewind) = match starts.anchor {
+        StartAnchor::Grasp => (
+            expert::approach_actions(env, first.1)?.unwrap_or_default(),
+            rewind,
+        ),
+        StartAnchor::Success => (
+            expert::solve_actions(env, first.1)?.unwrap_or_default(),
+            rewind.max(1),
+        ),
     };
-    if starts.anchor == StartAnchor::Grasp {
-        actions.truncate(actions.len().saturating_sub(rewind));
-    }
+    actions.truncate(actions.len().saturating_sub(rewind));
     env.set_rng(log.rng_at_reset.clone());
     let (obs, mut info) = env.reset(None, None)?;
     let mut stacked = stack.reset(&obs);

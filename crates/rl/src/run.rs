@@ -426,14 +426,6 @@ fn trim_metrics(run_dir: &Path, upto: u64) -> Result<Vec<Vec<f64>>, RunError> {
         } else {
             format!("{line}{}", ",NaN".repeat(missing))
         };
-        if values.len() != METRIC_COLUMNS.len() {
-            return Err(RunError::Folder(format!(
-                "{} line {}: {} columns",
-                path.display(),
-                k + 2,
-                values.len()
-            )));
-        }
         if values[0] as u64 <= upto {
             kept.push(line);
             rows.push(values);
