@@ -677,13 +677,25 @@ mod tests {
 
     #[test]
     fn a_resumed_run_continues_exactly() {
-        for learner in [crate::trainer::Learner::Acktr, crate::trainer::Learner::A2c] {
-            let dir = std::env::temp_dir()
-                .join(format!("corvid-ckpt-{learner:?}-{}", std::process::id()));
+        use crate::trainer::Learner;
+        // The third: ACKTR with a state-independent log-std preconditioned as its own block,
+        // whose factors must travel with the checkpoint too.
+        let log_std_block = TrainConfig {
+            state_independent_std: true,
+            kfac_precondition_log_std: true,
+            ..small(Learner::Acktr)
+        };
+        for (name, cfg) in [
+            ("acktr", small(Learner::Acktr)),
+            ("a2c", small(Learner::A2c)),
+            ("acktr-log-std-block", log_std_block),
+        ] {
+            let dir =
+                std::env::temp_dir().join(format!("corvid-ckpt-{name}-{}", std::process::id()));
             let _ = fs::remove_dir_all(&dir);
-            let mut straight = Trainer::new(small(learner)).unwrap();
+            let mut straight = Trainer::new(cfg.clone()).unwrap();
             let want: Vec<_> = (0..5).map(|_| key(&straight.update().unwrap())).collect();
-            let mut first = Trainer::new(small(learner)).unwrap();
+            let mut first = Trainer::new(cfg).unwrap();
             for _ in 0..2 {
                 first.update().unwrap();
             }
@@ -694,7 +706,7 @@ mod tests {
             let mut resumed = load(&saved).unwrap();
             assert_eq!(resumed.updates_done, 2);
             let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
-            assert_eq!(&want[2..], &got[..], "{learner:?}");
+            assert_eq!(&want[2..], &got[..], "{name}");
             assert_eq!(
                 model_bytes(&straight).unwrap(),
                 model_bytes(&resumed).unwrap()

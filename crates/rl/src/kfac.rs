@@ -64,6 +64,11 @@ pub struct KfacConfig {
     /// whole step (momentum included, and the buffer with it) so that the KL its factors
     /// predict, ½ΔᵀFΔ, stays within ½·kl_clip (the clip's target for a steady-state step).
     pub clip_total_step: bool,
+    /// Precondition the state-independent log-std (when the network has one) as its own block,
+    /// as the reference does with its `AddBias` module: A = 1 and G the covariance of the
+    /// per-sample log-σ scores of the Fisher pass. Off, it is stepped by its plain gradient
+    /// (the behaviour before this option, kept so older runs resume exactly).
+    pub precondition_log_std: bool,
 }
 
 /// How a conv layer's factor statistics are subsampled when `stat_rows_fraction` < 1.
@@ -139,9 +144,13 @@ impl Default for KfacConfig {
             warmup_steps: 0,
             stat_mean_start: false,
             clip_total_step: false,
+            precondition_log_std: false,
         }
     }
 }
+
+/// The block name of the state-independent log-std when it is preconditioned.
+pub const LOG_STD_BLOCK: &str = "policy.log_std";
 
 /// A symmetric factor with its eigendecomposition.
 #[derive(Debug, Clone, PartialEq)]
@@ -226,7 +235,7 @@ pub struct StepReport {
     pub skipped: Option<&'static str>,
     /// The KL that K-FAC's own running factors predict for the step applied (momentum
     /// included): ½ Σ_blocks vec(Δ)ᵀ(G ⊗ A)vec(Δ) = ½ Σ ⟨GΔA, Δ⟩ over the weights and biases
-    /// (the state-independent log-std, not preconditioned, is left out). It covers the value
+    /// (a state-independent log-std is in it only when it is preconditioned). It covers the value
     /// head as the Fisher pass models it (see `learn::LearnReport::kl_value`). 0 when skipped.
     pub kl_predicted: f32,
     /// Time spent eigendecomposing (ms; 0 on steps that reuse the eigenbases).
@@ -288,6 +297,15 @@ impl Kfac {
                 in_dim: 1,
                 a: Factor::new(1),
                 g: Factor::new(out_dim),
+            });
+        }
+        if config.precondition_log_std && net.config.state_independent_std {
+            blocks.push(Block {
+                param: LOG_STD_BLOCK.to_string(),
+                out_dim: net.log_std.len(),
+                in_dim: 1,
+                a: Factor::new(1),
+                g: Factor::new(net.log_std.len()),
             });
         }
         let momentum = net
@@ -396,6 +414,26 @@ impl Kfac {
                 }
             }
         }
+        if let Some(block) = self.blocks.iter_mut().find(|b| b.param == LOG_STD_BLOCK) {
+            // The log-std is a bias on a zero input (the reference's `AddBias`): A = 1, and G
+            // from the per-sample scores, the batch mean undone.
+            let scores = fisher
+                .layer_out
+                .iter()
+                .find(|(n, _)| n == LOG_STD_BLOCK)
+                .map(|(_, g)| g)
+                .expect(
+                    "the Fisher pass gives per-sample log-std scores when the net has a log-std",
+                );
+            let b = batch as f32;
+            let gs: Vec<f32> = scores.iter().map(|v| v * b).collect();
+            block.a.update(&[1.0], decay, first);
+            block.g.update(
+                &covariance(&gs, batch, block.out_dim, 1.0 / b),
+                decay,
+                first,
+            );
+        }
         self.stats_seen = true;
         self.stat_batches += 1;
     }
@@ -438,7 +476,8 @@ impl Kfac {
         for (name, g) in &grads.named {
             let v = match self.blocks.iter().find(|b| &b.param == name) {
                 Some(b) => precondition(b, g, lambda),
-                None => g.clone(), // not K-FAC'ed (the state-independent log-std): plain gradient
+                // The state-independent log-std without `precondition_log_std`: plain gradient.
+                None => g.clone(),
             };
             vg += v
                 .iter()
@@ -764,6 +803,74 @@ mod tests {
         assert!(close(&kfac.blocks[0].g.running, &gg), "G of {shape}");
         assert!(close(&kfac.blocks[1].g.running, &gb), "bias G of {shape}");
         assert_eq!(kfac.blocks[1].a.running, vec![1.0]);
+    }
+
+    /// The log-std block (the reference's `AddBias`) is built only when asked for, and its G
+    /// estimates a Gaussian's Fisher of log σ, which is 2·I: E[(z² − 1)²] = 2 and
+    /// E[(z_i² − 1)(z_j² − 1)] = 0 for i ≠ j. Statistics through the real Fisher pass.
+    #[test]
+    fn the_log_std_block_estimates_the_gaussian_fisher_of_log_sigma() {
+        use crate::network::{NetConfig, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
+        let cfg = NetConfig {
+            state_independent_std: true,
+            ..NetConfig::default()
+        };
+        let mut net = Network::new(cfg, 2);
+        net.log_std = vec![-0.5, 0.0, 0.3, -1.2];
+        let plain = Kfac::new(KfacConfig::default(), &net);
+        assert!(plain.blocks.iter().all(|b| b.param != LOG_STD_BLOCK));
+        let on = KfacConfig {
+            precondition_log_std: true,
+            stat_mean_start: true,
+            ..KfacConfig::default()
+        };
+        let paper_head = Network::new(NetConfig::default(), 2);
+        assert!(
+            Kfac::new(on, &paper_head)
+                .blocks
+                .iter()
+                .all(|b| b.param != LOG_STD_BLOCK),
+            "no block without a state-independent log-std"
+        );
+        let mut kfac = Kfac::new(on, &net);
+        let mut rng = Rng::new(9);
+        let (n, frame) = (64, IMAGE_HW.0 * IMAGE_HW.1 * 3);
+        for _ in 0..48 {
+            let px: Vec<u8> = (0..n * STACK * frame)
+                .map(|_| rng.below(256) as u8)
+                .collect();
+            let pr: Vec<f32> = (0..n * PROPRIO_IN)
+                .map(|_| rng.uniform(-1.0, 1.0))
+                .collect();
+            let f = net.forward(&px, &pr, n);
+            let actions: Vec<f32> = f
+                .mean
+                .iter()
+                .zip(&f.std)
+                .map(|(m, s)| m + s * crate::policy::standard_normal(&mut rng))
+                .collect();
+            let w = vec![-1.0 / n as f32; n];
+            let (dm, ds) = crate::policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+            let fisher = net.backward_layer_outputs(&f, &dm, &ds, &vec![0.0; n]);
+            kfac.update_stats(&[], &fisher, n);
+        }
+        let block = kfac
+            .blocks
+            .iter()
+            .find(|b| b.param == LOG_STD_BLOCK)
+            .unwrap();
+        assert_eq!(
+            (block.out_dim, block.in_dim, &block.a.running),
+            (4, 1, &vec![1.0])
+        );
+        for i in 0..4 {
+            for j in 0..4 {
+                let (g, want) = (block.g.running[i * 4 + j], if i == j { 2.0 } else { 0.0 });
+                // 3,072 samples: the diagonal's standard error is √56/55 ≈ 0.14, the rest's 0.04.
+                let tol = if i == j { 0.45 } else { 0.15 };
+                assert!((g - want).abs() < tol, "G[{i}][{j}] = {g}, want {want}");
+            }
+        }
     }
 
     #[test]

@@ -41,6 +41,7 @@ impl Optimizer {
                     warmup_steps: config.kfac_warmup_updates,
                     stat_mean_start: config.kfac_stat_mean_start,
                     clip_total_step: config.kfac_clip_total_step,
+                    precondition_log_std: config.kfac_precondition_log_std,
                 },
                 net,
             ))),
@@ -231,6 +232,9 @@ pub fn learn(
             });
             report.phases_ms[4] = t.elapsed().as_secs_f32() * 1e3;
         }
+    }
+    if config.state_independent_std && config.log_std_bounded {
+        net.project_log_std();
     }
     // ── the step's real KL: the batch again, through the new parameters ──
     let patches = std::mem::take(&mut f.patches[0]);

@@ -564,6 +564,14 @@ impl Network {
         self.backward_impl(f, d_mean, d_std, d_value, true)
     }
 
+    /// Projects the state-independent log-std into [ln STD_MIN, ln STD_MAX], the σ range of
+    /// the paper's head (see `TrainConfig::log_std_bounded`).
+    pub fn project_log_std(&mut self) {
+        for l in &mut self.log_std {
+            *l = l.clamp(STD_MIN.ln(), STD_MAX.ln());
+        }
+    }
+
     /// [`Network::backward`] for K-FAC's Fisher pass, which needs only the layers' output
     /// gradients (`layer_out`): the conv layers' parameter gradients (the costliest products
     /// of the pass) are not computed and come back empty.
@@ -680,6 +688,11 @@ impl Network {
             flat.push((format!("{name}.bias"), g.bias));
         }
         flat.push(("policy.log_std".into(), d_log_std));
+        if self.config.state_independent_std {
+            // Per-sample log-σ gradients: K-FAC's statistics for the log-std block.
+            let per_sample: Vec<f32> = d_std.iter().zip(&f.std).map(|(d, s)| d * s).collect();
+            layer_out.push(("policy.log_std".into(), per_sample));
+        }
         Grads {
             named: flat,
             layer_out,

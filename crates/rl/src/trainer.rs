@@ -98,6 +98,19 @@ pub struct TrainConfig {
     /// gradient's share).
     #[serde(default)]
     pub kfac_clip_total_step: bool,
+    /// With `state_independent_std`: precondition the log-std as its own K-FAC block (the
+    /// reference's `AddBias`: A = 1, G from the per-sample log-σ scores) and count it in the
+    /// trust region's prediction. Off (the default, and what older runs did), it is stepped by
+    /// its plain gradient.
+    #[serde(default)]
+    pub kfac_precondition_log_std: bool,
+    /// With `state_independent_std`: after every step, project each log σ back into
+    /// [ln 0.05, ln 1], the σ range of the paper's head. Unbounded (the default, and what older
+    /// runs did), the entropy bonus can drive σ far above the action range, where the clipped
+    /// actions make a wide σ nearly free. A projection, not a squashing function: at the bound
+    /// the gradient still acts, so σ leaves it as soon as the policy gradient asks.
+    #[serde(default)]
+    pub log_std_bounded: bool,
     /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
     /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
     /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
@@ -224,6 +237,8 @@ impl Default for TrainConfig {
             kfac_warmup_updates: 0,
             kfac_stat_mean_start: false,
             kfac_clip_total_step: false,
+            kfac_precondition_log_std: false,
+            log_std_bounded: false,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
@@ -292,6 +307,18 @@ impl TrainConfig {
                 );
             }
             self.curriculum_config().validate()?;
+        }
+        if !self.state_independent_std {
+            for (name, on) in [
+                ("kfac_precondition_log_std", self.kfac_precondition_log_std),
+                ("log_std_bounded", self.log_std_bounded),
+            ] {
+                if on {
+                    return Err(format!(
+                        "{name}: applies only to a state-independent log-std (set state_independent_std = true)"
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -813,5 +840,15 @@ mod tests {
         }
         .validate()
         .is_err());
+        let log_std_option = TrainConfig {
+            log_std_bounded: true,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            log_std_option.contains("log_std_bounded"),
+            "{log_std_option}"
+        );
     }
 }

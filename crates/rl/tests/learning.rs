@@ -403,7 +403,9 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
 /// test). Each can be changed by an environment variable to explore: `CORVID_REACH_SEED`,
 /// `CORVID_REACH_CLIP` (kfac_kl_clip), `CORVID_REACH_ENTROPY` (entropy_coef),
 /// `CORVID_REACH_WARMUP` (kfac_warmup_updates), and `CORVID_REACH_MEAN_START`,
-/// `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS` (state-independent log-std) as 0 or 1.
+/// `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS` (state-independent log-std) and
+/// `CORVID_REACH_PRE_LOGSTD` (precondition that log-std as a K-FAC block) and
+/// `CORVID_REACH_BOUNDED` (project it into the paper head's σ range) as 0 or 1.
 fn reach_config(learner: Learner) -> TrainConfig {
     let var = |k: &str| std::env::var(format!("CORVID_REACH_{k}")).ok();
     let num = |k: &str, d: f32| var(k).and_then(|v| v.parse().ok()).unwrap_or(d);
@@ -419,19 +421,25 @@ fn reach_config(learner: Learner) -> TrainConfig {
         kfac_stat_mean_start: on("MEAN_START", true),
         normalize_advantages: on("NORM_ADV", false),
         state_independent_std: on("SIS", true),
+        kfac_precondition_log_std: on("PRE_LOGSTD", true),
+        log_std_bounded: on("BOUNDED", true),
         ..TrainConfig::default()
     }
 }
 
 /// ACKTR learns to reach a target that only the image shows, in the real ReachDrag physics.
-/// Measured (seed 5, 480 updates, `reach_config`): success 0.20 in the first quarter of the
-/// updates → 0.87 in the last (1.00 at updates 399 and 479; seed 6: 0.35 → 0.88); the untrained policy (σ = 1)
-/// reaches the target in about 10 % of episodes by chance. With the paper's tanh σ head instead
-/// (`CORVID_REACH_SIS=0`) it fails (0.01 → 0.32 at 240 updates): K-FAC collapses σ, then drives
-/// the tanh into saturation at σ_max, where its gradient and Fisher vanish (entropy → 5.6 and
-/// stays). Without the guards (`CORVID_REACH_WARMUP=0 CORVID_REACH_MEAN_START=0`) the first
-/// steps overshoot (real KL 0.2 at update 3, 440× the target). `docs/LEARNER_NOTES.md` has the
-/// table. About 70 s alone on 2 cores (140 s beside a training run).
+/// Measured (seed 5, 480 updates, `reach_config`, beside a training run): success 0.27 in the
+/// first quarter of the updates → 0.84 in the last, median real KL 1.7e-3; the untrained policy
+/// (σ = 1) reaches the target in about 10 % of episodes by chance (seed 6: 0.20 → 0.85). The log-std is preconditioned
+/// as its own K-FAC block and projected into [0.05, 1] (the defaults here). Left unbounded it
+/// runs away at clip 0.01 (preconditioned: entropy 5.68 → 6.6, success 0.07 → 0.05; bounded:
+/// 0.08 → 0.52); at clip 0.001 both variants learn (plain gradient 0.20 → 0.87, preconditioned
+/// 0.12 → 0.85). With the paper's tanh σ head instead (`CORVID_REACH_SIS=0`) it fails (0.01 →
+/// 0.32 at 240 updates): K-FAC collapses σ, then drives the tanh into saturation at σ_max,
+/// where its gradient and Fisher vanish (entropy → 5.6 and stays). Without the guards
+/// (`CORVID_REACH_WARMUP=0 CORVID_REACH_MEAN_START=0`) the first steps overshoot (real KL 0.2
+/// at update 3, 440× the target). `docs/LEARNER_NOTES.md` has the tables. About 100 s alone on
+/// 2 cores (190 s beside a training run).
 #[test]
 fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
     let num = |k: &str, d: f32| {
