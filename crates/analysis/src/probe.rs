@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use corvid_env::rng::Rng;
+use corvid_env::start::StartSettings;
 use corvid_env::{Env, EnvError, ObsMode, ToolChoice, ToolKind};
 
 use crate::eval::{self, Agent};
@@ -89,6 +90,8 @@ pub struct ProbeReport {
     pub grasp_rate_ci95: [f64; 2],
     /// The closest approach's distribution.
     pub closest_m: Closest,
+    /// How the tool lay at reset (ReachDrag-v0's unless a variant was probed).
+    pub start: StartSettings,
     /// Every episode.
     pub per_episode: Vec<ProbeEpisode>,
 }
@@ -103,13 +106,15 @@ fn gaussian(rng: &mut Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
-/// Plays one episode of `policy` from `seed` with `tool`.
+/// Plays one episode of `policy` from `seed` with `tool`, the tool placed as `start` says.
 pub fn probe_episode(
     policy: ProbePolicy,
     tool: ToolKind,
     seed: u64,
+    start: &StartSettings,
 ) -> Result<ProbeEpisode, EnvError> {
     let mut env = Env::new(ToolChoice::Fixed(tool));
+    env.set_start_settings(*start)?;
     env.set_obs_mode(ObsMode::State); // nothing rendered: the probe reads the state
     let (_, mut info) = env.reset(Some(seed), None)?;
     let mut rng = Rng::new(seed ^ 0x9E0B_E000_0000_0001);
@@ -174,7 +179,7 @@ pub fn probe_network_episode(
 }
 
 /// Summarises probed episodes.
-pub fn report(policy: &str, per_episode: Vec<ProbeEpisode>) -> ProbeReport {
+pub fn report(policy: &str, per_episode: Vec<ProbeEpisode>, start: StartSettings) -> ProbeReport {
     let n = per_episode.len();
     let reached = per_episode.iter().filter(|e| e.reached).count();
     let grasped = per_episode.iter().filter(|e| e.grasped).count();
@@ -200,23 +205,30 @@ pub fn report(policy: &str, per_episode: Vec<ProbeEpisode>) -> ProbeReport {
             median: q(0.5),
             p90: q(0.9),
         },
+        start,
         per_episode,
     }
 }
 
 /// Probes `episodes` episodes of `policy` (seeds `seed`, `seed + 1`, …; tools T, L_left,
-/// L_right, I in turn), in parallel.
-pub fn probe(policy: ProbePolicy, episodes: usize, seed: u64) -> Result<ProbeReport, EnvError> {
+/// L_right, I in turn), in parallel, the tool placed as `start` says.
+pub fn probe(
+    policy: ProbePolicy,
+    episodes: usize,
+    seed: u64,
+    start: &StartSettings,
+) -> Result<ProbeReport, EnvError> {
+    start.validate()?;
     let per: Vec<ProbeEpisode> = (0..episodes)
         .into_par_iter()
-        .map(|k| probe_episode(policy, TOOLS[k % 4], seed + k as u64))
+        .map(|k| probe_episode(policy, TOOLS[k % 4], seed + k as u64, start))
         .collect::<Result<_, _>>()?;
     let name = match policy {
         ProbePolicy::Random => "random",
         ProbePolicy::Correlated => "correlated",
         ProbePolicy::OpenClaws => "open-claws",
     };
-    Ok(report(name, per))
+    Ok(report(name, per, *start))
 }
 
 /// [`probe`] for a network policy.
@@ -225,7 +237,7 @@ pub fn probe_network(agent: &Agent, episodes: usize, seed: u64) -> Result<ProbeR
         .into_par_iter()
         .map(|k| probe_network_episode(agent, TOOLS[k % 4], seed + k as u64))
         .collect::<Result<_, _>>()?;
-    Ok(report("network", per))
+    Ok(report("network", per, StartSettings::V0))
 }
 
 #[cfg(test)]
@@ -234,8 +246,8 @@ mod tests {
 
     #[test]
     fn the_probe_is_deterministic_and_its_distances_are_the_envs() {
-        let a = probe(ProbePolicy::OpenClaws, 8, 3).unwrap();
-        let b = probe(ProbePolicy::OpenClaws, 8, 3).unwrap();
+        let a = probe(ProbePolicy::OpenClaws, 8, 3, &StartSettings::V0).unwrap();
+        let b = probe(ProbePolicy::OpenClaws, 8, 3, &StartSettings::V0).unwrap();
         assert_eq!(a, b);
         assert_eq!(a.episodes, 8);
         assert_eq!(a.per_episode[1].tool, ToolKind::LLeft);
@@ -250,8 +262,21 @@ mod tests {
             }
             assert!(!e.grasped || e.reached);
         }
-        let r = probe(ProbePolicy::Random, 4, 3).unwrap();
+        let r = probe(ProbePolicy::Random, 4, 3, &StartSettings::V0).unwrap();
         assert_ne!(r.per_episode[0].closest_m, a.per_episode[0].closest_m);
         assert!(ProbePolicy::parse("greedy").is_err());
+        // A variant changes the starts and is reported; bad settings are an error.
+        let radial = StartSettings {
+            tool_angle_spread_rad: 0.2,
+            ..StartSettings::V0
+        };
+        let v = probe(ProbePolicy::OpenClaws, 8, 3, &radial).unwrap();
+        assert_eq!(v.start, radial);
+        assert_ne!(v.per_episode, a.per_episode);
+        let bad = StartSettings {
+            tool_angle_spread_rad: f32::NAN,
+            ..StartSettings::V0
+        };
+        assert!(probe(ProbePolicy::Random, 4, 3, &bad).is_err());
     }
 }

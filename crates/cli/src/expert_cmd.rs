@@ -2,7 +2,13 @@
 
 use super::*;
 
-pub(crate) fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) -> Result<()> {
+pub(crate) fn cmd_expert(
+    episodes: u64,
+    start: &corvid_env::start::StartSettings,
+    tool: &str,
+    seed: u64,
+    as_json: bool,
+) -> Result<()> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -13,6 +19,7 @@ pub(crate) fn cmd_expert(episodes: u64, tool: &str, seed: u64, as_json: bool) ->
             .into_par_iter()
             .map(|k| {
                 let mut env = Env::new(ToolChoice::Fixed(kind));
+                env.set_start_settings(*start)?;
                 expert::run_episode(&mut env, seed + k, false)
             })
             .collect::<Result<_, _>>()?;

@@ -41,6 +41,8 @@ enum Command {
         /// Episodes per tool.
         #[arg(long, default_value_t = 100)]
         episodes: u64,
+        #[command(flatten)]
+        start: StartArgs,
         /// Tool variant: T, L_left, L_right, I, or all.
         #[arg(long, default_value = "all")]
         tool: String,
@@ -213,6 +215,41 @@ enum Command {
     },
 }
 
+/// An opt-in start-state variant (`corvid_env::start::StartSettings`); v0's by default.
+#[derive(clap::Args, Debug, Clone)]
+struct StartArgs {
+    /// Start-state variant: the spread of the tool's angle around the radial direction (rad),
+    /// so the handle's grasp axis points away from the arm's base; π or more (the default) is
+    /// ReachDrag-v0's uniform angle.
+    #[arg(long, default_value_t = std::f32::consts::PI)]
+    tool_angle_spread: f32,
+    /// Start-state variant: the handle's distance from the base, MIN,MAX (m); v0's whole range
+    /// (0.16 to 0.31) by default.
+    #[arg(long, value_delimiter = ',')]
+    handle_radius: Option<Vec<f32>>,
+    /// Start-state variant: start the open gripper aligned with the handle's grasp axis, its
+    /// pinch point this far behind the handle (m, 0.09 to 0.30); v0's arm starts upright.
+    #[arg(long)]
+    arm_behind_handle: Option<f32>,
+}
+
+impl StartArgs {
+    fn settings(&self) -> Result<corvid_env::start::StartSettings> {
+        let mut s = corvid_env::start::StartSettings::V0;
+        s.tool_angle_spread_rad = self.tool_angle_spread;
+        if let Some(r) = &self.handle_radius {
+            let [lo, hi] = r[..] else {
+                bail!("--handle-radius takes MIN,MAX (two numbers), got {r:?}");
+            };
+            s.handle_radius_m = [lo, hi];
+        }
+        s.arm_behind_handle_m = self.arm_behind_handle;
+        s.validate()
+            .context("--tool-angle-spread / --handle-radius")?;
+        Ok(s)
+    }
+}
+
 #[derive(Subcommand)]
 enum ProbeWhat {
     /// How discoverable the grasp is: the share of episodes in which a simple exploration policy
@@ -231,6 +268,8 @@ enum ProbeWhat {
         /// A checkpoint (or run folder) for --policy network.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
+        #[command(flatten)]
+        start: StartArgs,
         /// Print JSON (every episode included).
         #[arg(long)]
         json: bool,
@@ -330,10 +369,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::CheckEnv => cmd_check_env(),
         Command::Expert {
             episodes,
+            start,
             tool,
             seed,
             json,
-        } => cmd_expert(episodes, &tool, seed, json),
+        } => cmd_expert(episodes, &start.settings()?, &tool, seed, json),
         Command::Demo {
             tool,
             seed,
@@ -425,9 +465,17 @@ fn run(cli: Cli) -> Result<()> {
                     episodes,
                     seed,
                     checkpoint,
+                    start,
                     json,
                 },
-        } => cmd_probe_grasp(&policy, episodes, seed, checkpoint.as_deref(), json),
+        } => cmd_probe_grasp(
+            &policy,
+            episodes,
+            seed,
+            checkpoint.as_deref(),
+            &start.settings()?,
+            json,
+        ),
         Command::Bench {
             what: BenchWhat::Gemm { json, reps },
         } => cmd_bench_gemm(json, reps),

@@ -7,6 +7,7 @@ pub(crate) fn cmd_probe_grasp(
     episodes: usize,
     seed: u64,
     checkpoint: Option<&Path>,
+    start: &corvid_env::start::StartSettings,
     as_json: bool,
 ) -> Result<()> {
     use corvid_analysis::eval::{ActionMode, Agent};
@@ -15,6 +16,10 @@ pub(crate) fn cmd_probe_grasp(
         bail!("--episodes must be at least 1");
     }
     let report = if policy == "network" {
+        if !start.is_v0() {
+            // The network probe plays through the evaluator, which runs v0 only so far.
+            bail!("--policy network probes ReachDrag-v0 only; drop the start-state options");
+        }
         let dir = resolve_checkpoint(checkpoint.context("--policy network needs --checkpoint")?)?;
         let (_, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
         let agent = Agent::Network {
@@ -31,6 +36,7 @@ pub(crate) fn cmd_probe_grasp(
             ProbePolicy::parse(policy).map_err(|e| anyhow::anyhow!("--policy: {e}"))?,
             episodes,
             seed,
+            start,
         )?
     };
     if as_json {
@@ -38,10 +44,24 @@ pub(crate) fn cmd_probe_grasp(
     } else {
         let c = &report.closest_m;
         say!(
-            "{} policy, {} episodes (T, L_left, L_right, I in turn, seeds {}…): req1 {:.1} % [{:.1}, {:.1}], grasp {:.1} % [{:.1}, {:.1}]",
+            "{} policy, {} episodes (T, L_left, L_right, I in turn, seeds {}…{}): req1 {:.1} % [{:.1}, {:.1}], grasp {:.1} % [{:.1}, {:.1}]",
             report.policy,
             report.episodes,
             seed,
+            if start.is_v0() {
+                String::new()
+            } else {
+                format!(
+                    "; tool angle ±{:.2} rad of radial, handle {:.3}–{:.3} m from the base{}",
+                    start.tool_angle_spread_rad,
+                    start.handle_radius_m[0],
+                    start.handle_radius_m[1],
+                    match start.arm_behind_handle_m {
+                        Some(d) => format!(", gripper {d:.2} m behind the handle"),
+                        None => String::new(),
+                    }
+                )
+            },
             100.0 * report.reach_rate,
             100.0 * report.reach_rate_ci95[0],
             100.0 * report.reach_rate_ci95[1],

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::params::*;
 use crate::render::Renderer;
 use crate::rng::Rng;
+use crate::start::StartSettings;
 use crate::state_obs::{state_vector, ObsMode, STATE_DIM};
 use crate::task::{self, Requirements, RewardTerms, TaskPoints};
 use crate::tool::{ToolKind, ToolShape};
@@ -195,6 +196,8 @@ pub struct Env {
     shaping_scale_m: f32,
     /// Whether observations carry the image.
     obs_mode: ObsMode,
+    /// How the tool lies at reset; v0's unless set.
+    start: StartSettings,
 }
 
 impl Env {
@@ -209,7 +212,21 @@ impl Env {
             seed: None,
             shaping_scale_m: task::K_W_M,
             obs_mode: ObsMode::Pixels,
+            start: StartSettings::V0,
         }
+    }
+
+    /// Sets how the tool lies at the next resets (see [`StartSettings`]; v0's by default).
+    /// Settings that fail [`StartSettings::validate`] are an error and change nothing.
+    pub fn set_start_settings(&mut self, start: StartSettings) -> Result<(), EnvError> {
+        start.validate()?;
+        self.start = start;
+        Ok(())
+    }
+
+    /// How the tool lies at reset.
+    pub fn start_settings(&self) -> StartSettings {
+        self.start
     }
 
     /// Sets what observations carry from the next one on: in [`ObsMode::State`] the image is not
@@ -286,7 +303,7 @@ impl Env {
             }
             ToolChoice::Custom(s) => (None, s.clone()),
         };
-        let placement = sampler::sample(&mut self.rng, &shape)
+        let placement = sampler::sample_with(&mut self.rng, &shape, &self.start)
             .ok_or_else(|| EnvError::NoPlacement(shape.name.clone()))?;
         let start_half = if placement.object_position[1] > ARENA_MID_Y_M {
             Half::Upper
@@ -306,7 +323,9 @@ impl Env {
         let info = make_info(&episode, RewardTerms::default(), false, false);
         episode.last_info = info;
         if self.record {
-            episode.trace = Some(Trace::new(seed, kind, &shape, start_half, info.state));
+            let mut trace = Trace::new(seed, kind, &shape, start_half, info.state);
+            trace.start = (!self.start.is_v0()).then_some(self.start);
+            episode.trace = Some(trace);
         }
         self.episode = Some(episode);
         Ok((self.observe(), info))

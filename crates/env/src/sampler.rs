@@ -6,6 +6,7 @@
 use crate::kinematics;
 use crate::params::*;
 use crate::rng::Rng;
+use crate::start::StartSettings;
 use crate::tool::ToolShape;
 use crate::world::{Placement, P2};
 
@@ -68,20 +69,62 @@ fn inside_arena(p: P2, margin: f32) -> bool {
     p[0].abs() <= ARENA_WIDTH_M / 2.0 - margin && p[1] >= margin && p[1] <= ARENA_HEIGHT_M - margin
 }
 
-/// Draws an initial placement for `shape`, consuming random numbers from `rng`.
-/// `None` only if no placement was found in `MAX_TRIES` tries (a tool too big for the arena).
+/// Whether the arm's links at joint angles `q` keep clear of the tool and inside the arena
+/// (points along each link's centre line, with half the link's width and the reset clearance).
+fn arm_clear_of_tool(q: [f32; 3], shape: &ToolShape, origin: P2, angle: f32) -> bool {
+    let (a1, a2, a3) = (q[0], q[0] + q[1], q[0] + q[1] + q[2]);
+    let j2 = [
+        BASE_X_M + LINK1_LENGTH_M * a1.cos(),
+        BASE_Y_M + LINK1_LENGTH_M * a1.sin(),
+    ];
+    let j3 = [
+        j2[0] + LINK2_LENGTH_M * a2.cos(),
+        j2[1] + LINK2_LENGTH_M * a2.sin(),
+    ];
+    let palm = [
+        j3[0] + LINK3_TO_PALM_M * a3.cos(),
+        j3[1] + LINK3_TO_PALM_M * a3.sin(),
+    ];
+    let margin = LINK_WIDTH_M / 2.0 + RESET_CLEARANCE_M;
+    [([BASE_X_M, BASE_Y_M], j2), (j2, j3), (j3, palm)]
+        .iter()
+        .all(|(a, b)| {
+            (0..=8).all(|k| {
+                let t = k as f32 / 8.0;
+                let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+                inside_arena(p, LINK_WIDTH_M / 2.0)
+                    && distance_to_tool(shape, origin, angle, p) > margin
+            })
+        })
+}
+
+/// Draws an initial placement for `shape` with ReachDrag-v0's start settings, consuming random
+/// numbers from `rng`. `None` only if no placement was found in `MAX_TRIES` tries (a tool too
+/// big for the arena).
 pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
-    let joints = INITIAL_JOINTS_RAD;
-    let gripper = gripper_cover_centre(joints);
+    sample_with(rng, shape, &StartSettings::V0)
+}
+
+/// [`sample`] with other start settings (see [`StartSettings`]); v0's draw the same numbers.
+pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> Option<Placement> {
+    let upright = INITIAL_JOINTS_RAD;
+    let [r_min, r_max] = start.handle_radius_m;
     for _ in 0..MAX_TRIES {
         // The handle: uniform over the part of the annulus inside the arena.
         let handle = [
             rng.uniform(-ARENA_WIDTH_M / 2.0, ARENA_WIDTH_M / 2.0),
             rng.uniform(0.0, BASE_Y_M + HANDLE_MAX_RADIUS_M),
         ];
-        let angle = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
+        let angle = if start.uniform_angle() {
+            rng.uniform(-std::f32::consts::PI, std::f32::consts::PI)
+        } else {
+            // The grasp axis (the tool's x) points away from the base, give or take the spread.
+            let radial = (handle[1] - BASE_Y_M).atan2(handle[0] - BASE_X_M);
+            let s = start.tool_angle_spread_rad;
+            radial + rng.uniform(-s, s)
+        };
         let rho = radius_from_base(handle);
-        if !(HANDLE_MIN_RADIUS_M..=HANDLE_MAX_RADIUS_M).contains(&rho) {
+        if !(r_min..=r_max).contains(&rho) {
             continue;
         }
         let origin = tool_origin(shape, handle, angle);
@@ -98,14 +141,25 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
             handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
         ];
         if !inside_arena(behind, GRIPPER_COVER_RADIUS_M)
-            || kinematics::inverse_with_margin(handle, angle, joints, GRASP_JOINT_MARGIN_RAD)
+            || kinematics::inverse_with_margin(handle, angle, upright, GRASP_JOINT_MARGIN_RAD)
                 .is_none()
-            || kinematics::inverse_with_margin(behind, angle, joints, GRASP_JOINT_MARGIN_RAD)
+            || kinematics::inverse_with_margin(behind, angle, upright, GRASP_JOINT_MARGIN_RAD)
                 .is_none()
         {
             continue;
         }
-        if distance_to_tool(shape, origin, angle, gripper)
+        let joints = match start.arm_behind_handle_m {
+            None => upright,
+            Some(d) => {
+                let pinch = [handle[0] - d * angle.cos(), handle[1] - d * angle.sin()];
+                match kinematics::inverse_with_margin(pinch, angle, upright, GRASP_JOINT_MARGIN_RAD)
+                {
+                    Some(q) if arm_clear_of_tool(q, shape, origin, angle) => q,
+                    _ => continue,
+                }
+            }
+        };
+        if distance_to_tool(shape, origin, angle, gripper_cover_centre(joints))
             < GRIPPER_COVER_RADIUS_M + RESET_CLEARANCE_M
         {
             continue;
@@ -146,6 +200,62 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
 mod tests {
     use super::*;
     use crate::tool::ToolKind;
+
+    #[test]
+    fn start_settings_place_the_tool_as_they_say_and_v0s_draw_as_before() {
+        for k in ToolKind::ALL {
+            let shape = k.shape();
+            let (mut a, mut b) = (Rng::new(11), Rng::new(11));
+            for _ in 0..50 {
+                assert_eq!(
+                    sample(&mut a, &shape),
+                    sample_with(&mut b, &shape, &StartSettings::V0)
+                );
+            }
+            let start = StartSettings {
+                tool_angle_spread_rad: 0.3,
+                handle_radius_m: [0.20, 0.26],
+                arm_behind_handle_m: None,
+            };
+            start.validate().unwrap();
+            let mut rng = Rng::new(5);
+            for _ in 0..100 {
+                let p = sample_with(&mut rng, &shape, &start).expect("built-in tools fit");
+                let handle = tool_to_world(p.tool_position, p.tool_angle, shape.handle);
+                let r = radius_from_base(handle);
+                assert!((0.20..=0.26).contains(&r), "{} handle at {r}", k.name());
+                let radial = (handle[1] - BASE_Y_M).atan2(handle[0] - BASE_X_M);
+                let off = (p.tool_angle - radial + std::f32::consts::PI)
+                    .rem_euclid(std::f32::consts::TAU)
+                    - std::f32::consts::PI;
+                assert!(
+                    off.abs() <= 0.3 + 1e-4,
+                    "{} angle {off} off radial",
+                    k.name()
+                );
+            }
+        }
+        for bad in [
+            StartSettings {
+                tool_angle_spread_rad: -0.1,
+                ..StartSettings::V0
+            },
+            StartSettings {
+                handle_radius_m: [0.25, 0.2],
+                ..StartSettings::V0
+            },
+            StartSettings {
+                handle_radius_m: [0.05, 0.2],
+                ..StartSettings::V0
+            },
+            StartSettings {
+                arm_behind_handle_m: Some(0.02),
+                ..StartSettings::V0
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
 
     #[test]
     fn placements_meet_every_constraint() {

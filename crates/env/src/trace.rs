@@ -61,6 +61,10 @@ pub struct Trace {
     pub start_half: Half,
     /// The state after reset.
     pub initial: BodyState,
+    /// The start settings, when they are not v0's (absent in v0's traces, which are as
+    /// before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<crate::start::StartSettings>,
     /// The steps.
     pub steps: Vec<TraceStep>,
 }
@@ -83,6 +87,7 @@ impl Trace {
             tool_shape: tool_shape.clone(),
             start_half,
             initial,
+            start: None,
             steps: Vec::new(),
         }
     }

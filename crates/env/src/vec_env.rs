@@ -159,15 +159,26 @@ impl VecEnv {
             .try_for_each(|e| e.set_shaping_scale(metres))
     }
 
+    /// Sets how the tool lies at every env's next resets (see [`Env::set_start_settings`]).
+    pub fn set_start_settings(
+        &mut self,
+        start: crate::start::StartSettings,
+    ) -> Result<(), EnvError> {
+        self.envs
+            .iter_mut()
+            .try_for_each(|e| e.set_start_settings(start))
+    }
+
     /// Rebuilds envs from their logs (see [`EpisodeLog`]): each env gets the reward shaping
-    /// scale `shaping_scale_m`, is reset from its logged generator and replays its logged
-    /// actions. Returns the envs with each one's current stacked observation and info. Fails if
+    /// scale `shaping_scale_m` and the start settings `start`, is reset from its logged
+    /// generator and replays its logged actions. Returns the envs with each one's current stacked observation and info. Fails if
     /// a log does not fit its env (an episode that ends during the replay, or a bad action).
     pub fn restore(
         tools: Vec<ToolChoice>,
         stack: usize,
         logs: Vec<EpisodeLog>,
         shaping_scale_m: f32,
+        start: crate::start::StartSettings,
     ) -> Result<(VecEnv, Vec<(Stacked, Info)>), EnvError> {
         if logs.len() != tools.len() {
             return Err(EnvError::BadAction(format!(
@@ -178,6 +189,7 @@ impl VecEnv {
         }
         let mut venv = VecEnv::new(tools, stack);
         venv.set_shaping_scale(shaping_scale_m)?;
+        venv.set_start_settings(start)?;
         let current = venv
             .envs
             .par_iter_mut()

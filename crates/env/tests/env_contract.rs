@@ -215,8 +215,14 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
         logs.iter().all(|l| l.actions.len() == 20),
         "autoreset cleared the logs"
     );
-    let (mut rebuilt, current) =
-        VecEnv::restore(tools(), PAPER_STACK, logs, corvid_env::task::K_W_M).unwrap();
+    let (mut rebuilt, current) = VecEnv::restore(
+        tools(),
+        PAPER_STACK,
+        logs,
+        corvid_env::task::K_W_M,
+        Default::default(),
+    )
+    .unwrap();
     for (env, (_, info)) in venv.envs().iter().zip(&current) {
         assert_eq!(env.info().unwrap(), info);
     }
@@ -233,7 +239,14 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
     // A log that does not fit is an error.
     let mut bad = venv.logs().to_vec();
     bad.pop();
-    assert!(VecEnv::restore(tools(), PAPER_STACK, bad, corvid_env::task::K_W_M).is_err());
+    assert!(VecEnv::restore(
+        tools(),
+        PAPER_STACK,
+        bad,
+        corvid_env::task::K_W_M,
+        Default::default()
+    )
+    .is_err());
 }
 
 #[test]
@@ -358,6 +371,7 @@ fn expert_starts_hand_over_at_the_handle_deterministically() {
         PAPER_STACK,
         venv.logs().to_vec(),
         corvid_env::task::K_W_M,
+        Default::default(),
     )
     .unwrap();
     rebuilt.set_expert_starts(all).unwrap();

@@ -586,8 +586,14 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         .map(|w| ToolChoice::parse(w))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| corrupt(dir, e.to_string()))?;
-    let (venv, current) = VecEnv::restore(tools, PAPER_STACK, logs, cfg.reward_shaping_scale_m)
-        .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
+    let (venv, current) = VecEnv::restore(
+        tools,
+        PAPER_STACK,
+        logs,
+        cfg.reward_shaping_scale_m,
+        cfg.start_settings(),
+    )
+    .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
     if cfg.curriculum {
         t.curriculum = Some(

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use corvid_env::frame_stack::PAPER_STACK;
 use corvid_env::rng::Rng;
+use corvid_env::start::StartSettings;
 use corvid_env::task;
 use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind};
@@ -111,6 +112,18 @@ pub struct TrainConfig {
     /// the gradient still acts, so σ leaves it as soon as the policy gradient asks.
     #[serde(default)]
     pub log_std_bounded: bool,
+    /// How the tool lies at reset (`corvid_env::start::StartSettings`; the defaults are
+    /// ReachDrag-v0's): the spread of the tool's angle around the radial direction (rad; π or
+    /// more = v0's uniform angle) ...
+    #[serde(default = "v0_tool_angle_spread")]
+    pub start_tool_angle_spread_rad: f32,
+    /// ... and the handle's distance from the base, [min, max] (m; v0's whole range by default).
+    #[serde(default = "v0_handle_radius")]
+    pub start_handle_radius_m: [f32; 2],
+    /// ... and the arm's start pose: absent for v0's (upright), or the distance (m) behind the
+    /// handle, along its grasp axis, at which the open gripper starts aligned with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_arm_behind_handle_m: Option<f32>,
     /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
     /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
     /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
@@ -207,6 +220,12 @@ fn curriculum_default_max_k() -> u32 {
 fn paper_shaping_scale() -> f32 {
     task::K_W_M
 }
+fn v0_tool_angle_spread() -> f32 {
+    StartSettings::V0.tool_angle_spread_rad
+}
+fn v0_handle_radius() -> [f32; 2] {
+    StartSettings::V0.handle_radius_m
+}
 
 impl Default for TrainConfig {
     fn default() -> Self {
@@ -239,6 +258,9 @@ impl Default for TrainConfig {
             kfac_clip_total_step: false,
             kfac_precondition_log_std: false,
             log_std_bounded: false,
+            start_tool_angle_spread_rad: v0_tool_angle_spread(),
+            start_handle_radius_m: v0_handle_radius(),
+            start_arm_behind_handle_m: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
@@ -308,6 +330,9 @@ impl TrainConfig {
             }
             self.curriculum_config().validate()?;
         }
+        self.start_settings()
+            .validate()
+            .map_err(|e| format!("start settings: {e}"))?;
         if !self.state_independent_std {
             for (name, on) in [
                 ("kfac_precondition_log_std", self.kfac_precondition_log_std),
@@ -321,6 +346,15 @@ impl TrainConfig {
             }
         }
         Ok(())
+    }
+
+    /// How the tool lies at reset.
+    pub fn start_settings(&self) -> StartSettings {
+        StartSettings {
+            tool_angle_spread_rad: self.start_tool_angle_spread_rad,
+            handle_radius_m: self.start_handle_radius_m,
+            arm_behind_handle_m: self.start_arm_behind_handle_m,
+        }
     }
 
     /// The environments' expert-start setting without a curriculum.
@@ -511,6 +545,7 @@ impl Trainer {
             .collect::<Result<Vec<_>, _>>()?;
         let mut venv = VecEnv::new(tools, PAPER_STACK);
         venv.set_shaping_scale(config.reward_shaping_scale_m)?;
+        venv.set_start_settings(config.start_settings())?;
         let curriculum = config
             .curriculum
             .then(|| Curriculum::new(config.curriculum_config()));
