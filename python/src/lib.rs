@@ -120,6 +120,9 @@ struct Replay {
     shape_toml: Option<String>,
     obs_mode: String,
     shaping_scale_m: Option<f32>,
+    /// Start-state settings other than v0's.
+    #[serde(default)]
+    start: Option<corvid_env::start::StartSettings>,
     /// The generator before the current episode's reset (or now, before any reset).
     rng_at_reset: corvid_env::rng::Rng,
     /// The seed and tool of the current episode's reset (`None`: not reset yet).
@@ -150,6 +153,7 @@ impl RustEnv {
             shape_toml: shape_toml.map(str::to_string),
             obs_mode: obs_mode.to_string(),
             shaping_scale_m: None,
+            start: None,
             rng_at_reset: env.rng().clone(),
             reset: None,
             actions: Vec::new(),
@@ -165,6 +169,27 @@ impl RustEnv {
     fn set_shaping_scale(&mut self, metres: f32) -> PyResult<()> {
         self.env.set_shaping_scale(metres).map_err(err)?;
         self.replay.shaping_scale_m = Some(metres);
+        Ok(())
+    }
+
+    /// Sets how the tool lies at the next resets (`corvid_env::start::StartSettings`): the
+    /// spread of the tool's angle around the radial direction (rad; π or more = v0's uniform
+    /// angle), the handle's distance from the base [min, max] (m), and the distance behind the
+    /// handle at which the open gripper starts aligned with it (m; `None` = v0's upright arm).
+    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None))]
+    fn set_start_settings(
+        &mut self,
+        tool_angle_spread_rad: f32,
+        handle_radius_m: [f32; 2],
+        arm_behind_handle_m: Option<f32>,
+    ) -> PyResult<()> {
+        let start = corvid_env::start::StartSettings {
+            tool_angle_spread_rad,
+            handle_radius_m,
+            arm_behind_handle_m,
+        };
+        self.env.set_start_settings(start).map_err(err)?;
+        self.replay.start = (!start.is_v0()).then_some(start);
         Ok(())
     }
 
@@ -193,6 +218,9 @@ impl RustEnv {
         env.set_obs_mode(obs_mode(&replay.obs_mode)?);
         if let Some(m) = replay.shaping_scale_m {
             env.set_shaping_scale(m).map_err(err)?;
+        }
+        if let Some(start) = replay.start {
+            env.set_start_settings(start).map_err(err)?;
         }
         env.set_rng(replay.rng_at_reset.clone());
         if let Some((seed, tool)) = &replay.reset {
@@ -651,6 +679,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PROPRIO_LOW", corvid_env::env::PROPRIO_LOW.to_vec())?;
     m.add("PROPRIO_HIGH", corvid_env::env::PROPRIO_HIGH.to_vec())?;
     m.add("STATE_NAMES", STATE_NAMES.to_vec())?;
+    m.add(
+        "V0_HANDLE_RADIUS_M",
+        corvid_env::start::StartSettings::V0
+            .handle_radius_m
+            .to_vec(),
+    )?;
     m.add("STATE_LOW", corvid_env::state_obs::STATE_LOW.to_vec())?;
     m.add("STATE_HIGH", corvid_env::state_obs::STATE_HIGH.to_vec())?;
     Ok(())

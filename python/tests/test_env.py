@@ -106,6 +106,31 @@ def test_pickle_and_deepcopy_rebuild_the_env_exactly(obs_mode):
         fresh._env.__setstate__("{not json")
 
 
+def test_start_settings_change_the_starts_pickle_and_reject_bad_input():
+    v0 = corvid.ReachDragEnv(tool="T", obs_mode="state")
+    aligned = corvid.ReachDragEnv(tool="T", obs_mode="state", start={"arm_behind_handle_m": 0.14})
+    radial = corvid.ReachDragEnv(
+        tool="T", obs_mode="state", start={"tool_angle_spread_rad": 0.3, "handle_radius_m": (0.2, 0.3)}
+    )
+    s0, s1, s2 = (e.reset(seed=5)[0] for e in (v0, aligned, radial))
+    assert not np.array_equal(s0, s1) and not np.array_equal(s0, s2)
+    # The default start is v0's.
+    assert np.array_equal(s0, corvid.ReachDragEnv(tool="T", obs_mode="state", start={}).reset(seed=5)[0])
+    # A pickled variant env continues as the original.
+    import pickle
+
+    aligned.step(np.zeros(4, np.float32))
+    twin = pickle.loads(pickle.dumps(aligned))
+    for a in actions(20, seed=3):
+        assert np.array_equal(aligned.step(a)[0], twin.step(a)[0])
+    with pytest.raises(ValueError, match="unknown start settings"):
+        corvid.ReachDragEnv(start={"claw_length": 0.1})
+    with pytest.raises(ValueError, match="handle_radius_m"):
+        corvid.ReachDragEnv(start={"handle_radius_m": (0.3, 0.2)})
+    with pytest.raises(ValueError, match="arm_behind_handle_m"):
+        corvid.ReachDragEnv(start={"arm_behind_handle_m": 0.01})
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]

@@ -19,6 +19,7 @@ sees pixels and proprioception only.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Optional, Sequence, Union
 
 import gymnasium
@@ -43,6 +44,9 @@ OBS_HEIGHT, OBS_WIDTH = 55, 48
 OBS_MODES = ("pixels", "state", "pixels_state")
 #: The entries of the state observation, in order, each named with its unit.
 STATE_NAMES = tuple(_core.STATE_NAMES)
+
+# ReachDrag-v0's range of the handle's distance from the arm's base (m), the default of ``start``.
+V0_HANDLE_RADIUS_M = tuple(_core.V0_HANDLE_RADIUS_M)
 
 
 def _check_obs_mode(obs_mode: str) -> str:
@@ -118,6 +122,11 @@ class ReachDragEnv(gymnasium.Env):
         tool_shape: optional TOML description of a custom tool (see ``crates/env/src/tool.rs``);
             overrides ``tool``.
         obs_mode: ``"pixels"`` (the paper's), ``"state"`` or ``"pixels_state"`` (see the module).
+        start: optional start-state variant (``None``: ReachDrag-v0's), a dict with any of
+            ``tool_angle_spread_rad`` (the tool's angle around the radial direction; π or more is
+            v0's uniform angle), ``handle_radius_m`` ((min, max) distance of the handle from the
+            arm's base, within v0's 0.16–0.31 m) and ``arm_behind_handle_m`` (start the open
+            gripper aligned with the handle this far behind it). See ``docs/ENV_NOTES.md``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -129,6 +138,7 @@ class ReachDragEnv(gymnasium.Env):
         tool_shape: Optional[str] = None,
         reward_shaping_scale: Optional[float] = None,
         obs_mode: str = "pixels",
+        start: Optional[dict] = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -143,6 +153,18 @@ class ReachDragEnv(gymnasium.Env):
         if reward_shaping_scale is not None:
             # k_w of the shaping terms (m); None keeps the paper's (the arena width, 1.15 m).
             self._env.set_shaping_scale(float(reward_shaping_scale))
+        if start is not None:
+            known = {"tool_angle_spread_rad", "handle_radius_m", "arm_behind_handle_m"}
+            unknown = set(start) - known
+            if unknown:
+                raise ValueError(f"unknown start settings {sorted(unknown)} (known: {sorted(known)})")
+            radius = start.get("handle_radius_m", V0_HANDLE_RADIUS_M)
+            behind = start.get("arm_behind_handle_m")
+            self._env.set_start_settings(
+                float(start.get("tool_angle_spread_rad", math.pi)),
+                [float(radius[0]), float(radius[1])],
+                None if behind is None else float(behind),
+            )
         self._seeded = False
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
