@@ -254,6 +254,11 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
     w.f64("normalizer.mean", &trainer.norm.mean);
     w.f64("normalizer.var", &trainer.norm.var);
     w.f64("normalizer.count", &[trainer.norm.count]);
+    if trainer.config.critic_sees_state {
+        w.f64("critic_norm.mean", &trainer.critic_norm.mean);
+        w.f64("critic_norm.var", &trainer.critic_norm.var);
+        w.f64("critic_norm.count", &[trainer.critic_norm.count]);
+    }
     let n = trainer.episode_return.len();
     w.f32("episodes.return", vec![n], &trainer.episode_return);
     w.f64("reward_norm.discounted_return", &trainer.discounted_return);
@@ -437,14 +442,7 @@ pub fn load_network(dir: &Path) -> Result<(TrainConfig, crate::network::Network)
         return Err(corrupt(&path, "its digest does not match state.json"));
     }
     let cfg = json.config;
-    let mut net = crate::network::Network::new(
-        crate::network::NetConfig {
-            state_independent_std: cfg.state_independent_std,
-            value_output_leaky: cfg.value_output_leaky,
-            init: cfg.init,
-        },
-        cfg.seed,
-    );
+    let mut net = crate::network::Network::new(cfg.net_config(), cfg.seed);
     fill_network(&mut net, &path, &bytes)?;
     Ok((cfg, net))
 }
@@ -552,6 +550,13 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     let mut count = [0.0];
     r.f64_into("normalizer.count", &mut count)?;
     t.norm.count = count[0];
+    if t.config.critic_sees_state {
+        r.f64_into("critic_norm.mean", &mut t.critic_norm.mean)?;
+        r.f64_into("critic_norm.var", &mut t.critic_norm.var)?;
+        let mut count = [0.0];
+        r.f64_into("critic_norm.count", &mut count)?;
+        t.critic_norm.count = count[0];
+    }
     r.f32_into("episodes.return", &mut t.episode_return)?;
     r.f64_into("reward_norm.discounted_return", &mut t.discounted_return)?;
     r.f64_into("reward_norm.mean", &mut t.return_norm.mean)?;
@@ -612,6 +617,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     for (i, (stacked, _)) in current.into_iter().enumerate() {
         t.pixels[i] = stacked.pixels;
         t.proprio[i] = stacked.proprio;
+        t.state[i] = stacked.state;
         t.episode_grasped[i] = json.envs[i].grasped;
         t.episode_reached[i] = json.envs[i].reached;
         t.episode_return_paper[i] = json.envs[i].return_paper.unwrap_or(t.episode_return[i]);
@@ -695,6 +701,13 @@ mod tests {
             ("acktr", small(Learner::Acktr)),
             ("a2c", small(Learner::A2c)),
             ("acktr-log-std-block", log_std_block),
+            (
+                "acktr-asymmetric-critic",
+                TrainConfig {
+                    critic_sees_state: true,
+                    ..small(Learner::Acktr)
+                },
+            ),
         ] {
             let dir =
                 std::env::temp_dir().join(format!("corvid-ckpt-{name}-{}", std::process::id()));

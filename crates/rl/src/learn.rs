@@ -69,6 +69,9 @@ impl Optimizer {
 pub struct Batch {
     /// The normalised proprioception the forward pass saw, `[batch, 32]`.
     pub proprio: Vec<f32>,
+    /// The asymmetric critic's normalised state vectors, `[batch, 27]` (empty without
+    /// `critic_sees_state`); `forward`'s values were computed from them.
+    pub critic_state: Vec<f32>,
     /// The forward pass of `pixels` and `proprio` (conv1's patches included).
     pub forward: Forward,
     /// Actions taken, `[batch, 4]`.
@@ -152,6 +155,7 @@ pub fn learn(
 ) -> LearnReport {
     let Batch {
         proprio,
+        critic_state,
         forward: mut f,
         actions,
         mut advantages,
@@ -241,7 +245,10 @@ pub fn learn(
     if config.kl_every > 0 && update_index % config.kl_every == 0 {
         let t = std::time::Instant::now();
         // conv1's patches depend only on the pixels: the batch's own serve again.
-        let after = net.forward_from_conv1_patches(&patches, &proprio, total);
+        let mut after = net.forward_from_conv1_patches(&patches, &proprio, total);
+        if config.critic_sees_state {
+            net.critic_from_state(&mut after, &critic_state);
+        }
         report.kl = gaussian_kl(&f.mean, &f.std, &after.mean, &after.std, ACTION_DIM) as f32;
         report.kl_value = 2.0
             * mean(

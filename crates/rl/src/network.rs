@@ -40,7 +40,15 @@ pub struct NetConfig {
     pub value_output_leaky: bool,
     /// How the weights are initialised.
     pub init: Init,
+    /// An asymmetric critic (Pinto et al. 2018; not the paper's): the value head reads the
+    /// env's privileged state vector (`[batch, CRITIC_STATE_IN]`, normalised, given by
+    /// [`Network::critic_from_state`]) instead of the trunk ⊕ proprio, and its gradient does not
+    /// reach the trunk. The policy still sees only pixels and proprioception.
+    pub critic_sees_state: bool,
 }
+
+/// Width of the asymmetric critic's input: the env's state vector.
+pub const CRITIC_STATE_IN: usize = corvid_env::STATE_DIM;
 
 /// Weight initialisation (biases start at 0 either way).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -100,6 +108,7 @@ impl Default for NetConfig {
             state_independent_std: false,
             value_output_leaky: true,
             init: Init::Glorot,
+            critic_sees_state: false,
         }
     }
 }
@@ -260,7 +269,15 @@ impl Network {
                 Linear::new(64, 2 * ACTION_DIM, &mut rng),
             ],
             v: [
-                Linear::new(head, 64, &mut rng),
+                Linear::new(
+                    if config.critic_sees_state {
+                        CRITIC_STATE_IN
+                    } else {
+                        head
+                    },
+                    64,
+                    &mut rng,
+                ),
                 Linear::new(64, 64, &mut rng),
                 Linear::new(64, 1, &mut rng),
             ],
@@ -523,20 +540,16 @@ impl Network {
                 };
             }
         }
-        // Value head.
-        let mut v_in: [Vec<f32>; 3] = Default::default();
-        let mut v_pre: [Vec<f32>; 3] = Default::default();
-        let mut a = head_in.clone();
-        for (i, l) in self.v.iter().enumerate() {
-            v_in[i] = a.clone();
-            let z = l.forward(&a, batch);
-            a = if i < 2 || self.config.value_output_leaky {
-                layers::leaky_relu(&z)
-            } else {
-                z.clone()
-            };
-            v_pre[i] = z;
-        }
+        // Value head (an asymmetric critic's comes later, from the state).
+        let (v_in, v_pre, value) = if self.config.critic_sees_state {
+            (
+                Default::default(),
+                Default::default(),
+                vec![f32::NAN; batch],
+            )
+        } else {
+            self.value_head(head_in.clone(), batch)
+        };
         Forward {
             batch,
             patches,
@@ -552,8 +565,47 @@ impl Network {
             v_pre,
             mean,
             std,
-            value: a,
+            value,
         }
+    }
+
+    /// The value head on its input `[batch, in]`: the layers' inputs, pre-activations and the
+    /// values.
+    fn value_head(
+        &self,
+        mut a: Vec<f32>,
+        batch: usize,
+    ) -> ([Vec<f32>; 3], [Vec<f32>; 3], Vec<f32>) {
+        let mut v_in: [Vec<f32>; 3] = Default::default();
+        let mut v_pre: [Vec<f32>; 3] = Default::default();
+        for (i, l) in self.v.iter().enumerate() {
+            v_in[i] = a.clone();
+            let z = l.forward(&a, batch);
+            a = if i < 2 || self.config.value_output_leaky {
+                layers::leaky_relu(&z)
+            } else {
+                z.clone()
+            };
+            v_pre[i] = z;
+        }
+        (v_in, v_pre, a)
+    }
+
+    /// The asymmetric critic (`critic_sees_state`): fills `f`'s value head (its values and
+    /// what the backward pass and K-FAC need) from the normalised state vectors
+    /// `[f.batch, CRITIC_STATE_IN]` of the same samples.
+    pub fn critic_from_state(&self, f: &mut Forward, state: &[f32]) {
+        assert!(
+            self.config.critic_sees_state,
+            "critic_from_state needs critic_sees_state"
+        ); // caller bug
+        assert_eq!(
+            state.len(),
+            f.batch * CRITIC_STATE_IN,
+            "critic state does not match [batch, {CRITIC_STATE_IN}]"
+        ); // caller bug
+        let (v_in, v_pre, value) = self.value_head(state.to_vec(), f.batch);
+        (f.v_in, f.v_pre, f.value) = (v_in, v_pre, value);
     }
 
     /// Gradients of a loss from its gradients with respect to the outputs.
@@ -635,11 +687,14 @@ impl Network {
             layer_out.push((format!("value.fc{}", i + 1), dz));
             d = dx;
         }
-        // Trunk: only the trunk part of the head input carries gradient into the network.
+        // Trunk: only the trunk part of the head input carries gradient into the network (and
+        // none of an asymmetric critic's, whose input is the state).
+        let from_value = !self.config.critic_sees_state;
         let mut d_trunk = vec![0.0; batch * TRUNK_OUT];
         for b in 0..batch {
             for j in 0..TRUNK_OUT {
-                d_trunk[b * TRUNK_OUT + j] = d_head_pi[b * head + j] + d[b * head + j];
+                d_trunk[b * TRUNK_OUT + j] =
+                    d_head_pi[b * head + j] + if from_value { d[b * head + j] } else { 0.0 };
             }
         }
         let d_act = layers::standardise_backward(&f.trunk.0, &f.trunk.1, &d_trunk, TRUNK_OUT);
@@ -792,8 +847,18 @@ mod tests {
             .map(|_| rng.uniform(-1.0, 1.0))
             .collect();
         let rv: Vec<f32> = (0..batch).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let state: Vec<f32> = (0..batch * CRITIC_STATE_IN)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let fwd = |n: &Network| {
+            let mut f = n.forward(&pixels, &proprio, batch);
+            if config.critic_sees_state {
+                n.critic_from_state(&mut f, &state);
+            }
+            f
+        };
         let loss = |n: &Network| -> f64 {
-            let f = n.forward(&pixels, &proprio, batch);
+            let f = fwd(n);
             let d = |a: &[f32], b: &[f32]| {
                 a.iter()
                     .zip(b)
@@ -802,7 +867,7 @@ mod tests {
             };
             d(&f.mean, &rm) + d(&f.std, &rs) + d(&f.value, &rv)
         };
-        let f = net.forward(&pixels, &proprio, batch);
+        let f = fwd(&net);
         let grads = net.backward(&f, &rm, &rs, &rv);
         for (name, g) in &grads.named {
             if name == "policy.log_std" && !config.state_independent_std {
@@ -870,6 +935,33 @@ mod tests {
             state_independent_std: true,
             value_output_leaky: false,
             init: Init::Orthogonal,
+            critic_sees_state: false,
         });
+    }
+
+    /// The asymmetric critic: its gradients are right, and the value's loss leaves the trunk
+    /// and the policy untouched.
+    #[test]
+    fn whole_network_gradient_with_an_asymmetric_critic() {
+        let config = NetConfig {
+            critic_sees_state: true,
+            ..NetConfig::default()
+        };
+        check_whole_network(config);
+        let net = Network::new(config, 5);
+        assert_eq!(net.v[0].in_dim, CRITIC_STATE_IN);
+        let (pixels, proprio) = inputs(2, 6);
+        let mut f = net.forward(&pixels, &proprio, 2);
+        assert!(
+            f.value.iter().all(|v| v.is_nan()),
+            "no value before the state is given"
+        );
+        net.critic_from_state(&mut f, &vec![0.3; 2 * CRITIC_STATE_IN]);
+        assert!(f.value.iter().all(|v| v.is_finite()));
+        let g = net.backward(&f, &[0.0; 8], &[0.0; 8], &[1.0, -2.0]);
+        for (name, v) in &g.named {
+            let zero = v.iter().all(|x| *x == 0.0);
+            assert_eq!(zero, !name.starts_with("value."), "{name}");
+        }
     }
 }

@@ -12,7 +12,7 @@ use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
 use corvid_env::task;
 use corvid_env::vec_env::{ExpertStarts, VecEnv};
-use corvid_env::{EnvError, ToolChoice, ToolKind};
+use corvid_env::{EnvError, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
 use crate::gae::{gae, Transition};
@@ -136,6 +136,12 @@ pub struct TrainConfig {
     pub state_independent_std: bool,
     /// Leaky ReLU on the value output (the paper).
     pub value_output_leaky: bool,
+    /// A training aid, not the paper's (off): an asymmetric critic (Pinto et al. 2018). The
+    /// value head reads the env's privileged state vector (27 entries, `corvid_env::STATE_NAMES`,
+    /// normalised by running statistics) instead of the trunk ⊕ proprio; the policy still sees
+    /// only pixels and proprioception, and the trained policy needs no state at test time.
+    #[serde(default)]
+    pub critic_sees_state: bool,
     /// Scale the rewards the learner sees by the running standard deviation of each worker's
     /// discounted return, clipped to ±10 (Gymnasium's `NormalizeReward`, the reference's
     /// `VecNormalize`). Off in the paper's config; metrics always report the raw rewards.
@@ -258,6 +264,7 @@ impl Default for TrainConfig {
             kfac_clip_total_step: false,
             kfac_precondition_log_std: false,
             log_std_bounded: false,
+            critic_sees_state: false,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
             start_arm_behind_handle_m: None,
@@ -346,6 +353,16 @@ impl TrainConfig {
             }
         }
         Ok(())
+    }
+
+    /// The network's settings.
+    pub fn net_config(&self) -> NetConfig {
+        NetConfig {
+            state_independent_std: self.state_independent_std,
+            value_output_leaky: self.value_output_leaky,
+            init: self.init,
+            critic_sees_state: self.critic_sees_state,
+        }
     }
 
     /// How the tool lies at reset.
@@ -478,6 +495,10 @@ pub struct Trainer {
     pub(crate) rng: Rng,
     pub(crate) pixels: Vec<Vec<u8>>,
     pub(crate) proprio: Vec<Vec<f32>>,
+    /// Each worker's current state vector (read only by an asymmetric critic).
+    pub(crate) state: Vec<[f32; STATE_DIM]>,
+    /// The asymmetric critic's state normaliser (updated only with `critic_sees_state`).
+    pub(crate) critic_norm: RunningNorm,
     pub(crate) episode_return: Vec<f32>,
     pub(crate) episode_grasped: Vec<bool>,
     pub(crate) episode_reached: Vec<bool>,
@@ -502,6 +523,8 @@ pub struct Trainer {
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
 struct Rollout {
     proprio: Vec<f32>,
+    /// The asymmetric critic's normalised states, step-major (empty without it).
+    critic_state: Vec<f32>,
     forward: Forward,
     actions: Vec<f32>,
     /// Per env, its `num_steps` transitions.
@@ -531,12 +554,7 @@ impl Trainer {
 
     /// A new run: network, optimizer, environments reset from the seed.
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
-        let net_cfg = NetConfig {
-            state_independent_std: config.state_independent_std,
-            value_output_leaky: config.value_output_leaky,
-            init: config.init,
-        };
-        let net = Network::new(net_cfg, config.seed);
+        let net = Network::new(config.net_config(), config.seed);
         let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
@@ -560,6 +578,8 @@ impl Trainer {
         Ok(Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
             proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
+            state: first.iter().map(|(s, _)| s.state).collect(),
+            critic_norm: RunningNorm::new(STATE_DIM),
             tools: first.iter().map(|(_, i)| i.tool).collect(),
             episode_return: vec![0.0; n],
             episode_grasped: vec![false; n],
@@ -599,6 +619,7 @@ impl Trainer {
         // ── update ──
         let batch = Batch {
             proprio: rollout.proprio,
+            critic_state: rollout.critic_state,
             forward: rollout.forward,
             actions: rollout.actions,
             advantages,
@@ -646,16 +667,24 @@ impl Trainer {
         conv1_patches.resize(step_patches * steps, 0.0);
         let mut trans: Vec<Vec<Transition>> = vec![Vec::with_capacity(steps); n];
         let mut finished: Vec<Finished> = Vec::new();
+        let mut critic_state_all: Vec<f32> = Vec::new();
         for t in 0..steps {
             let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
             self.norm.update(&raw);
             let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
-            let f = self.net.forward_into(
+            let mut f = self.net.forward_into(
                 &px,
                 &pr,
                 n,
                 &mut conv1_patches[t * step_patches..(t + 1) * step_patches],
             );
+            if self.config.critic_sees_state {
+                let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
+                self.critic_norm.update(&raw);
+                let cs = self.critic_norm.normalize(&raw);
+                self.net.critic_from_state(&mut f, &cs);
+                critic_state_all.extend_from_slice(&cs);
+            }
             let actions = policy::sample(&f.mean, &f.std, &mut self.rng);
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
@@ -676,7 +705,15 @@ impl Trainer {
                     .map(|&i| final_obs(i).map(|o| o.proprio.clone()).unwrap_or_default())
                     .collect();
                 let (fpx, fpr) = self.batch_inputs(&fp, &fr);
-                let ff = self.net.forward(&fpx, &fpr, trunc.len());
+                let mut ff = self.net.forward(&fpx, &fpr, trunc.len());
+                if self.config.critic_sees_state {
+                    let raw: Vec<f32> = trunc
+                        .iter()
+                        .flat_map(|&i| final_obs(i).map(|o| o.state).unwrap_or([0.0; STATE_DIM]))
+                        .collect();
+                    self.net
+                        .critic_from_state(&mut ff, &self.critic_norm.normalize(&raw));
+                }
                 for (k, &i) in trunc.iter().enumerate() {
                     final_values[i] = ff.value[k];
                 }
@@ -715,6 +752,7 @@ impl Trainer {
                 }
                 self.pixels[i] = o.obs.pixels;
                 self.proprio[i] = o.obs.proprio;
+                self.state[i] = o.obs.state;
             }
             actions_all.extend_from_slice(&actions);
             proprio_all.extend_from_slice(&pr);
@@ -724,6 +762,7 @@ impl Trainer {
         forward.patches[0] = conv1_patches;
         Ok(Rollout {
             proprio: proprio_all,
+            critic_state: critic_state_all,
             forward,
             actions: actions_all,
             transitions: trans,
@@ -760,7 +799,12 @@ impl Trainer {
         let n = transitions.len();
         let steps = self.config.num_steps;
         let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
-        let last = self.net.forward(&px, &pr, n);
+        let mut last = self.net.forward(&px, &pr, n);
+        if self.config.critic_sees_state {
+            let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
+            self.net
+                .critic_from_state(&mut last, &self.critic_norm.normalize(&raw));
+        }
         let mut adv = vec![0.0; n * steps];
         let mut ret = vec![0.0; n * steps];
         for (i, tr) in transitions.iter().enumerate() {

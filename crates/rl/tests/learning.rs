@@ -33,11 +33,7 @@ const BAR_TAIL: usize = 20;
 
 /// The network settings of a training config (as `Trainer::new` makes them).
 fn net_config(config: &TrainConfig) -> NetConfig {
-    NetConfig {
-        state_independent_std: config.state_independent_std,
-        value_output_leaky: config.value_output_leaky,
-        init: config.init,
-    }
+    config.net_config()
 }
 
 /// A batch of bar images and their targets x ∈ [−1, 1].
@@ -86,6 +82,7 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
         let advantages = reward.iter().zip(&f.value).map(|(r, v)| r - v).collect();
         rewards.push(reward.iter().sum::<f32>() / BAR_BATCH as f32);
         let batch = Batch {
+            critic_state: Vec::new(),
             proprio: pr,
             forward: f,
             actions,
@@ -367,6 +364,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             }
         }
         let batch = Batch {
+            critic_state: Vec::new(),
             proprio: pr_all,
             forward: Forward::concat(passes),
             actions: act_all,
