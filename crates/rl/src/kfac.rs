@@ -69,6 +69,13 @@ pub struct KfacConfig {
     /// per-sample log-σ scores of the Fisher pass. Off, it is stepped by its plain gradient
     /// (the behaviour before this option, kept so older runs resume exactly).
     pub precondition_log_std: bool,
+    /// Not the paper's (off = one trust region for the whole network, as the paper and the
+    /// reference): the value head (`value.*`) gets a KL clip of its own, so ν of the policy
+    /// and trunk is computed from their share of Σ(V·∇W) alone, and the value's from its own
+    /// (OpenAI baselines' continuous ACKTR fits its value function with a separate K-FAC
+    /// optimizer). Measured need: in the reverse curriculum the value head took ≈ 90 % of the
+    /// shared budget.
+    pub value_own_trust_region: bool,
 }
 
 /// How a conv layer's factor statistics are subsampled when `stat_rows_fraction` < 1.
@@ -145,6 +152,7 @@ impl Default for KfacConfig {
             stat_mean_start: false,
             clip_total_step: false,
             precondition_log_std: false,
+            value_own_trust_region: false,
         }
     }
 }
@@ -229,7 +237,8 @@ pub struct Block {
 /// What one step did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
-    /// ν, the KL-clip scale applied (0 when skipped).
+    /// ν, the KL-clip scale applied (0 when skipped); with `value_own_trust_region`, the policy
+    /// and trunk's.
     pub kl_scale: f32,
     /// Why the step was skipped, if it was.
     pub skipped: Option<&'static str>,
@@ -491,7 +500,39 @@ impl Kfac {
         if !(vg_lr2.is_finite() && vg_lr2 > 0.0) {
             return skip("Σ(V·∇W) is not positive");
         }
-        let nu = (self.config.kl_clip as f64 / vg_lr2).sqrt().min(1.0) as f32;
+        let nu_of = |vg_lr2: f64| (self.config.kl_clip as f64 / vg_lr2).sqrt().min(1.0) as f32;
+        let own = self.config.value_own_trust_region;
+        let (nu, nu_value) = if own {
+            let group = |value: bool| {
+                updates
+                    .iter()
+                    .zip(&grads.named)
+                    .filter(|((n, _), _)| n.starts_with("value.") == value)
+                    .map(|((_, v), (_, g))| {
+                        v.iter()
+                            .zip(g)
+                            .map(|(a, b)| (*a as f64) * (*b as f64))
+                            .sum::<f64>()
+                    })
+                    .sum::<f64>()
+                    * lr
+                    * lr
+            };
+            let (rest, value) = (group(false), group(true));
+            if !(rest.is_finite() && rest > 0.0) {
+                return skip("Σ(V·∇W) is not positive");
+            }
+            // A value head with no gradient (all returns met) takes no step.
+            let nu_v = if value.is_finite() && value > 0.0 {
+                nu_of(value)
+            } else {
+                0.0
+            };
+            (nu_of(rest), nu_v)
+        } else {
+            let nu = nu_of(vg_lr2);
+            (nu, nu)
+        };
         let (mom, step_lr) = (
             self.config.momentum,
             self.config.lr * (1.0 - self.config.momentum),
@@ -506,10 +547,15 @@ impl Kfac {
                 .find(|(n, _)| *n == name)
                 .expect("every parameter has a buffer") // built from params()
                 .1;
+            let scale = if name.starts_with("value.") {
+                nu_value
+            } else {
+                nu
+            };
             let buf: Vec<f32> = old
                 .iter()
                 .zip(&v)
-                .map(|(b, vi)| mom * b + nu * vi)
+                .map(|(b, vi)| mom * b + scale * vi)
                 .collect();
             if let Some(block) = self.blocks.iter().find(|b| b.param == name) {
                 let delta: Vec<f32> = buf.iter().map(|b| step_lr * b).collect();
@@ -871,6 +917,77 @@ mod tests {
                 assert!((g - want).abs() < tol, "G[{i}][{j}] = {g}, want {want}");
             }
         }
+    }
+
+    /// With its own trust region, the value head's gradient no longer shrinks the policy's
+    /// step; with the shared one (the paper's) a large value gradient does.
+    #[test]
+    fn the_value_heads_own_trust_region_leaves_the_policys_step_alone() {
+        let net = Network::new(Default::default(), 1);
+        let mut rng = Rng::new(2);
+        let base: Vec<(String, Vec<f32>)> = net
+            .params()
+            .into_iter()
+            .map(|(n, p)| (n, p.iter().map(|_| rng.uniform(-1.0, 1.0)).collect()))
+            .collect();
+        let step = |own: bool, value_scale: f32| {
+            let config = KfacConfig {
+                value_own_trust_region: own,
+                momentum: 0.0,
+                ..KfacConfig::default()
+            };
+            let mut kfac = Kfac::new(config, &net);
+            for b in &mut kfac.blocks {
+                for f in [&mut b.a, &mut b.g] {
+                    f.running = (0..f.dim * f.dim)
+                        .map(|k| if k % (f.dim + 1) == 0 { 1.0 } else { 0.0 })
+                        .collect();
+                }
+            }
+            kfac.stats_seen = true;
+            let grads = Grads {
+                named: base
+                    .iter()
+                    .map(|(n, g)| {
+                        let s = if n.starts_with("value.") {
+                            value_scale
+                        } else {
+                            1.0
+                        };
+                        (n.clone(), g.iter().map(|v| v * s).collect())
+                    })
+                    .collect(),
+                layer_out: vec![],
+            };
+            let mut moved = net.clone();
+            let report = kfac.step(&mut moved, &grads);
+            assert!(report.skipped.is_none());
+            let delta = |name: &str| -> Vec<f32> {
+                let (a, b) = (net.params(), moved.params());
+                let i = a.iter().position(|(n, _)| n == name).unwrap();
+                a[i].1.iter().zip(b[i].1).map(|(x, y)| y - x).collect()
+            };
+            (
+                delta("policy.fc1.weight"),
+                delta("value.fc1.weight"),
+                report.kl_scale,
+            )
+        };
+        let (p1, v1, nu1) = step(true, 1.0);
+        let (p2, v2, nu2) = step(true, 1000.0);
+        assert_eq!(
+            (p1.clone(), nu1),
+            (p2, nu2),
+            "own region: the policy's step is unchanged"
+        );
+        assert!(nu1 < 1.0, "the clip binds in this test");
+        assert!(v1.iter().zip(&v2).any(|(a, b)| a != b));
+        let (s1, _, nu_s1) = step(false, 1.0);
+        let (s2, _, nu_s2) = step(false, 1000.0);
+        assert!(
+            nu_s2 < nu_s1 && s1 != s2,
+            "shared region: the value's gradient shrinks ν"
+        );
     }
 
     #[test]

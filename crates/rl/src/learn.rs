@@ -42,6 +42,7 @@ impl Optimizer {
                     stat_mean_start: config.kfac_stat_mean_start,
                     clip_total_step: config.kfac_clip_total_step,
                     precondition_log_std: config.kfac_precondition_log_std,
+                    value_own_trust_region: config.kfac_value_own_trust_region,
                 },
                 net,
             ))),

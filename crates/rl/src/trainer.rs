@@ -112,6 +112,10 @@ pub struct TrainConfig {
     /// the gradient still acts, so σ leaves it as soon as the policy gradient asks.
     #[serde(default)]
     pub log_std_bounded: bool,
+    /// Not the paper's (off): the value head gets a KL clip of its own, so the policy's step
+    /// is not scaled down for the value's sake (`kfac::KfacConfig::value_own_trust_region`).
+    #[serde(default)]
+    pub kfac_value_own_trust_region: bool,
     /// How the tool lies at reset (`corvid_env::start::StartSettings`; the defaults are
     /// ReachDrag-v0's): the spread of the tool's angle around the radial direction (rad; π or
     /// more = v0's uniform angle) ...
@@ -264,6 +268,7 @@ impl Default for TrainConfig {
             kfac_clip_total_step: false,
             kfac_precondition_log_std: false,
             log_std_bounded: false,
+            kfac_value_own_trust_region: false,
             critic_sees_state: false,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
