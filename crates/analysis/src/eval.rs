@@ -10,6 +10,7 @@ use serde::Serialize;
 use corvid_env::expert::{self, Expert};
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
+use corvid_env::start::StartSettings;
 use corvid_env::trace::Trace;
 use corvid_env::{Env, EnvError, ToolChoice, ToolKind, ToolShape};
 use corvid_rl::network::Network;
@@ -115,14 +116,19 @@ impl Episode {
 
 /// Runs one recorded episode of `agent` on `tool` from `seed`.
 pub fn run_episode(agent: &Agent, tool: ToolChoice, seed: u64) -> Result<Trace, EnvError> {
-    run_episode_from(agent, tool, seed, None).map(|(trace, _)| trace)
+    run_episode_from(agent, tool, seed, None, &StartSettings::V0).map(|(trace, _)| trace)
 }
 
 /// Steps the scripted expert plays before it would start closing the claws on the handle in
 /// the episode of `tool` from `seed`, or `None` if it does not get there (see
 /// [`expert::approach_actions`]).
-pub fn expert_close_step(tool: ToolChoice, seed: u64) -> Result<Option<u32>, EnvError> {
+pub fn expert_close_step(
+    tool: ToolChoice,
+    seed: u64,
+    start: &StartSettings,
+) -> Result<Option<u32>, EnvError> {
     let mut env = Env::new(tool);
+    env.set_start_settings(*start)?;
     let (_, info) = env.reset(Some(seed), None)?;
     Ok(expert::approach_actions(&mut env, info)?.map(|a| a.len() as u32))
 }
@@ -132,15 +138,17 @@ pub fn expert_close_step(tool: ToolChoice, seed: u64) -> Result<Option<u32>, Env
 /// steps (drawn from the seed) before the expert would close the claws on the handle — the
 /// start states of the training aid `expert_start_probability`. The trace holds every step, the
 /// expert's too. Returns the trace and the number of steps the expert played (0 if the expert
-/// did not reach the handle, or without a handover).
+/// did not reach the handle, or without a handover). The tool lies as `start` says
+/// (ReachDrag-v0's: [`StartSettings::V0`]).
 pub fn run_episode_from(
     agent: &Agent,
     tool: ToolChoice,
     seed: u64,
     handover_max_rewind: Option<u32>,
+    start: &StartSettings,
 ) -> Result<(Trace, u32), EnvError> {
     let handover = match handover_max_rewind {
-        Some(max) => expert_close_step(tool.clone(), seed)?.map(|close| {
+        Some(max) => expert_close_step(tool.clone(), seed, start)?.map(|close| {
             let rewind = Rng::new(seed ^ 0x4A2D_0FE2_u64).below(max as u64 + 1) as u32;
             close.saturating_sub(rewind)
         }),
@@ -148,6 +156,7 @@ pub fn run_episode_from(
     }
     .unwrap_or(0);
     let mut env = Env::new(tool);
+    env.set_start_settings(*start)?;
     env.set_recording(true);
     let (obs, mut info) = env.reset(Some(seed), None)?;
     let shape = env.tool_shape().expect("reset made an episode").clone(); // reset succeeded
@@ -187,16 +196,17 @@ pub fn evaluate(agent: &Agent, groups: &[ToolGroup], seed: u64) -> Result<Vec<Ep
 where
     for<'a> Agent<'a>: Sync,
 {
-    evaluate_from(agent, groups, seed, None)
+    evaluate_from(agent, groups, seed, None, &StartSettings::V0)
 }
 
-/// [`evaluate`], every episode optionally starting from an expert handover (see
-/// [`run_episode_from`]).
+/// [`evaluate`], every episode optionally starting from an expert handover, the tool placed
+/// as `start` says (see [`run_episode_from`]).
 pub fn evaluate_from(
     agent: &Agent,
     groups: &[ToolGroup],
     seed: u64,
     handover_max_rewind: Option<u32>,
+    start: &StartSettings,
 ) -> Result<Vec<Episode>, EnvError>
 where
     for<'a> Agent<'a>: Sync,
@@ -213,7 +223,8 @@ where
     jobs.into_par_iter()
         .map(|(group, index, tool)| {
             let s = seed.wrapping_add(index as u64);
-            let (trace, expert_steps) = run_episode_from(agent, tool, s, handover_max_rewind)?;
+            let (trace, expert_steps) =
+                run_episode_from(agent, tool, s, handover_max_rewind, start)?;
             Ok(Episode {
                 trace,
                 group,
@@ -336,16 +347,18 @@ mod tests {
             mode: ActionMode::Mean,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
-        let close = expert_close_step(tool.clone(), 4)
+        let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)
             .unwrap()
             .expect("seed 4 is grasped");
-        let (trace, handed) = run_episode_from(&agent, tool.clone(), 4, Some(0)).unwrap();
+        let (trace, handed) =
+            run_episode_from(&agent, tool.clone(), 4, Some(0), &StartSettings::V0).unwrap();
         // With no rewind the network takes over on the expert's closing step, at the handle.
         assert_eq!(handed, close);
         let at = &trace.steps[handed as usize - 1].info;
         assert!(at.req.reach_tool && !at.req.grasp_tool);
         // The expert's steps are the expert's own episode's.
-        let (expert_trace, _) = run_episode_from(&Agent::Expert, tool.clone(), 4, None).unwrap();
+        let (expert_trace, _) =
+            run_episode_from(&Agent::Expert, tool.clone(), 4, None, &StartSettings::V0).unwrap();
         for k in 0..handed as usize {
             assert_eq!(
                 trace.steps[k].action, expert_trace.steps[k].action,
@@ -353,13 +366,13 @@ mod tests {
             );
         }
         assert_eq!(
-            run_episode_from(&agent, tool.clone(), 4, Some(0))
+            run_episode_from(&agent, tool.clone(), 4, Some(0), &StartSettings::V0)
                 .unwrap()
                 .0,
             trace
         );
         // A rewind hands over earlier (drawn per seed, at most the maximum).
-        let (_, earlier) = run_episode_from(&agent, tool, 4, Some(30)).unwrap();
+        let (_, earlier) = run_episode_from(&agent, tool, 4, Some(30), &StartSettings::V0).unwrap();
         assert!(earlier <= close && earlier + 30 >= close);
     }
 }

@@ -153,13 +153,15 @@ pub fn probe_episode(
     })
 }
 
-/// Plays one episode of a network policy (sampled actions) from `seed` with `tool`.
+/// Plays one episode of a network policy (sampled actions) from `seed` with `tool`, the tool
+/// placed as `start` says.
 pub fn probe_network_episode(
     agent: &Agent,
     tool: ToolKind,
     seed: u64,
+    start: &StartSettings,
 ) -> Result<ProbeEpisode, EnvError> {
-    let trace = eval::run_episode(agent, ToolChoice::Fixed(tool), seed)?;
+    let (trace, _) = eval::run_episode_from(agent, ToolChoice::Fixed(tool), seed, None, start)?;
     let mut e = ProbeEpisode {
         tool,
         seed,
@@ -232,12 +234,18 @@ pub fn probe(
 }
 
 /// [`probe`] for a network policy.
-pub fn probe_network(agent: &Agent, episodes: usize, seed: u64) -> Result<ProbeReport, EnvError> {
+pub fn probe_network(
+    agent: &Agent,
+    episodes: usize,
+    seed: u64,
+    start: &StartSettings,
+) -> Result<ProbeReport, EnvError> {
+    start.validate()?;
     let per: Vec<ProbeEpisode> = (0..episodes)
         .into_par_iter()
-        .map(|k| probe_network_episode(agent, TOOLS[k % 4], seed + k as u64))
+        .map(|k| probe_network_episode(agent, TOOLS[k % 4], seed + k as u64, start))
         .collect::<Result<_, _>>()?;
-    Ok(report("network", per, StartSettings::V0))
+    Ok(report("network", per, *start))
 }
 
 #[cfg(test)]

@@ -26,6 +26,7 @@ pub(crate) fn cmd_eval(
     policy: &str,
     seed: u64,
     expert_handover: Option<u32>,
+    start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
 ) -> Result<()> {
@@ -61,6 +62,13 @@ pub(crate) fn cmd_eval(
     } else {
         let dir = resolve_checkpoint(checkpoint.context("--checkpoint or --expert is needed")?)?;
         loaded = corvid_rl::checkpoint::load_policy(&dir)?;
+        let trained = loaded.0.start_settings();
+        if trained != *start {
+            // Allowed (a variant-trained policy on v0, or the reverse), but never unnoticed.
+            eprintln!(
+                "note: the checkpoint was trained with start settings {trained:?}; evaluating with {start:?}"
+            );
+        }
         (
             Agent::Network {
                 net: &loaded.1,
@@ -71,7 +79,7 @@ pub(crate) fn cmd_eval(
         )
     };
     let t0 = Instant::now();
-    let eps = eval::evaluate_from(&agent, &groups, seed, expert_handover)?;
+    let eps = eval::evaluate_from(&agent, &groups, seed, expert_handover, start)?;
     eval::save_traces(&eps, &out.join("traces"))?;
     let table = eval::table1(&eps);
     let handed_over = eps.iter().filter(|e| e.expert_steps > 0).count();
@@ -80,6 +88,7 @@ pub(crate) fn cmd_eval(
         "policy": if use_expert { "expert" } else { policy },
         "seed": seed,
         "expert_handover_max_rewind": expert_handover,
+        "start": start,
         "episodes_handed_over": handed_over,
         "tools": table,
     });
@@ -91,8 +100,13 @@ pub(crate) fn cmd_eval(
         say!("{report}");
     } else {
         say!(
-            "Table 1 — {source} ({policy} actions, seeds {seed}…)",
-            policy = if use_expert { "expert" } else { policy }
+            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant})",
+            policy = if use_expert { "expert" } else { policy },
+            variant = if start.is_v0() {
+                String::new()
+            } else {
+                format!("; start-state variant {start:?}")
+            }
         );
         say!("{}", eval::table1_text(&table));
         say!(

@@ -137,6 +137,8 @@ enum Command {
         /// close the claws on the handle. Not the paper's evaluation.
         #[arg(long, value_name = "N")]
         expert_handover: Option<u32>,
+        #[command(flatten)]
+        start: StartArgs,
     },
     /// Label every episode trace in a folder with behaviours and failure modes (with evidence)
     /// and print the paper's Tables 2–4.
@@ -411,6 +413,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             json,
             expert_handover,
+            start,
         } => cmd_eval(
             checkpoint.as_deref(),
             expert,
@@ -420,6 +423,7 @@ fn run(cli: Cli) -> Result<()> {
             &policy,
             seed,
             expert_handover,
+            &start.settings()?,
             &out,
             json,
         ),

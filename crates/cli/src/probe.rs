@@ -16,10 +16,6 @@ pub(crate) fn cmd_probe_grasp(
         bail!("--episodes must be at least 1");
     }
     let report = if policy == "network" {
-        if !start.is_v0() {
-            // The network probe plays through the evaluator, which runs v0 only so far.
-            bail!("--policy network probes ReachDrag-v0 only; drop the start-state options");
-        }
         let dir = resolve_checkpoint(checkpoint.context("--policy network needs --checkpoint")?)?;
         let (_, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
         let agent = Agent::Network {
@@ -27,7 +23,7 @@ pub(crate) fn cmd_probe_grasp(
             norm: &norm,
             mode: ActionMode::Sample,
         };
-        probe_network(&agent, episodes, seed)?
+        probe_network(&agent, episodes, seed, start)?
     } else {
         if checkpoint.is_some() {
             bail!("--checkpoint goes with --policy network");

@@ -39,6 +39,8 @@ pub(crate) fn cmd_report(
             "no traces in {}: evaluating the latest checkpoint ({episodes} episodes per tool)",
             traces_dir.display()
         );
+        // The run's own start settings (ReachDrag-v0's unless it trained on a variant).
+        let start = corvid_rl::run::load_config(&run_dir.join("config.toml"))?.start_settings();
         cmd_eval(
             Some(run_dir),
             false,
@@ -48,6 +50,7 @@ pub(crate) fn cmd_report(
             "mean",
             0,
             None,
+            &start,
             &eval_dir,
             false,
         )?;

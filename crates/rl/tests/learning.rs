@@ -403,7 +403,8 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
 /// `CORVID_REACH_WARMUP` (kfac_warmup_updates), and `CORVID_REACH_MEAN_START`,
 /// `CORVID_REACH_NORM_ADV`, `CORVID_REACH_SIS` (state-independent log-std) and
 /// `CORVID_REACH_PRE_LOGSTD` (precondition that log-std as a K-FAC block) and
-/// `CORVID_REACH_BOUNDED` (project it into the paper head's σ range) as 0 or 1.
+/// `CORVID_REACH_BOUNDED` (project it into the paper head's σ range) and
+/// `CORVID_REACH_VALUE_OWN` (the value head's own trust region) as 0 or 1.
 fn reach_config(learner: Learner) -> TrainConfig {
     let var = |k: &str| std::env::var(format!("CORVID_REACH_{k}")).ok();
     let num = |k: &str, d: f32| var(k).and_then(|v| v.parse().ok()).unwrap_or(d);
@@ -421,6 +422,7 @@ fn reach_config(learner: Learner) -> TrainConfig {
         state_independent_std: on("SIS", true),
         kfac_precondition_log_std: on("PRE_LOGSTD", true),
         log_std_bounded: on("BOUNDED", true),
+        kfac_value_own_trust_region: on("VALUE_OWN", false),
         ..TrainConfig::default()
     }
 }
