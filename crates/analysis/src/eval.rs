@@ -337,6 +337,22 @@ mod tests {
     use super::*;
     use corvid_rl::network::{NetConfig, PROPRIO_IN};
 
+    /// An evaluation on a start-state variant plays that variant, and its traces say so.
+    #[test]
+    fn episodes_on_a_start_state_variant_start_there_and_say_so() {
+        let tool = ToolChoice::Fixed(ToolKind::I);
+        let behind = StartSettings {
+            arm_behind_handle_m: Some(0.14),
+            ..StartSettings::V0
+        };
+        let (v0, _) =
+            run_episode_from(&Agent::Expert, tool.clone(), 2, None, &StartSettings::V0).unwrap();
+        let (var, _) = run_episode_from(&Agent::Expert, tool, 2, None, &behind).unwrap();
+        assert_eq!(v0.start, None);
+        assert_eq!(var.start, Some(behind));
+        assert_ne!(v0.initial.joints, var.initial.joints);
+    }
+
     #[test]
     fn a_handover_starts_at_the_handle_and_is_deterministic() {
         let net = Network::new(NetConfig::default(), 3);
