@@ -481,18 +481,25 @@ impl Kfac {
         let t_pre = std::time::Instant::now();
         let lambda = self.config.damping;
         let mut updates: Vec<(String, Vec<f32>)> = Vec::new();
-        let mut vg = 0.0f64;
+        // Σ(V·∇W), in all and split into the value head's share and the rest's.
+        let (mut vg, mut vg_value, mut vg_rest) = (0.0f64, 0.0f64, 0.0f64);
         for (name, g) in &grads.named {
             let v = match self.blocks.iter().find(|b| &b.param == name) {
                 Some(b) => precondition(b, g, lambda),
                 // The state-independent log-std without `precondition_log_std`: plain gradient.
                 None => g.clone(),
             };
-            vg += v
+            let dot = v
                 .iter()
                 .zip(g)
                 .map(|(a, b)| (*a as f64) * (*b as f64))
                 .sum::<f64>();
+            vg += dot;
+            if name.starts_with("value.") {
+                vg_value += dot;
+            } else {
+                vg_rest += dot;
+            }
             updates.push((name.clone(), v));
         }
         let lr = self.config.lr as f64;
@@ -503,22 +510,7 @@ impl Kfac {
         let nu_of = |vg_lr2: f64| (self.config.kl_clip as f64 / vg_lr2).sqrt().min(1.0) as f32;
         let own = self.config.value_own_trust_region;
         let (nu, nu_value) = if own {
-            let group = |value: bool| {
-                updates
-                    .iter()
-                    .zip(&grads.named)
-                    .filter(|((n, _), _)| n.starts_with("value.") == value)
-                    .map(|((_, v), (_, g))| {
-                        v.iter()
-                            .zip(g)
-                            .map(|(a, b)| (*a as f64) * (*b as f64))
-                            .sum::<f64>()
-                    })
-                    .sum::<f64>()
-                    * lr
-                    * lr
-            };
-            let (rest, value) = (group(false), group(true));
+            let (rest, value) = (vg_rest * lr * lr, vg_value * lr * lr);
             if !(rest.is_finite() && rest > 0.0) {
                 return skip("Σ(V·∇W) is not positive");
             }
