@@ -131,6 +131,27 @@ def test_start_settings_change_the_starts_pickle_and_reject_bad_input():
         corvid.ReachDragEnv(start={"arm_behind_handle_m": 0.01})
 
 
+def test_a_gripper_variant_draws_its_claws_and_rejects_bad_geometry():
+    wide = {"claw_length_m": 0.09, "claw_max_opening_m": 0.06}
+    v0 = corvid.ReachDragEnv(tool="I", render_mode="rgb_array")
+    var = corvid.ReachDragEnv(tool="I", render_mode="rgb_array", start=wide)
+    v0.reset(seed=2)
+    var.reset(seed=2)
+    # The claws are drawn longer and wider apart, and the episode is the variant's.
+    assert not np.array_equal(v0.render(), var.render())
+    for a in actions(30, seed=1):
+        var.step(a)
+    import pickle
+
+    twin = pickle.loads(pickle.dumps(var))
+    for a in actions(20, seed=4):
+        assert np.array_equal(var.step(a)[0]["pixels"], twin.step(a)[0]["pixels"])
+    with pytest.raises(ValueError, match="claw_length_m"):
+        corvid.ReachDragEnv(start={"claw_length_m": 0.2})
+    with pytest.raises(ValueError, match="claw_max_opening_m"):
+        corvid.ReachDragEnv(start={"claw_max_opening_m": 0.01})
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]

@@ -11,10 +11,19 @@ use corvid_env::render::Renderer;
 use corvid_env::trace::Trace;
 use corvid_env::{video, EnvError};
 
+/// A renderer that draws the trace's gripper (a variant's, if it recorded one).
+fn trace_renderer(trace: &Trace, scale: u32) -> Renderer {
+    let mut r = Renderer::new(scale);
+    if let Some(start) = &trace.start {
+        r.set_gripper(start.gripper());
+    }
+    r
+}
+
 /// Frames of a trace at `scale`: every `every`-th state (the reset's first).
 pub fn frames(trace: &Trace, scale: u32, every: usize) -> (Vec<Vec<u8>>, u32, u32) {
     let states = trace.states();
-    let mut r = Renderer::new(scale);
+    let mut r = trace_renderer(trace, scale);
     let f = states
         .iter()
         .step_by(every.max(1))
@@ -66,7 +75,7 @@ pub fn strip(trace: &Trace, steps: &[usize], scale: u32, path: &Path) -> Result<
             last: states.len() - 1,
         });
     }
-    let mut r = Renderer::new(scale);
+    let mut r = trace_renderer(trace, scale);
     let panels: Vec<Vec<u8>> = steps
         .iter()
         .map(|&i| {

@@ -217,7 +217,8 @@ enum Command {
     },
 }
 
-/// An opt-in start-state variant (`corvid_env::start::StartSettings`); v0's by default.
+/// An opt-in start-state and gripper variant (`corvid_env::start::StartSettings`); v0's by
+/// default.
 #[derive(clap::Args, Debug, Clone)]
 struct StartArgs {
     /// Start-state variant: the spread of the tool's angle around the radial direction (rad),
@@ -233,6 +234,14 @@ struct StartArgs {
     /// pinch point this far behind the handle (m, 0.09 to 0.30); v0's arm starts upright.
     #[arg(long)]
     arm_behind_handle: Option<f32>,
+    /// Gripper variant: the claws' length (m, 0.06 to 0.09; req1's radius is half of it);
+    /// v0's 0.06 by default. The pinch point stays 8 cm ahead of the last joint.
+    #[arg(long)]
+    claw_length: Option<f32>,
+    /// Gripper variant: the open claws' distance from the centre line to each inner face
+    /// (m, 0.035 to 0.06); v0's 0.035 by default.
+    #[arg(long)]
+    claw_opening: Option<f32>,
 }
 
 impl StartArgs {
@@ -246,8 +255,11 @@ impl StartArgs {
             s.handle_radius_m = [lo, hi];
         }
         s.arm_behind_handle_m = self.arm_behind_handle;
-        s.validate()
-            .context("--tool-angle-spread / --handle-radius")?;
+        s.claw_length_m = self.claw_length;
+        s.claw_max_opening_m = self.claw_opening;
+        s.validate().context(
+            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening",
+        )?;
         Ok(s)
     }
 }

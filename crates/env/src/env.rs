@@ -221,6 +221,7 @@ impl Env {
     pub fn set_start_settings(&mut self, start: StartSettings) -> Result<(), EnvError> {
         start.validate()?;
         self.start = start;
+        self.renderer.set_gripper(start.gripper());
         Ok(())
     }
 
@@ -310,7 +311,7 @@ impl Env {
         } else {
             Half::Lower
         };
-        let world = World::new(&shape, &placement);
+        let world = World::with_gripper(&shape, &placement, self.start.gripper());
         let mut episode = Episode {
             world,
             tool: kind,
@@ -410,7 +411,9 @@ impl Env {
     /// A frame of the current state at `scale` × the observation's resolution (RGB, row-major).
     pub fn render(&self, scale: u32) -> Option<Vec<u8>> {
         let e = self.episode.as_ref()?;
-        Some(Renderer::new(scale).render(e.world.tool_shape(), &e.last_info.state))
+        let mut r = Renderer::new(scale);
+        r.set_gripper(e.world.gripper());
+        Some(r.render(e.world.tool_shape(), &e.last_info.state))
     }
 }
 
@@ -475,7 +478,11 @@ fn make_info(e: &Episode, terms: RewardTerms, closing: bool, success: bool) -> I
         object,
         target: task::target_point(object),
     };
-    let req = task::requirements(&points, w.tool_shape().tip_length);
+    let req = task::requirements_with_reach(
+        &points,
+        w.tool_shape().tip_length,
+        w.gripper().half_claw_length_m(),
+    );
     let contacts = w.contacts();
     Info {
         step: e.steps,

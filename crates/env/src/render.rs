@@ -6,6 +6,7 @@ use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect as SkRect, Tra
 
 use crate::kinematics;
 use crate::params::*;
+use crate::start::Gripper;
 use crate::tool::ToolShape;
 use crate::world::{BodyState, P2};
 
@@ -39,6 +40,7 @@ pub struct Renderer {
     px_per_m: f32,
     background: Pixmap,
     canvas: Pixmap,
+    gripper: Gripper,
 }
 
 fn paint(rgb: [u8; 3], alpha: f32) -> Paint<'static> {
@@ -73,9 +75,15 @@ impl Renderer {
             px_per_m,
             background: Pixmap::new(width, height).expect("non-zero size"), // scale >= 1
             canvas: Pixmap::new(width, height).expect("non-zero size"),     // scale >= 1
+            gripper: Gripper::V0,
         };
         r.draw_background();
         r
+    }
+
+    /// Draws the gripper of a variant (v0's by default).
+    pub fn set_gripper(&mut self, gripper: Gripper) {
+        self.gripper = gripper;
     }
 
     /// Image width (pixels).
@@ -165,7 +173,7 @@ impl Renderer {
                 None,
             );
         }
-        for part in arm_parts(state) {
+        for part in arm_parts(state, &self.gripper) {
             let col = if part.1 { colours::CLAW } else { colours::ARM };
             let t = self.transform(part.0.centre, part.0.angle);
             Self::fill_rect(&mut self.canvas, t, &part.0, &paint(col, alpha));
@@ -230,12 +238,12 @@ impl Renderer {
 }
 
 /// The arm's rectangles (links, palm, claws) for a state, with a flag for claws.
-fn arm_parts(state: &BodyState) -> Vec<(Placed, bool)> {
+fn arm_parts(state: &BodyState, gripper: &Gripper) -> Vec<(Placed, bool)> {
     let q = state.joints;
     let mut parts = Vec::with_capacity(6);
     let mut joint = [BASE_X_M, BASE_Y_M];
     let mut angle = 0.0;
-    let lengths = [LINK1_LENGTH_M, LINK2_LENGTH_M, LINK3_TO_PALM_M];
+    let lengths = [LINK1_LENGTH_M, LINK2_LENGTH_M, gripper.palm_face_m()];
     for i in 0..3 {
         angle += q[i];
         let (c, s) = (angle.cos(), angle.sin());
@@ -258,7 +266,7 @@ fn arm_parts(state: &BodyState) -> Vec<(Placed, bool)> {
     let at = |fwd: f32, side: f32| [joint[0] + c * fwd - s * side, joint[1] + s * fwd + c * side];
     parts.push((
         Placed {
-            centre: at(LINK3_TO_PALM_M - PALM_DEPTH_M / 2.0, 0.0),
+            centre: at(gripper.palm_face_m() - PALM_DEPTH_M / 2.0, 0.0),
             angle,
             hx: PALM_DEPTH_M / 2.0,
             hy: PALM_WIDTH_M / 2.0,
@@ -269,9 +277,9 @@ fn arm_parts(state: &BodyState) -> Vec<(Placed, bool)> {
     for side in [1.0, -1.0] {
         parts.push((
             Placed {
-                centre: at(LINK3_TO_PALM_M + CLAW_LENGTH_M / 2.0, side * off),
+                centre: at(gripper.claw_centre_m(), side * off),
                 angle,
-                hx: CLAW_LENGTH_M / 2.0,
+                hx: gripper.half_claw_length_m(),
                 hy: CLAW_THICKNESS_M / 2.0,
             },
             true,

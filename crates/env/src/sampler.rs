@@ -109,6 +109,10 @@ pub fn sample(rng: &mut Rng, shape: &ToolShape) -> Option<Placement> {
 pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> Option<Placement> {
     let upright = INITIAL_JOINTS_RAD;
     let [r_min, r_max] = start.handle_radius_m;
+    // A variant's longer or wider claws need a larger clear circle (v0's grows by 0).
+    let cover_radius = GRIPPER_COVER_RADIUS_M + start.gripper().cover_radius_growth_m();
+    // ... and the object starts further out, so that the claws alone still cannot touch it.
+    let object_growth = start.gripper().object_margin_growth_m();
     for _ in 0..MAX_TRIES {
         // The handle: uniform over the part of the annulus inside the arena.
         let handle = [
@@ -140,7 +144,7 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
             handle[0] - PREGRASP_DISTANCE_M * angle.cos(),
             handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
         ];
-        if !inside_arena(behind, GRIPPER_COVER_RADIUS_M)
+        if !inside_arena(behind, cover_radius)
             || kinematics::inverse_with_margin(handle, angle, upright, GRASP_JOINT_MARGIN_RAD)
                 .is_none()
             || kinematics::inverse_with_margin(behind, angle, upright, GRASP_JOINT_MARGIN_RAD)
@@ -160,12 +164,12 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
             }
         };
         if distance_to_tool(shape, origin, angle, gripper_cover_centre(joints))
-            < GRIPPER_COVER_RADIUS_M + RESET_CLEARANCE_M
+            < cover_radius + RESET_CLEARANCE_M
         {
             continue;
         }
         let tool_end = tool_to_world(origin, angle, shape.end_effector);
-        let reach_min = ARM_REACH_M + OBJECT_OUT_OF_REACH_MARGIN_M;
+        let reach_min = ARM_REACH_M + OBJECT_OUT_OF_REACH_MARGIN_M + object_growth;
         let reach_max = ARM_REACH_M + OBJECT_MAX_BEYOND_REACH_M;
         let y_min = TARGET_STRIP_THICKNESS_M + OBJECT_MIN_HEIGHT_ABOVE_STRIP_M;
         for _ in 0..64 {
@@ -215,7 +219,7 @@ mod tests {
             let start = StartSettings {
                 tool_angle_spread_rad: 0.3,
                 handle_radius_m: [0.20, 0.26],
-                arm_behind_handle_m: None,
+                ..StartSettings::V0
             };
             start.validate().unwrap();
             let mut rng = Rng::new(5);
@@ -250,6 +254,18 @@ mod tests {
             },
             StartSettings {
                 arm_behind_handle_m: Some(0.02),
+                ..StartSettings::V0
+            },
+            StartSettings {
+                claw_length_m: Some(0.05),
+                ..StartSettings::V0
+            },
+            StartSettings {
+                claw_length_m: Some(f32::NAN),
+                ..StartSettings::V0
+            },
+            StartSettings {
+                claw_max_opening_m: Some(0.07),
                 ..StartSettings::V0
             },
         ] {

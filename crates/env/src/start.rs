@@ -1,4 +1,5 @@
-//! Opt-in start-state settings that the paper leaves open: how the tool lies at reset.
+//! Opt-in settings that the paper leaves open: how the tool lies at reset, and the gripper's
+//! geometry (claw length and opening; see [`Gripper`]).
 //!
 //! ReachDrag-v0 is [`StartSettings::V0`] and stays bit-for-bit what it was (its random numbers
 //! are drawn as before, so its episodes and digests do not change). The other settings exist to
@@ -9,7 +10,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::params::{HANDLE_MAX_RADIUS_M, HANDLE_MIN_RADIUS_M};
+use crate::params::{
+    ARM_REACH_M, CLAW_LENGTH_M, CLAW_MAX_OPENING_M, CLAW_THICKNESS_M, HANDLE_MAX_RADIUS_M,
+    HANDLE_MIN_RADIUS_M, J3_TO_PINCH_M, LINK3_TO_PALM_M, PALM_DEPTH_M, PALM_WIDTH_M,
+};
 use crate::EnvError;
 
 /// How the tool is placed at reset. Angles in radians, distances in metres.
@@ -30,6 +34,87 @@ pub struct StartSettings {
     /// clear of the tool. At least [`MIN_BEHIND_HANDLE_M`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arm_behind_handle_m: Option<f32>,
+    /// The claws' length (m), in [[`CLAW_LENGTH_M`], [`MAX_CLAW_LENGTH_M`]]; `None` is v0's
+    /// 6 cm. req1's radius is half of it. The pinch point stays where v0 has it (8 cm ahead
+    /// of j3), so the arm's reach, the sampler's annuli and the object's distance beyond reach
+    /// do not change: longer claws start further back, the palm moving towards j3.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub claw_length_m: Option<f32>,
+    /// The open claws' distance from the gripper's centre line to each inner face (m), in
+    /// [[`CLAW_MAX_OPENING_M`], [`MAX_CLAW_OPENING_M`]]; `None` is v0's 3.5 cm (2.25 cm of
+    /// clearance each side of the 2.5 cm bar).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub claw_max_opening_m: Option<f32>,
+}
+
+/// The longest claws of a variant (m). Their tips reach `MAX_CLAW_LENGTH_M / 2` beyond the
+/// pinch point; the object starts further out by as much as the gripper's far corner grows
+/// ([`Gripper::object_margin_growth_m`]), so the claws alone never touch it.
+pub const MAX_CLAW_LENGTH_M: f32 = 0.09;
+/// The widest opening of a variant (m): 4.75 cm of clearance each side of the bar.
+pub const MAX_CLAW_OPENING_M: f32 = 0.06;
+
+/// The gripper's geometry: v0's ([`Gripper::V0`]) unless a variant sets it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gripper {
+    /// Length of each claw along the gripper's forward axis (m).
+    pub claw_length_m: f32,
+    /// Largest opening: distance from the centre line to each claw's inner face (m).
+    pub claw_max_opening_m: f32,
+}
+
+impl Gripper {
+    /// ReachDrag-v0's gripper: the constants of [`crate::params`].
+    pub const V0: Gripper = Gripper {
+        claw_length_m: CLAW_LENGTH_M,
+        claw_max_opening_m: CLAW_MAX_OPENING_M,
+    };
+
+    /// Half the claw length (m): req1 holds when the pinch point is nearer the handle.
+    pub fn half_claw_length_m(&self) -> f32 {
+        self.claw_length_m / 2.0
+    }
+
+    /// Distance from j3 to the palm's front face, where the claws start (m). v0's is
+    /// [`LINK3_TO_PALM_M`] exactly; longer claws start nearer j3, keeping the pinch point at
+    /// [`J3_TO_PINCH_M`].
+    pub fn palm_face_m(&self) -> f32 {
+        if self.claw_length_m == CLAW_LENGTH_M {
+            LINK3_TO_PALM_M // v0's figures bit for bit
+        } else {
+            J3_TO_PINCH_M - self.claw_length_m / 2.0
+        }
+    }
+
+    /// Distance from j3 to the claws' centres along the forward axis (m).
+    pub fn claw_centre_m(&self) -> f32 {
+        self.palm_face_m() + self.claw_length_m / 2.0
+    }
+
+    /// How much larger than v0's the circle that covers the open gripper must be (m): 0 for
+    /// v0, so its sampler is unchanged.
+    pub fn cover_radius_growth_m(&self) -> f32 {
+        let corner = |g: &Gripper| {
+            let along = g.claw_length_m / 2.0 + 0.75 * PALM_DEPTH_M;
+            let across = (PALM_WIDTH_M / 2.0).max(g.claw_max_opening_m + CLAW_THICKNESS_M);
+            (along * along + across * across).sqrt()
+        };
+        (corner(self) - corner(&Gripper::V0)).max(0.0)
+    }
+
+    /// The farthest any part of the gripper gets from the arm's base (m): the outer corner of
+    /// an open claw's tip, with the arm straight.
+    pub fn farthest_from_base_m(&self) -> f32 {
+        let along = ARM_REACH_M + self.half_claw_length_m();
+        let across = self.claw_max_opening_m + CLAW_THICKNESS_M;
+        (along * along + across * across).sqrt()
+    }
+
+    /// How much further out than v0's the object must start so that the gripper alone still
+    /// cannot touch it (m): 0 for v0.
+    pub fn object_margin_growth_m(&self) -> f32 {
+        (self.farthest_from_base_m() - Gripper::V0.farthest_from_base_m()).max(0.0)
+    }
 }
 
 /// The smallest `arm_behind_handle_m` (m): nearer, the open gripper would overlap the handle.
@@ -43,7 +128,17 @@ impl StartSettings {
         tool_angle_spread_rad: std::f32::consts::PI,
         handle_radius_m: [HANDLE_MIN_RADIUS_M, HANDLE_MAX_RADIUS_M],
         arm_behind_handle_m: None,
+        claw_length_m: None,
+        claw_max_opening_m: None,
     };
+
+    /// The gripper these settings build.
+    pub fn gripper(&self) -> Gripper {
+        Gripper {
+            claw_length_m: self.claw_length_m.unwrap_or(CLAW_LENGTH_M),
+            claw_max_opening_m: self.claw_max_opening_m.unwrap_or(CLAW_MAX_OPENING_M),
+        }
+    }
 
     /// Whether these are v0's settings (the tool's angle uniform, the whole radius range, the
     /// arm upright).
@@ -51,6 +146,7 @@ impl StartSettings {
         self.uniform_angle()
             && self.handle_radius_m == Self::V0.handle_radius_m
             && self.arm_behind_handle_m.is_none()
+            && self.gripper() == Gripper::V0
     }
 
     /// Whether the tool's angle is uniform, drawn as v0 draws it.
@@ -79,6 +175,20 @@ impl StartSettings {
             if !(MIN_BEHIND_HANDLE_M..=MAX_BEHIND_HANDLE_M).contains(&d) {
                 return Err(EnvError::BadSetting(format!(
                     "arm_behind_handle_m must be in [{MIN_BEHIND_HANDLE_M}, {MAX_BEHIND_HANDLE_M}] m, got {d}"
+                )));
+            }
+        }
+        if let Some(l) = self.claw_length_m {
+            if !(CLAW_LENGTH_M..=MAX_CLAW_LENGTH_M).contains(&l) {
+                return Err(EnvError::BadSetting(format!(
+                    "claw_length_m must be in [{CLAW_LENGTH_M}, {MAX_CLAW_LENGTH_M}] m, got {l}"
+                )));
+            }
+        }
+        if let Some(o) = self.claw_max_opening_m {
+            if !(CLAW_MAX_OPENING_M..=MAX_CLAW_OPENING_M).contains(&o) {
+                return Err(EnvError::BadSetting(format!(
+                    "claw_max_opening_m must be in [{CLAW_MAX_OPENING_M}, {MAX_CLAW_OPENING_M}] m, got {o}"
                 )));
             }
         }

@@ -88,9 +88,19 @@ pub fn target_point(object: P2) -> P2 {
     [object[0], TARGET_LINE_Y_M]
 }
 
-/// Evaluates req1…req4 for a tool whose tip is `tip_length` long (m).
+/// Evaluates req1…req4 for a tool whose tip is `tip_length` long (m), with v0's claws.
 pub fn requirements(pts: &TaskPoints, tip_length: f32) -> Requirements {
-    let reach_tool = dist(pts.gripper, pts.handle) < HALF_CLAW_LENGTH_M;
+    requirements_with_reach(pts, tip_length, HALF_CLAW_LENGTH_M)
+}
+
+/// As [`requirements`], with req1's radius `reach_radius` (m): half the claw length of the
+/// gripper in use.
+pub fn requirements_with_reach(
+    pts: &TaskPoints,
+    tip_length: f32,
+    reach_radius: f32,
+) -> Requirements {
+    let reach_tool = dist(pts.gripper, pts.handle) < reach_radius;
     let claw_gap = dist(pts.left_claw, pts.right_claw);
     let grasp_tool = reach_tool && CLOSE_THRESHOLD_M < claw_gap && claw_gap < OPEN_THRESHOLD_M;
     let tool_reach_object = grasp_tool && dist(pts.tool_end, pts.object) < tip_length / 2.0;

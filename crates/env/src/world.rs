@@ -18,6 +18,7 @@
 use rapier2d::prelude::*;
 
 use crate::params::*;
+use crate::start::Gripper;
 use crate::tool::ToolShape;
 
 /// A point or vector in the world frame (m).
@@ -126,6 +127,7 @@ pub struct World {
     tool_shape: ToolShape,
     tool_spin_radius: f32,
     contacts: Contacts,
+    gripper: Gripper,
 }
 
 fn v(p: P2) -> Vector {
@@ -193,6 +195,11 @@ const FRICTION_MOTOR_GAIN: f32 = 1.0e4;
 impl World {
     /// Builds the scene with the given tool and initial placement.
     pub fn new(tool_shape: &ToolShape, placement: &Placement) -> World {
+        World::with_gripper(tool_shape, placement, Gripper::V0)
+    }
+
+    /// As [`World::new`], with a variant's gripper geometry.
+    pub fn with_gripper(tool_shape: &ToolShape, placement: &Placement, gripper: Gripper) -> World {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::ZERO;
         let ip = &mut physics.integration_parameters;
@@ -271,17 +278,17 @@ impl World {
         }
         let palm = part_collider(
             ColliderBuilder::cuboid(PALM_DEPTH_M / 2.0, PALM_WIDTH_M / 2.0)
-                .translation(Vector::new(LINK3_TO_PALM_M - PALM_DEPTH_M / 2.0, 0.0)),
+                .translation(Vector::new(gripper.palm_face_m() - PALM_DEPTH_M / 2.0, 0.0)),
             Part::Palm,
             groups::GRIPPER,
             groups::TOOL | groups::OBJECT | groups::WALL,
         );
         physics.insert_collider(palm, Some(links[2]));
 
-        let claw_x = LINK3_TO_PALM_M + CLAW_LENGTH_M / 2.0;
-        let claw_inertia = CLAW_MASS_KG
-            * (CLAW_LENGTH_M * CLAW_LENGTH_M + CLAW_THICKNESS_M * CLAW_THICKNESS_M)
-            / 12.0;
+        let claw_x = gripper.claw_centre_m();
+        let claw_len = gripper.claw_length_m;
+        let claw_inertia =
+            CLAW_MASS_KG * (claw_len * claw_len + CLAW_THICKNESS_M * CLAW_THICKNESS_M) / 12.0;
         let mut claws = [base; 2];
         let mut claw_joints = Vec::new();
         for (k, side) in [1.0f32, -1.0].into_iter().enumerate() {
@@ -295,7 +302,7 @@ impl World {
                     .ccd_enabled(false),
             );
             let mut c = part_collider(
-                ColliderBuilder::cuboid(CLAW_LENGTH_M / 2.0, CLAW_THICKNESS_M / 2.0),
+                ColliderBuilder::cuboid(claw_len / 2.0, CLAW_THICKNESS_M / 2.0),
                 Part::Claw,
                 groups::GRIPPER,
                 groups::TOOL | groups::OBJECT | groups::WALL,
@@ -309,7 +316,10 @@ impl World {
             let joint = PrismaticJointBuilder::new(Vector::new(0.0, side))
                 .local_anchor1(Vector::new(claw_x, 0.0))
                 .local_anchor2(Vector::ZERO)
-                .limits([CLAW_MIN_OPENING_M + half_t, CLAW_MAX_OPENING_M + half_t])
+                .limits([
+                    CLAW_MIN_OPENING_M + half_t,
+                    gripper.claw_max_opening_m + half_t,
+                ])
                 .motor_model(MotorModel::ForceBased)
                 .motor_max_force(CLAW_FORCE_N);
             let handle = physics
@@ -386,8 +396,9 @@ impl World {
             tool_shape: tool_shape.clone(),
             tool_spin_radius,
             contacts: Contacts::default(),
+            gripper,
         };
-        world.place_arm(placement.joints, CLAW_MAX_OPENING_M);
+        world.place_arm(placement.joints, gripper.claw_max_opening_m);
         world
     }
 
@@ -513,7 +524,7 @@ impl World {
         let target = if close {
             CLAW_MIN_OPENING_M
         } else {
-            CLAW_MAX_OPENING_M
+            self.gripper.claw_max_opening_m
         } + CLAW_THICKNESS_M / 2.0;
         for h in self.claw_joints {
             if let Some((mb, id)) = self.physics.multibody_joints.get_mut(h) {
@@ -611,6 +622,11 @@ impl World {
         &self.tool_shape
     }
 
+    /// The gripper's geometry.
+    pub fn gripper(&self) -> Gripper {
+        self.gripper
+    }
+
     /// Mean lever arm of the tool's spin friction (m).
     pub fn tool_spin_radius(&self) -> f32 {
         self.tool_spin_radius
@@ -647,7 +663,7 @@ impl World {
     /// p_L and p_R: the tips of the left and right claws (m), at the claws' centre lines.
     pub fn claw_tips(&self) -> (P2, P2) {
         let (_, fwd, _) = self.gripper_frame();
-        let tip = |h| p(self.body(h).translation() + fwd * (CLAW_LENGTH_M / 2.0));
+        let tip = |h| p(self.body(h).translation() + fwd * self.gripper.half_claw_length_m());
         (tip(self.claws[0]), tip(self.claws[1]))
     }
 

@@ -2,6 +2,7 @@
 
 use corvid_env::params::*;
 use corvid_env::rng::Rng;
+use corvid_env::start::{StartSettings, MAX_CLAW_LENGTH_M, MAX_CLAW_OPENING_M};
 use corvid_env::world::{Placement, World};
 use corvid_env::{sampler, ToolKind};
 
@@ -110,6 +111,68 @@ fn static_friction_holds_below_mu_m_g() {
     assert!(
         w.tool_pose().0[0] - p1[0] > 0.01,
         "a push of 1.5 μmg moves it"
+    );
+}
+
+#[test]
+fn object_starts_beyond_a_variant_grippers_reach_but_within_the_tools() {
+    let widest = StartSettings {
+        claw_length_m: Some(MAX_CLAW_LENGTH_M),
+        claw_max_opening_m: Some(MAX_CLAW_OPENING_M),
+        ..StartSettings::V0
+    };
+    let g = widest.gripper();
+    let mut rng = Rng::new(7);
+    for kind in ToolKind::ALL {
+        let shape = kind.shape();
+        for _ in 0..250 {
+            let p = sampler::sample_with(&mut rng, &shape, &widest).expect("placement");
+            let r = sampler::radius_from_base(p.object_position);
+            assert!(
+                r - OBJECT_RADIUS_M > g.farthest_from_base_m() + 0.01,
+                "object at {r:.3} m touchable by the variant's claws"
+            );
+            assert!(r < ARM_REACH_M + shape.reach_beyond_handle());
+        }
+    }
+}
+
+#[test]
+fn a_variant_gripper_keeps_the_pinch_point_and_opens_as_wide_as_set() {
+    let shape = ToolKind::T.shape();
+    let start = StartSettings {
+        claw_length_m: Some(0.08),
+        claw_max_opening_m: Some(0.05),
+        ..StartSettings::V0
+    };
+    let mut rng = Rng::new(3);
+    let p = sampler::sample_with(&mut rng, &shape, &start).expect("placement");
+    let v0 = World::new(&shape, &p);
+    let mut w = World::with_gripper(&shape, &p, start.gripper());
+    let (a, b) = (v0.gripper_pinch(), w.gripper_pinch());
+    assert!((a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5);
+    for _ in 0..30 {
+        w.step([0.0; 3], false);
+    }
+    let (open, _) = w.claw_opening();
+    assert!(
+        (open - 0.05).abs() < 2e-3,
+        "open claws at {open} m, want 0.05"
+    );
+    let (l, r) = w.claw_tips();
+    let pinch = w.gripper_pinch();
+    let tip_mid = [(l[0] + r[0]) / 2.0, (l[1] + r[1]) / 2.0];
+    let ahead = ((tip_mid[0] - pinch[0]).powi(2) + (tip_mid[1] - pinch[1]).powi(2)).sqrt();
+    assert!(
+        (ahead - 0.04).abs() < 2e-3,
+        "claw tips {ahead} m ahead of the pinch, want 0.04"
+    );
+    for _ in 0..50 {
+        w.step([0.0; 3], true);
+    }
+    assert!(
+        w.claw_opening().0 < CLAW_MIN_OPENING_M + 2e-3,
+        "the claws close"
     );
 }
 

@@ -128,6 +128,14 @@ pub struct TrainConfig {
     /// handle, along its grasp axis, at which the open gripper starts aligned with it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_arm_behind_handle_m: Option<f32>,
+    /// A variant's gripper (`StartSettings::claw_length_m`; absent for v0's 6 cm): the claws'
+    /// length (m), req1's radius being half of it ...
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_claw_length_m: Option<f32>,
+    /// ... and the open claws' distance from the centre line to each inner face (m; absent for
+    /// v0's 3.5 cm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_claw_max_opening_m: Option<f32>,
     /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
     /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
     /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
@@ -273,6 +281,8 @@ impl Default for TrainConfig {
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
             start_arm_behind_handle_m: None,
+            env_claw_length_m: None,
+            env_claw_max_opening_m: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
@@ -370,12 +380,14 @@ impl TrainConfig {
         }
     }
 
-    /// How the tool lies at reset.
+    /// How the tool lies at reset, and the gripper's geometry.
     pub fn start_settings(&self) -> StartSettings {
         StartSettings {
             tool_angle_spread_rad: self.start_tool_angle_spread_rad,
             handle_radius_m: self.start_handle_radius_m,
             arm_behind_handle_m: self.start_arm_behind_handle_m,
+            claw_length_m: self.env_claw_length_m,
+            claw_max_opening_m: self.env_claw_max_opening_m,
         }
     }
 

@@ -125,8 +125,10 @@ class ReachDragEnv(gymnasium.Env):
         start: optional start-state variant (``None``: ReachDrag-v0's), a dict with any of
             ``tool_angle_spread_rad`` (the tool's angle around the radial direction; π or more is
             v0's uniform angle), ``handle_radius_m`` ((min, max) distance of the handle from the
-            arm's base, within v0's 0.16–0.31 m) and ``arm_behind_handle_m`` (start the open
-            gripper aligned with the handle this far behind it). See ``docs/ENV_NOTES.md``.
+            arm's base, within v0's 0.16–0.31 m), ``arm_behind_handle_m`` (start the open
+            gripper aligned with the handle this far behind it), ``claw_length_m`` (0.06–0.09 m;
+            req1's radius is half of it) and ``claw_max_opening_m`` (0.035–0.06 m, each claw's
+            inner face from the centre line). See ``docs/ENV_NOTES.md``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -154,16 +156,27 @@ class ReachDragEnv(gymnasium.Env):
             # k_w of the shaping terms (m); None keeps the paper's (the arena width, 1.15 m).
             self._env.set_shaping_scale(float(reward_shaping_scale))
         if start is not None:
-            known = {"tool_angle_spread_rad", "handle_radius_m", "arm_behind_handle_m"}
+            known = {
+                "tool_angle_spread_rad",
+                "handle_radius_m",
+                "arm_behind_handle_m",
+                "claw_length_m",
+                "claw_max_opening_m",
+            }
             unknown = set(start) - known
             if unknown:
                 raise ValueError(f"unknown start settings {sorted(unknown)} (known: {sorted(known)})")
             radius = start.get("handle_radius_m", V0_HANDLE_RADIUS_M)
-            behind = start.get("arm_behind_handle_m")
+            def opt(name):
+                value = start.get(name)
+                return None if value is None else float(value)
+
             self._env.set_start_settings(
                 float(start.get("tool_angle_spread_rad", math.pi)),
                 [float(radius[0]), float(radius[1])],
-                None if behind is None else float(behind),
+                opt("arm_behind_handle_m"),
+                opt("claw_length_m"),
+                opt("claw_max_opening_m"),
             )
         self._seeded = False
 
