@@ -7,6 +7,8 @@
 //! - `random`: i.i.d. N(0, 1) per dimension each step (clipped by the env);
 //! - `correlated`: a ← 0.95·a + 0.3·ε, ε ~ N(0, 1) (temporally correlated torques);
 //! - `open-claws`: `correlated` with the gripper held open (−1);
+//! - `held-K`: i.i.d. N(0, 1) actions, each held for K steps (white noise at a slower control
+//!   rate: what a Gaussian policy explores with an action repeat of K);
 //! - a network: a checkpoint's policy, sampling its Gaussian (an untrained network of the
 //!   paper's is a checkpoint at update 0 or a few updates in).
 
@@ -29,18 +31,36 @@ pub enum ProbePolicy {
     Correlated,
     /// `Correlated` with the claws held open.
     OpenClaws,
+    /// I.i.d. N(0, 1) actions, each held for this many steps.
+    Held(u32),
 }
 
 impl ProbePolicy {
-    /// Parses `random`, `correlated` or `open-claws`.
+    /// Parses `random`, `correlated`, `open-claws` or `held-K` (K ≥ 1 steps).
     pub fn parse(name: &str) -> Result<ProbePolicy, EnvError> {
+        let bad = || {
+            EnvError::BadSetting(format!(
+                "probe policy must be random, correlated, open-claws, held-K (K ≥ 1 steps) or network, got {name:?}"
+            ))
+        };
         match name {
             "random" => Ok(ProbePolicy::Random),
             "correlated" => Ok(ProbePolicy::Correlated),
             "open-claws" => Ok(ProbePolicy::OpenClaws),
-            other => Err(EnvError::BadSetting(format!(
-                "probe policy must be random, correlated, open-claws or network, got {other:?}"
-            ))),
+            other => match other.strip_prefix("held-").map(str::parse::<u32>) {
+                Some(Ok(k)) if k >= 1 => Ok(ProbePolicy::Held(k)),
+                _ => Err(bad()),
+            },
+        }
+    }
+
+    /// The policy's name, as [`ProbePolicy::parse`] reads it.
+    pub fn name(&self) -> String {
+        match self {
+            ProbePolicy::Random => "random".into(),
+            ProbePolicy::Correlated => "correlated".into(),
+            ProbePolicy::OpenClaws => "open-claws".into(),
+            ProbePolicy::Held(k) => format!("held-{k}"),
         }
     }
 }
@@ -124,11 +144,17 @@ pub fn probe_episode(
         ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2)).sqrt()
     };
     let (mut reached, mut grasped, mut closest) = (false, false, dist(&info));
+    let mut t = 0u32;
     loop {
-        for v in a.iter_mut() {
+        let fresh = match policy {
+            ProbePolicy::Held(k) => t % k == 0,
+            _ => true,
+        };
+        t += 1;
+        for v in a.iter_mut().filter(|_| fresh) {
             let e = gaussian(&mut rng);
             *v = match policy {
-                ProbePolicy::Random => e,
+                ProbePolicy::Random | ProbePolicy::Held(_) => e,
                 _ => 0.95 * *v + 0.3 * e,
             };
         }
@@ -225,12 +251,7 @@ pub fn probe(
         .into_par_iter()
         .map(|k| probe_episode(policy, TOOLS[k % 4], seed + k as u64, start))
         .collect::<Result<_, _>>()?;
-    let name = match policy {
-        ProbePolicy::Random => "random",
-        ProbePolicy::Correlated => "correlated",
-        ProbePolicy::OpenClaws => "open-claws",
-    };
-    Ok(report(name, per, *start))
+    Ok(report(&policy.name(), per, *start))
 }
 
 /// [`probe`] for a network policy.
@@ -273,6 +294,14 @@ mod tests {
         let r = probe(ProbePolicy::Random, 4, 3, &StartSettings::V0).unwrap();
         assert_ne!(r.per_episode[0].closest_m, a.per_episode[0].closest_m);
         assert!(ProbePolicy::parse("greedy").is_err());
+        assert_eq!(ProbePolicy::parse("held-4").unwrap(), ProbePolicy::Held(4));
+        assert_eq!(ProbePolicy::Held(4).name(), "held-4");
+        for bad in ["held-0", "held-", "held-x"] {
+            assert!(ProbePolicy::parse(bad).is_err(), "{bad}");
+        }
+        // Held for one step is the random policy, draw for draw.
+        let h1 = probe(ProbePolicy::Held(1), 4, 3, &StartSettings::V0).unwrap();
+        assert_eq!(h1.per_episode, r.per_episode);
         // A variant changes the starts and is reported; bad settings are an error.
         let radial = StartSettings {
             tool_angle_spread_rad: 0.2,

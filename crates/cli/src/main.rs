@@ -270,7 +270,8 @@ enum ProbeWhat {
     /// reaches req1 and req2, and the closest approach of the pinch point to the handle.
     Grasp {
         /// random (i.i.d. N(0, 1)), correlated (a ← 0.95a + 0.3ε), open-claws (correlated, claws
-        /// open), or network (a checkpoint's policy, sampled; needs --checkpoint).
+        /// open), held-K (i.i.d. N(0, 1), each action held K steps), or network (a checkpoint's
+        /// policy, sampled; needs --checkpoint).
         #[arg(long, default_value = "random")]
         policy: String,
         /// Episodes (T, L_left, L_right, I in turn).
