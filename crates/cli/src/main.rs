@@ -99,6 +99,11 @@ enum Command {
         /// change is appended to RUN/config_changes.txt.
         #[arg(long)]
         reward_shaping_scale: Option<f32>,
+        /// Override the config's `kfac_lr`. With --resume it changes a running run's K-FAC
+        /// learning rate from the checkpoint on (statistics and momentum carry over); the
+        /// change is appended to RUN/config_changes.txt.
+        #[arg(long)]
+        kfac_lr: Option<f32>,
     },
     /// Evaluate a checkpoint (or the scripted expert) on N recorded episodes per tool and print
     /// the paper's Table 1 with 95 % confidence intervals; traces go to OUT/traces.
@@ -404,6 +409,7 @@ fn run(cli: Cli) -> Result<()> {
             resume,
             checkpoint_every,
             reward_shaping_scale,
+            kfac_lr,
         } => cmd_train(
             &config,
             &run_dir,
@@ -411,6 +417,7 @@ fn run(cli: Cli) -> Result<()> {
                 updates,
                 seed,
                 reward_shaping_scale_m: reward_shaping_scale,
+                kfac_lr,
             },
             resume,
             checkpoint_every,

@@ -20,6 +20,13 @@ pub(crate) fn cmd_train(
                 run_dir.join("config_changes.txt").display()
             );
         }
+        if let Some(lr) = overrides.kfac_lr {
+            say!(
+                "update {}: kfac_lr -> {lr} (logged in {})",
+                run.updates_done(),
+                run_dir.join("config_changes.txt").display()
+            );
+        }
         say!(
             "resuming {} at update {}",
             corvid_rl::checkpoint::latest(run_dir)?.display(),

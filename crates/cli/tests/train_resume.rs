@@ -151,5 +151,21 @@ fn a_killed_and_resumed_run_matches_an_unbroken_one() {
     let saved = std::fs::read_to_string(broken.join("config.toml")).unwrap();
     assert!(saved.contains("reward_shaping_scale_m = 0.1"), "{saved}");
     assert_eq!(metrics(&broken).len(), 34);
+
+    // ... and K-FAC's learning rate, likewise.
+    let out = corvid()
+        .args(["train", "--resume", "--updates", "35", "--kfac-lr", "0"])
+        .arg("--run-dir")
+        .arg(&broken)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("kfac_lr"));
+    run(&broken, "35", &["--resume", "--kfac-lr", "0.5"]);
+    let log = std::fs::read_to_string(broken.join("config_changes.txt")).unwrap();
+    assert!(log.contains("update 33: kfac_lr 0.25 -> 0.5"), "{log}");
+    let saved = std::fs::read_to_string(broken.join("config.toml")).unwrap();
+    assert!(saved.contains("kfac_lr = 0.5"), "{saved}");
+    assert_eq!(metrics(&broken).len(), 36);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -127,6 +127,9 @@ pub struct Overrides {
     /// k_w of the reward's shaping terms (m); on resume, a change logged in
     /// `config_changes.txt` (a curriculum).
     pub reward_shaping_scale_m: Option<f32>,
+    /// K-FAC's learning rate; on resume, a change logged in `config_changes.txt` (the
+    /// optimizer's statistics and momentum carry over).
+    pub kfac_lr: Option<f32>,
 }
 
 /// A run folder with its trainer, writing one row per update.
@@ -156,6 +159,9 @@ impl Run {
         }
         if let Some(k) = overrides.reward_shaping_scale_m {
             config.reward_shaping_scale_m = k;
+        }
+        if let Some(lr) = overrides.kfac_lr {
+            config.kfac_lr = lr;
         }
         config.validate().map_err(|why| RunError::Config {
             path: dir.join("config.toml").display().to_string(),
@@ -193,21 +199,31 @@ impl Run {
         if let Some(u) = overrides.updates {
             trainer.config.updates = u;
         }
+        let mut changes = String::new();
         if let Some(k) = overrides.reward_shaping_scale_m {
             let was = trainer.config.reward_shaping_scale_m;
             trainer
                 .set_reward_shaping_scale(k)
                 .map_err(|e| RunError::Folder(format!("reward shaping scale: {e}")))?;
-            let line = format!(
+            changes += &format!(
                 "update {}: reward_shaping_scale_m {was} -> {k}\n",
                 trainer.updates_done
             );
+        }
+        if let Some(lr) = overrides.kfac_lr {
+            let was = trainer.config.kfac_lr;
+            trainer
+                .set_kfac_lr(lr)
+                .map_err(|e| RunError::Folder(format!("kfac_lr: {e}")))?;
+            changes += &format!("update {}: kfac_lr {was} -> {lr}\n", trainer.updates_done);
+        }
+        if !changes.is_empty() {
             let path = dir.join("config_changes.txt");
             std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(&path)
-                .and_then(|mut f| f.write_all(line.as_bytes()))
+                .and_then(|mut f| f.write_all(changes.as_bytes()))
                 .map_err(io(&path))?;
         }
         let rows = trim_metrics(dir, trainer.updates_done)?;

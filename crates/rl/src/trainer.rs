@@ -569,6 +569,20 @@ impl Trainer {
         Ok(())
     }
 
+    /// Changes K-FAC's learning rate from the next update on (the config records it, so
+    /// checkpoints carry it). An error for A2C, or for a rate that is not a positive number.
+    pub fn set_kfac_lr(&mut self, lr: f32) -> Result<(), String> {
+        if !lr.is_finite() || lr <= 0.0 {
+            return Err(format!("must be a positive number, got {lr}"));
+        }
+        match &mut self.opt {
+            Optimizer::Kfac(k) => k.config.lr = lr,
+            Optimizer::Rmsprop(_) => return Err("the run's learner is a2c, not acktr".into()),
+        }
+        self.config.kfac_lr = lr;
+        Ok(())
+    }
+
     /// A new run: network, optimizer, environments reset from the seed.
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
         let net = Network::new(config.net_config(), config.seed);
