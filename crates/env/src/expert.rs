@@ -242,7 +242,7 @@ const PREGRASP_POS_TOL_M: f32 = 0.008;
 const PREGRASP_ANGLE_TOL: f32 = 0.06;
 
 /// The expert's phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Phase {
     /// Moving to the pre-grasp pose.
     Approach,
@@ -271,7 +271,7 @@ pub enum Phase {
 }
 
 /// A behaviour the expert performs on purpose, so that behaviour labels have ground truth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
     /// Solve the task: hook with a T or an L whose tip faces the object, sweep with a bar.
     #[default]
@@ -296,8 +296,9 @@ const THROW_RELEASE_SPEED_M_S: f32 = 0.6;
 /// Correct: how far past the object's near surface the tool's end pushes (m).
 const POKE_DEPTH_M: f32 = 0.07;
 
-/// The scripted controller. Create one per episode.
-#[derive(Debug, Clone)]
+/// The scripted controller. Create one per episode. It serialises (a DAgger run's checkpoint
+/// keeps each worker's expert mid-episode).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Expert {
     phase: Phase,
     setpoint: Option<[f32; 3]>,

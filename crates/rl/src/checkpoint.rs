@@ -113,6 +113,9 @@ struct StateJson {
     /// The reverse curriculum's state (runs without one, and checkpoints before it: none).
     #[serde(default)]
     curriculum: Option<crate::curriculum::Curriculum>,
+    /// DAgger's experts, one per worker, mid-episode (runs without DAgger: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    experts: Option<Vec<corvid_env::expert::Expert>>,
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
@@ -316,6 +319,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         kfac_stats_seen,
         kfac_stat_batches,
         curriculum: trainer.curriculum.clone(),
+        experts: trainer.config.dagger().then(|| trainer.experts.clone()),
         envs: trainer
             .venv
             .logs()
@@ -624,6 +628,22 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.tools[i] = json.envs[i].tool;
         t.episode_expert_start[i] = json.envs[i].expert_steps > 0;
     }
+    if cfg.dagger() {
+        let json_path = dir.join("state.json");
+        let experts = json.experts.clone().ok_or_else(|| {
+            corrupt(
+                &json_path,
+                "a DAgger run's checkpoint without its experts".to_string(),
+            )
+        })?;
+        if experts.len() != t.experts.len() {
+            return Err(corrupt(
+                &json_path,
+                format!("{} experts for {} workers", experts.len(), t.experts.len()),
+            ));
+        }
+        t.experts = experts;
+    }
     t.rng = json.policy_rng;
     t.updates_done = json.updates_done;
     t.skipped = json.skipped;
@@ -673,6 +693,8 @@ mod tests {
             m.grasp_rate_from_reset,
             m.success_rate_from_reset,
             m.curriculum_k,
+            m.imitation_mse,
+            m.expert_action_prob,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -778,6 +800,68 @@ mod tests {
         let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
         assert_eq!(&want[3..], &got[..]);
         let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_resumed_dagger_run_continues_exactly() {
+        // β falls from 0.6 to 0 within the run, and the experts are mid-episode at the save:
+        // their memories (phase, plan, set-point) must travel with the checkpoint.
+        let cfg = TrainConfig {
+            num_steps: 40,
+            workers: vec!["T".into(), "L_left".into()],
+            learner: crate::trainer::Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            dagger_expert_action_prob: 0.6,
+            dagger_expert_action_decay_updates: 4,
+            ..Default::default()
+        };
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-dagger-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let rows: Vec<_> = (0..6).map(|_| straight.update().unwrap()).collect();
+        assert!(rows.iter().all(|m| m.imitation_mse.is_finite()));
+        let betas: Vec<f32> = rows.iter().map(|m| m.expert_action_prob).collect();
+        for (b, want) in betas.iter().zip([0.6, 0.45, 0.3, 0.15, 0.0, 0.0]) {
+            assert!((b - want).abs() < 1e-6, "{betas:?}");
+        }
+        let want: Vec<_> = rows.iter().map(key).collect();
+        let mut first = Trainer::new(cfg.clone()).unwrap();
+        for _ in 0..3 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        assert_ne!(
+            first.experts[0],
+            corvid_env::expert::Expert::new(),
+            "mid-episode"
+        );
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[3..], &got[..]);
+        // A DAgger checkpoint without its experts is an error that says so.
+        let json = saved.join("state.json");
+        let text = fs::read_to_string(&json).unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v.as_object_mut().unwrap().remove("experts");
+        fs::write(&json, v.to_string()).unwrap();
+        let err = load(&saved).err().expect("missing experts").to_string();
+        assert!(err.contains("experts"), "{err}");
+        let _ = fs::remove_dir_all(&dir);
+        // DAgger does not combine with expert starts or the curriculum.
+        let bad = TrainConfig {
+            curriculum: true,
+            ..cfg.clone()
+        };
+        assert!(bad.validate().unwrap_err().contains("dagger"));
+        let bad = TrainConfig {
+            dagger_expert_action_prob: 1.5,
+            ..cfg
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .contains("dagger_expert_action_prob"));
     }
 
     #[test]

@@ -81,6 +81,9 @@ pub struct Batch {
     pub advantages: Vec<f32>,
     /// Value targets, `[batch]`.
     pub returns: Vec<f32>,
+    /// DAgger's labels: the expert's action for each sample's state, `[batch, 4]` (empty
+    /// without DAgger).
+    pub expert_actions: Vec<f32>,
 }
 
 /// What one learner step did.
@@ -108,6 +111,8 @@ pub struct LearnReport {
     pub kl_value: f32,
     /// Time of the phases (ms): forward/backward, Fisher, factors, eig, precondition, KL.
     pub phases_ms: [f32; 6],
+    /// DAgger: mean over the batch of ‖μ(s) − a*‖² / 4 before the step (NaN without DAgger).
+    pub imitation_mse: f32,
 }
 
 /// Mean in f64 of `v` as f32 (NaN when empty).
@@ -161,6 +166,7 @@ pub fn learn(
         actions,
         mut advantages,
         returns,
+        expert_actions,
     } = batch;
     let total = f.batch;
     let t_fb = std::time::Instant::now();
@@ -182,13 +188,41 @@ pub fn learn(
         kl: f32::NAN,
         kl_predicted: f32::NAN,
         kl_value: f32::NAN,
+        imitation_mse: f32::NAN,
         ..Default::default()
     };
+    let dagger = config.dagger() && !expert_actions.is_empty();
     let grads = {
-        let w: Vec<f32> = advantages.iter().map(|a| -a / nf).collect();
-        let (dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+        // DAgger drops the policy gradient unless asked: the expert's steps are not the policy's.
+        let pg = if dagger && !config.dagger_policy_gradient {
+            0.0
+        } else {
+            1.0
+        };
+        let w: Vec<f32> = advantages.iter().map(|a| -pg * a / nf).collect();
+        let (mut dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
         for (d, s) in ds.iter_mut().zip(&f.std) {
             *d -= config.entropy_coef / (nf * s);
+        }
+        if dagger {
+            // + coef · (−mean log π(a*|s)): maximum likelihood of the expert's actions.
+            let w = vec![-config.dagger_imitation_coef / nf; total];
+            let (im, is) = policy::log_prob_grads(&f.mean, &f.std, &expert_actions, &w, ACTION_DIM);
+            for (d, g) in dm.iter_mut().zip(&im) {
+                *d += g;
+            }
+            for (d, g) in ds.iter_mut().zip(&is) {
+                *d += g;
+            }
+            report.imitation_mse = mean(
+                f.mean
+                    .chunks_exact(ACTION_DIM)
+                    .zip(expert_actions.chunks_exact(ACTION_DIM))
+                    .map(|(m, a)| {
+                        m.iter().zip(a).map(|(m, a)| (m - a).powi(2)).sum::<f32>()
+                            / ACTION_DIM as f32
+                    }),
+            );
         }
         let dv: Vec<f32> = f
             .value

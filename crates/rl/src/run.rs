@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 27] = [
+pub const METRIC_COLUMNS: [&str; 29] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -55,6 +55,8 @@ pub const METRIC_COLUMNS: [&str; 27] = [
     "kl_value",
     "success_rate_from_reset",
     "curriculum_k",
+    "imitation_mse",
+    "expert_action_prob",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -322,7 +324,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 27] {
+pub fn metric_values(m: &Metrics) -> [f64; 29] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -351,6 +353,8 @@ pub fn metric_values(m: &Metrics) -> [f64; 27] {
         m.kl_value as f64,
         m.success_rate_from_reset as f64,
         m.curriculum_k as f64,
+        m.imitation_mse as f64,
+        m.expert_action_prob as f64,
     ]
 }
 
@@ -385,6 +389,8 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.kl_value),
         f(m.success_rate_from_reset),
         f(m.curriculum_k),
+        f(m.imitation_mse),
+        f(m.expert_action_prob),
     ]
     .join(",")
 }

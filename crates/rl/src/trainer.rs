@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use corvid_env::expert::Expert;
 use corvid_env::frame_stack::PAPER_STACK;
 use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
@@ -208,6 +209,31 @@ pub struct TrainConfig {
     /// Frontier past which only the reset remains (the expert's episodes are shorter).
     #[serde(default = "curriculum_default_max_k")]
     pub curriculum_max_k: u32,
+    /// A training aid, not the paper's (0 = off): DAgger from the scripted expert (Ross et al.
+    /// 2011). Each worker runs an expert that follows the worker's own episode and labels every
+    /// visited state with its action a*; the loss gains this weight times −mean log π(a*|s), so
+    /// the pixel policy learns the expert's actions on the states it visits itself (the expert
+    /// sees the true state; the policy only pixels and proprioception). The policy-gradient term
+    /// is dropped unless `dagger_policy_gradient`; the value head learns as usual. Not with
+    /// expert starts or the curriculum. `metrics.csv` logs `imitation_mse`.
+    #[serde(default)]
+    pub dagger_imitation_coef: f32,
+    /// DAgger's β: the probability that a step executes the expert's action instead of the
+    /// policy's sample, at the first update ...
+    #[serde(default = "dagger_default_expert_action_prob")]
+    pub dagger_expert_action_prob: f32,
+    /// ... falling linearly to 0 over this many updates (0: β stays at its first value).
+    /// `metrics.csv` logs it as `expert_action_prob`.
+    #[serde(default)]
+    pub dagger_expert_action_decay_updates: u64,
+    /// Keep the policy-gradient term beside the imitation loss (valid only once β is 0: a step
+    /// executed by the expert is not the policy's).
+    #[serde(default)]
+    pub dagger_policy_gradient: bool,
+}
+
+fn dagger_default_expert_action_prob() -> f32 {
+    1.0
 }
 
 fn one() -> u64 {
@@ -301,6 +327,10 @@ impl Default for TrainConfig {
             curriculum_retreat_threshold: curriculum_default_retreat(),
             curriculum_reset_share: curriculum_default_reset_share(),
             curriculum_max_k: curriculum_default_max_k(),
+            dagger_imitation_coef: 0.0,
+            dagger_expert_action_prob: dagger_default_expert_action_prob(),
+            dagger_expert_action_decay_updates: 0,
+            dagger_policy_gradient: false,
         }
     }
 }
@@ -355,6 +385,23 @@ impl TrainConfig {
         self.start_settings()
             .validate()
             .map_err(|e| format!("start settings: {e}"))?;
+        let (coef, beta) = (self.dagger_imitation_coef, self.dagger_expert_action_prob);
+        if !(coef.is_finite() && coef >= 0.0) {
+            return Err(format!(
+                "dagger_imitation_coef must be a number ≥ 0 (0 = off), got {coef}"
+            ));
+        }
+        if !(0.0..=1.0).contains(&beta) {
+            return Err(format!(
+                "dagger_expert_action_prob must be in [0, 1], got {beta}"
+            ));
+        }
+        if self.dagger() && (self.curriculum || self.expert_start_probability > 0.0) {
+            return Err(
+                "dagger_imitation_coef: DAgger's expert follows episodes from the reset; it does not combine with expert starts or the curriculum"
+                    .into(),
+            );
+        }
         if !self.state_independent_std {
             for (name, on) in [
                 ("kfac_precondition_log_std", self.kfac_precondition_log_std),
@@ -368,6 +415,21 @@ impl TrainConfig {
             }
         }
         Ok(())
+    }
+
+    /// Whether DAgger from the scripted expert is on.
+    pub fn dagger(&self) -> bool {
+        self.dagger_imitation_coef > 0.0
+    }
+
+    /// DAgger's β after `updates_done` updates: the probability that a step executes the
+    /// expert's action.
+    pub fn dagger_beta(&self, updates_done: u64) -> f32 {
+        let b = self.dagger_expert_action_prob;
+        match self.dagger_expert_action_decay_updates {
+            0 => b,
+            d => b * (1.0 - updates_done as f32 / d as f32).max(0.0),
+        }
     }
 
     /// The network's settings.
@@ -476,6 +538,11 @@ pub struct Metrics {
     /// The reverse curriculum's frontier after this update (steps before the expert's success;
     /// 0 in its last phase, the reset alone; NaN without a curriculum).
     pub curriculum_k: f32,
+    /// DAgger: mean squared difference of the policy's mean action from the expert's over the
+    /// update's batch, before the step (NaN without DAgger).
+    pub imitation_mse: f32,
+    /// DAgger's β for this update's rollout (NaN without DAgger).
+    pub expert_action_prob: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -535,6 +602,9 @@ pub struct Trainer {
     patch_buffer: Vec<f32>,
     /// The reverse curriculum's state (with `config.curriculum`).
     pub curriculum: Option<Curriculum>,
+    /// DAgger: each worker's scripted expert, following the worker's current episode (fresh
+    /// at each reset; unused without DAgger).
+    pub(crate) experts: Vec<Expert>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -544,6 +614,8 @@ struct Rollout {
     critic_state: Vec<f32>,
     forward: Forward,
     actions: Vec<f32>,
+    /// DAgger's labels, step-major like `actions` (empty without DAgger).
+    expert_actions: Vec<f32>,
     /// Per env, its `num_steps` transitions.
     transitions: Vec<Vec<Transition>>,
     finished: Vec<Finished>,
@@ -629,6 +701,7 @@ impl Trainer {
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
             curriculum,
+            experts: vec![Expert::new(); n],
         })
     }
 
@@ -655,6 +728,7 @@ impl Trainer {
             actions: rollout.actions,
             advantages,
             returns,
+            expert_actions: rollout.expert_actions,
         };
         let report = learn::learn(
             &mut self.net,
@@ -699,6 +773,9 @@ impl Trainer {
         let mut trans: Vec<Vec<Transition>> = vec![Vec::with_capacity(steps); n];
         let mut finished: Vec<Finished> = Vec::new();
         let mut critic_state_all: Vec<f32> = Vec::new();
+        let dagger = self.config.dagger();
+        let beta = self.config.dagger_beta(self.updates_done);
+        let mut expert_all: Vec<f32> = Vec::new();
         for t in 0..steps {
             let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
             self.norm.update(&raw);
@@ -716,7 +793,22 @@ impl Trainer {
                 self.net.critic_from_state(&mut f, &cs);
                 critic_state_all.extend_from_slice(&cs);
             }
-            let actions = policy::sample(&f.mean, &f.std, &mut self.rng);
+            let mut actions = policy::sample(&f.mean, &f.std, &mut self.rng);
+            if dagger {
+                // Each worker's expert labels the state the worker is in (and keeps track of
+                // its episode); with probability β the expert's action is the one executed.
+                for i in 0..n {
+                    let env = &self.venv.envs()[i];
+                    let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
+                        unreachable!("workers are always mid-episode") // reset before the first rollout
+                    };
+                    let label = self.experts[i].act(info, shape).map(|v| v.clamp(-1.0, 1.0));
+                    expert_all.extend_from_slice(&label);
+                    if beta > 0.0 && self.rng.unit() < beta {
+                        actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&label);
+                    }
+                }
+            }
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
                 .map(|a| [a[0], a[1], a[2], a[3]])
@@ -780,6 +872,9 @@ impl Trainer {
                     self.episode_grasped[i] = false;
                     self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
+                    if dagger {
+                        self.experts[i] = Expert::new();
+                    }
                 }
                 self.pixels[i] = o.obs.pixels;
                 self.proprio[i] = o.obs.proprio;
@@ -796,6 +891,7 @@ impl Trainer {
             critic_state: critic_state_all,
             forward,
             actions: actions_all,
+            expert_actions: expert_all,
             transitions: trans,
             finished,
         })
@@ -900,6 +996,13 @@ impl Trainer {
                 Some(c) if c.reset_only => 0.0,
                 Some(c) => c.k as f32,
                 None => f32::NAN,
+            },
+            imitation_mse: report.imitation_mse,
+            expert_action_prob: if self.config.dagger() {
+                // The rollout of this update ran before the counter moved on.
+                self.config.dagger_beta(self.updates_done - 1)
+            } else {
+                f32::NAN
             },
             phases_ms: Phases {
                 rollout: rollout_ms,

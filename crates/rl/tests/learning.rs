@@ -88,6 +88,7 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             actions,
             advantages,
             returns: reward,
+            expert_actions: Vec::new(),
         };
         let report = learn(
             &mut net,
@@ -178,6 +179,88 @@ fn acktr_fast_learns_where_the_bar_is() {
 #[test]
 fn a2c_learns_where_the_bar_is() {
     assert_learns_bar("A2C", bar_config(Learner::A2c), 220);
+}
+
+// ── Imitation (DAgger's loss) on the bar task ───────────────────────────────────────────────
+//
+// The same images, but no reward: a label a* = (x, 0, 0, 0) per image, as DAgger's expert gives
+// one per state, and the loss `dagger_imitation_coef`·(−mean log π(a*|s)) through the same
+// `learn`. A policy blind to the image has a mean-squared error of the first mean ≥ Var(x) ≈
+// 0.33; the imitation must bring it under [`IMITATION_PASS`].
+
+/// Mean squared error of μ₀ against x over the last [`BAR_TAIL`] updates that passes.
+const IMITATION_PASS: f32 = 0.05;
+
+/// Trains the bar task by imitation for `updates` updates; returns each update's mean squared
+/// error of the first action's mean against the label, before the step.
+fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
+    let mut net = Network::new(net_config(config), config.seed);
+    let mut opt = Optimizer::new(config, &net);
+    let mut learn_rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let mut patches = Vec::new();
+    let mut errors = Vec::with_capacity(updates);
+    for u in 0..updates {
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let f = net.forward(&px, &pr, BAR_BATCH);
+        errors.push(
+            (0..BAR_BATCH)
+                .map(|b| (f.mean[b * ACTION_DIM] - target[b]).powi(2))
+                .sum::<f32>()
+                / BAR_BATCH as f32,
+        );
+        let labels: Vec<f32> = target.iter().flat_map(|x| [*x, 0.0, 0.0, 0.0]).collect();
+        let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+        let batch = Batch {
+            critic_state: Vec::new(),
+            proprio: pr,
+            returns: f.value.clone(),
+            forward: f,
+            actions,
+            advantages: vec![0.0; BAR_BATCH],
+            expert_actions: labels,
+        };
+        learn(
+            &mut net,
+            &mut opt,
+            &mut learn_rng,
+            config,
+            u as u64,
+            batch,
+            &mut patches,
+        );
+    }
+    errors
+}
+
+#[test]
+fn imitation_learns_where_the_bar_is_and_nothing_without_its_loss() {
+    let config = TrainConfig {
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::Acktr)
+    };
+    let updates = 100;
+    let errors = imitate_bar(&config, updates);
+    let (first, last) = (
+        errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
+        tail_mean(&errors),
+    );
+    eprintln!("ACKTR imitation: squared error {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {updates} updates");
+    assert!(
+        last < IMITATION_PASS,
+        "imitation: squared error of the last {BAR_TAIL} updates {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
+    );
+    // The control: the labels unused (coefficient 0, advantages 0), nothing is learnt.
+    let control = imitate_bar(
+        &TrainConfig {
+            dagger_imitation_coef: 0.0,
+            ..config
+        },
+        60,
+    );
+    let blind = tail_mean(&control);
+    eprintln!("  without the imitation loss: {blind:.3}");
+    assert!(blind > 0.2, "without the loss the error fell to {blind:.3}");
 }
 
 // ── The reach task: real ReachDrag physics ──────────────────────────────────────────────────
@@ -370,6 +453,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             actions: act_all,
             advantages: adv,
             returns: ret,
+            expert_actions: Vec::new(),
         };
         let report = learn(
             &mut net,
