@@ -116,6 +116,9 @@ struct StateJson {
     /// DAgger's experts, one per worker, mid-episode (runs without DAgger: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     experts: Option<Vec<corvid_env::expert::Expert>>,
+    /// DAgger's filtered labels, one per worker (absent without DAgger: zeros).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    teacher_labels: Option<Vec<[f32; 4]>>,
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
@@ -320,6 +323,10 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         kfac_stat_batches,
         curriculum: trainer.curriculum.clone(),
         experts: trainer.config.dagger().then(|| trainer.experts.clone()),
+        teacher_labels: trainer
+            .config
+            .dagger()
+            .then(|| trainer.teacher_labels.clone()),
         envs: trainer
             .venv
             .logs()
@@ -643,6 +650,19 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             ));
         }
         t.experts = experts;
+        if let Some(labels) = &json.teacher_labels {
+            if labels.len() != t.teacher_labels.len() {
+                return Err(corrupt(
+                    &json_path,
+                    format!(
+                        "{} teacher labels for {} workers",
+                        labels.len(),
+                        t.teacher_labels.len()
+                    ),
+                ));
+            }
+            t.teacher_labels = labels.clone();
+        }
     }
     t.rng = json.policy_rng;
     t.updates_done = json.updates_done;
@@ -813,6 +833,7 @@ mod tests {
             dagger_imitation_coef: 1.0,
             dagger_expert_action_prob: 0.6,
             dagger_expert_action_decay_updates: 4,
+            dagger_label_smoothing: 0.3,
             ..Default::default()
         };
         let dir = std::env::temp_dir().join(format!("corvid-ckpt-dagger-{}", std::process::id()));
@@ -862,6 +883,14 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("dagger_expert_action_prob"));
+        let bad = TrainConfig {
+            dagger_label_smoothing: 0.0,
+            ..TrainConfig::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .contains("dagger_label_smoothing"));
     }
 
     #[test]

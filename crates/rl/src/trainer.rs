@@ -230,6 +230,18 @@ pub struct TrainConfig {
     /// executed by the expert is not the policy's).
     #[serde(default)]
     pub dagger_policy_gradient: bool,
+    /// DAgger's teacher is the expert with its three torques low-pass filtered: label_t =
+    /// (1 − α)·label_{t−1} + α·a*_t, restarting from 0 each episode (the gripper's command is
+    /// not filtered). 1 (the default) is the expert itself. The expert's torques chatter (their
+    /// step-to-step change exceeds their spread), and a chattering label is not a function of
+    /// the observation; with α = 0.3 the filtered expert still solves 36 of 40 episodes
+    /// (38 of 40 unfiltered).
+    #[serde(default = "dagger_default_label_smoothing")]
+    pub dagger_label_smoothing: f32,
+}
+
+fn dagger_default_label_smoothing() -> f32 {
+    1.0
 }
 
 fn dagger_default_expert_action_prob() -> f32 {
@@ -331,6 +343,7 @@ impl Default for TrainConfig {
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
             dagger_policy_gradient: false,
+            dagger_label_smoothing: dagger_default_label_smoothing(),
         }
     }
 }
@@ -389,6 +402,12 @@ impl TrainConfig {
         if !(coef.is_finite() && coef >= 0.0) {
             return Err(format!(
                 "dagger_imitation_coef must be a number ≥ 0 (0 = off), got {coef}"
+            ));
+        }
+        let alpha = self.dagger_label_smoothing;
+        if !(alpha > 0.0 && alpha <= 1.0) {
+            return Err(format!(
+                "dagger_label_smoothing must be in (0, 1] (1 = the expert's own actions), got {alpha}"
             ));
         }
         if !(0.0..=1.0).contains(&beta) {
@@ -605,6 +624,8 @@ pub struct Trainer {
     /// DAgger: each worker's scripted expert, following the worker's current episode (fresh
     /// at each reset; unused without DAgger).
     pub(crate) experts: Vec<Expert>,
+    /// DAgger: each worker's filtered label (`dagger_label_smoothing`), 0 at each reset.
+    pub(crate) teacher_labels: Vec<[f32; 4]>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -702,6 +723,7 @@ impl Trainer {
             patch_buffer: Vec::new(),
             curriculum,
             experts: vec![Expert::new(); n],
+            teacher_labels: vec![[0.0; 4]; n],
         })
     }
 
@@ -802,7 +824,14 @@ impl Trainer {
                     let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
                         unreachable!("workers are always mid-episode") // reset before the first rollout
                     };
-                    let label = self.experts[i].act(info, shape).map(|v| v.clamp(-1.0, 1.0));
+                    let a = self.experts[i].act(info, shape).map(|v| v.clamp(-1.0, 1.0));
+                    let alpha = self.config.dagger_label_smoothing;
+                    let label = &mut self.teacher_labels[i];
+                    for d in 0..3 {
+                        label[d] = (1.0 - alpha) * label[d] + alpha * a[d];
+                    }
+                    label[3] = a[3];
+                    let label = *label;
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
                         actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&label);
@@ -874,6 +903,7 @@ impl Trainer {
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
                     if dagger {
                         self.experts[i] = Expert::new();
+                        self.teacher_labels[i] = [0.0; 4];
                     }
                 }
                 self.pixels[i] = o.obs.pixels;
