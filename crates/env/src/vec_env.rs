@@ -195,23 +195,7 @@ impl VecEnv {
             .par_iter_mut()
             .zip(venv.stacks.par_iter_mut())
             .zip(logs.par_iter())
-            .map(|((env, stack), log)| {
-                env.set_rng(log.rng_at_reset.clone());
-                let (obs, mut info) = env.reset(None, None)?;
-                let mut stacked = stack.reset(&obs);
-                for (k, action) in log.actions.iter().enumerate() {
-                    let step = env.step(action)?;
-                    if (step.terminated || step.truncated) && k + 1 < log.actions.len() {
-                        return Err(EnvError::BadAction(format!(
-                            "episode log replay ended early at step {}",
-                            k + 1
-                        )));
-                    }
-                    stacked = stack.push(&step.obs);
-                    info = step.info;
-                }
-                Ok((stacked, info))
-            })
+            .map(|((env, stack), log)| replay(env, stack, log, |_| {}))
             .collect::<Result<Vec<_>, EnvError>>()?;
         venv.logs = logs;
         Ok((venv, current))
@@ -272,6 +256,54 @@ impl VecEnv {
     pub fn envs(&self) -> &[Env] {
         &self.envs
     }
+}
+
+/// Resets `env` from `log`'s generator and applies its actions, calling `each` with every
+/// stacked observation on the way (the reset's first); returns the last one and its info.
+/// An episode that ends before its last logged action is an error.
+fn replay(
+    env: &mut Env,
+    stack: &mut FrameStack,
+    log: &EpisodeLog,
+    mut each: impl FnMut(&Stacked),
+) -> Result<(Stacked, Info), EnvError> {
+    env.set_rng(log.rng_at_reset.clone());
+    let (obs, mut info) = env.reset(None, None)?;
+    let mut stacked = stack.reset(&obs);
+    each(&stacked);
+    for (k, action) in log.actions.iter().enumerate() {
+        let step = env.step(action)?;
+        if (step.terminated || step.truncated) && k + 1 < log.actions.len() {
+            return Err(EnvError::BadAction(format!(
+                "episode log replay ended early at step {}",
+                k + 1
+            )));
+        }
+        stacked = stack.push(&step.obs);
+        info = step.info;
+        each(&stacked);
+    }
+    Ok((stacked, info))
+}
+
+/// The stacked observations of a logged episode, re-simulated in a fresh env of `tool` with
+/// k_w `shaping_scale_m` and the start settings `start`: the reset's and the one after each
+/// logged action (`log.actions.len() + 1` in all). What DAgger's dataset keeps instead of
+/// frames.
+pub fn replay_observations(
+    tool: ToolChoice,
+    stack: usize,
+    log: &EpisodeLog,
+    shaping_scale_m: f32,
+    start: crate::start::StartSettings,
+) -> Result<Vec<Stacked>, EnvError> {
+    let mut env = Env::new(tool);
+    env.set_shaping_scale(shaping_scale_m)?;
+    env.set_start_settings(start)?;
+    let mut frames = FrameStack::new(stack);
+    let mut all = Vec::with_capacity(log.actions.len() + 1);
+    replay(&mut env, &mut frames, log, |s| all.push(s.clone()))?;
+    Ok(all)
 }
 
 fn step_one(

@@ -27,6 +27,7 @@ use corvid_env::rng::Rng;
 use corvid_env::vec_env::{EpisodeLog, VecEnv};
 use corvid_env::{ToolChoice, ToolKind};
 
+use crate::dagger::{DaggerDataset, DatasetEpisode, ReplayEnvs};
 use crate::trainer::{Optimizer, TrainConfig, Trainer};
 
 /// Version of the checkpoint layout; bumped on any change.
@@ -119,9 +120,41 @@ struct StateJson {
     /// DAgger's filtered labels, one per worker (absent without DAgger: zeros).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     teacher_labels: Option<Vec<[f32; 4]>>,
+    /// DAgger's aggregated dataset, as episode logs (their actions and labels are the tensors
+    /// `dagger.actions` and `dagger.labels`, finished episodes first, in this order).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    dagger_dataset: Option<DatasetJson>,
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
+}
+
+/// One episode of DAgger's dataset in `state.json`.
+#[derive(Serialize, Deserialize)]
+struct DatasetEpisodeJson {
+    worker: usize,
+    rng_at_reset: Rng,
+    samples: usize,
+}
+
+/// DAgger's dataset in `state.json`: its finished episodes, oldest first, and each worker's
+/// current one.
+#[derive(Serialize, Deserialize)]
+struct DatasetJson {
+    finished: Vec<DatasetEpisodeJson>,
+    current: Vec<DatasetEpisodeJson>,
+}
+
+fn dataset_json(d: &DaggerDataset) -> DatasetJson {
+    let meta = |e: &DatasetEpisode| DatasetEpisodeJson {
+        worker: e.worker,
+        rng_at_reset: e.rng_at_reset.clone(),
+        samples: e.len(),
+    };
+    DatasetJson {
+        finished: d.finished.iter().map(meta).collect(),
+        current: d.current.iter().map(meta).collect(),
+    }
 }
 
 /// Named tensors being gathered for one safetensors file.
@@ -271,6 +304,21 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
     w.f64("reward_norm.mean", &trainer.return_norm.mean);
     w.f64("reward_norm.var", &trainer.return_norm.var);
     w.f64("reward_norm.count", &[trainer.return_norm.count]);
+    if let Some(d) = &trainer.dagger_dataset {
+        let all: Vec<&DatasetEpisode> = d.finished.iter().chain(&d.current).collect();
+        let actions: Vec<f32> = all
+            .iter()
+            .flat_map(|e| e.actions.iter().flatten())
+            .copied()
+            .collect();
+        let labels: Vec<f32> = all
+            .iter()
+            .flat_map(|e| e.labels.iter().flatten())
+            .copied()
+            .collect();
+        w.f32("dagger.actions", vec![actions.len() / 4, 4], &actions);
+        w.f32("dagger.labels", vec![labels.len() / 4, 4], &labels);
+    }
     for (i, log) in trainer.venv.logs().iter().enumerate() {
         let flat: Vec<f32> = log.actions.iter().flatten().copied().collect();
         w.f32(
@@ -327,6 +375,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
             .config
             .dagger()
             .then(|| trainer.teacher_labels.clone()),
+        dagger_dataset: trainer.dagger_dataset.as_ref().map(dataset_json),
         envs: trainer
             .venv
             .logs()
@@ -664,10 +713,91 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             t.teacher_labels = labels.clone();
         }
     }
+    if let Some(d) = &mut t.dagger_dataset {
+        let saved = json.dagger_dataset.as_ref().ok_or_else(|| {
+            corrupt(
+                &dir.join("state.json"),
+                "a DAgger run with a dataset (dagger_replay_capacity) whose checkpoint has none",
+            )
+        })?;
+        if saved.current.len() != t.venv.len() {
+            return Err(corrupt(
+                &dir.join("state.json"),
+                format!(
+                    "DAgger's dataset has {} current episodes for {} workers",
+                    saved.current.len(),
+                    t.venv.len()
+                ),
+            ));
+        }
+        *d = read_dataset(saved, &r, d.capacity, &state_path)?;
+        let envs = ReplayEnvs {
+            tools: cfg
+                .workers
+                .iter()
+                .map(|w| ToolChoice::parse(w))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| corrupt(dir, e.to_string()))?,
+            stack: PAPER_STACK,
+            shaping_scale_m: cfg.reward_shaping_scale_m,
+            start: cfg.start_settings(),
+        };
+        d.resimulate(&envs)
+            .map_err(|e| corrupt(&state_path, format!("re-simulating DAgger's dataset: {e}")))?;
+    }
     t.rng = json.policy_rng;
     t.updates_done = json.updates_done;
     t.skipped = json.skipped;
     Ok(t)
+}
+
+/// DAgger's dataset from `state.json`'s episode list and the tensors of `state.safetensors`
+/// (frames not yet re-simulated).
+fn read_dataset(
+    saved: &DatasetJson,
+    r: &TensorReader,
+    capacity: usize,
+    state_path: &Path,
+) -> Result<DaggerDataset, CheckpointError> {
+    let actions = r.f32_any("dagger.actions")?;
+    let labels = r.f32_any("dagger.labels")?;
+    let total: usize = saved
+        .finished
+        .iter()
+        .chain(&saved.current)
+        .map(|e| e.samples)
+        .sum();
+    if actions.len() != total * 4 || labels.len() != total * 4 {
+        return Err(corrupt(
+            state_path,
+            format!(
+                "DAgger's dataset: {} samples listed, {} action and {} label values",
+                total,
+                actions.len(),
+                labels.len()
+            ),
+        ));
+    }
+    let quads = |v: &[f32]| -> Vec<[f32; 4]> {
+        v.chunks_exact(4)
+            .map(|a| [a[0], a[1], a[2], a[3]])
+            .collect()
+    };
+    let mut at = 0;
+    let mut episode = |e: &DatasetEpisodeJson| {
+        let mut ep = DatasetEpisode::new(e.worker, e.rng_at_reset.clone());
+        ep.actions = quads(&actions[at * 4..(at + e.samples) * 4]);
+        ep.labels = quads(&labels[at * 4..(at + e.samples) * 4]);
+        at += e.samples;
+        ep
+    };
+    let finished = saved.finished.iter().map(&mut episode).collect();
+    let current = saved.current.iter().map(&mut episode).collect();
+    Ok(DaggerDataset {
+        capacity,
+        finished,
+        current,
+    })
 }
 
 #[cfg(test)]
@@ -715,6 +845,7 @@ mod tests {
             m.curriculum_k,
             m.imitation_mse,
             m.expert_action_prob,
+            m.imitation_replay_mse,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -820,6 +951,73 @@ mod tests {
         let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
         assert_eq!(&want[3..], &got[..]);
         let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_resumed_dagger_run_with_a_dataset_continues_exactly() {
+        // The expert steers every step, so episodes end within the run and the dataset both
+        // grows and drops its oldest episodes; the checkpoint keeps it as episode logs, and
+        // the loaded run re-simulates the very frames it trains on.
+        let cfg = TrainConfig {
+            num_steps: 100,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            dagger_replay_capacity: 900,
+            dagger_replay_steps: 2,
+            dagger_replay_batch: 16,
+            ..Default::default()
+        };
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-dataset-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let rows: Vec<_> = (0..8).map(|_| straight.update().unwrap()).collect();
+        assert!(rows.iter().all(|m| m.imitation_replay_mse.is_finite()));
+        let d = straight.dagger_dataset.as_ref().unwrap();
+        assert!(!d.finished.is_empty(), "episodes ended within the run");
+        assert!(d.len() <= 900 + 2 * 500, "{}", d.len());
+        let want: Vec<_> = rows.iter().map(key).collect();
+        let mut first = Trainer::new(cfg.clone()).unwrap();
+        for _ in 0..5 {
+            first.update().unwrap();
+        }
+        assert!(!first.dagger_dataset.as_ref().unwrap().finished.is_empty());
+        let saved = save(&first, &dir).unwrap();
+        let before = first.dagger_dataset.clone();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        assert_eq!(
+            resumed.dagger_dataset, before,
+            "the re-simulated frames are the frames"
+        );
+        let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[5..], &got[..]);
+        // Its checkpoint without the dataset is an error that says so.
+        let json = saved.join("state.json");
+        let text = fs::read_to_string(&json).unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v.as_object_mut().unwrap().remove("dagger_dataset");
+        fs::write(&json, v.to_string()).unwrap();
+        let err = load(&saved).err().expect("missing dataset").to_string();
+        assert!(err.contains("dataset"), "{err}");
+        let _ = fs::remove_dir_all(&dir);
+        // The dataset is DAgger's, and its steps are RMSprop's.
+        for bad in [
+            TrainConfig {
+                dagger_imitation_coef: 0.0,
+                ..cfg.clone()
+            },
+            TrainConfig {
+                learner: crate::trainer::Learner::Acktr,
+                ..cfg.clone()
+            },
+            TrainConfig {
+                dagger_replay_steps: 0,
+                ..cfg
+            },
+        ] {
+            assert!(bad.validate().unwrap_err().contains("dagger_replay"));
+        }
     }
 
     #[test]

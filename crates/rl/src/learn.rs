@@ -298,6 +298,48 @@ pub fn learn(
     report
 }
 
+/// One DAgger step on samples of the aggregated dataset (not the rollout's batch): the
+/// gradient of `coef`·(−mean log π(a*|s)) alone, through a fresh forward pass of `pixels`
+/// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio`, applied by RMSprop. The
+/// value head is left alone (the dataset has no returns). Returns the batch's mean
+/// ‖μ(s) − a*‖² / 4 before the step. [`crate::trainer::Trainer::update`] calls it after its
+/// rollout's step, and the learning tests call it on a dataset of their own.
+#[allow(clippy::too_many_arguments)]
+pub fn imitate(
+    net: &mut Network,
+    opt: &mut Rmsprop,
+    config: &TrainConfig,
+    pixels: &[u8],
+    proprio: &[f32],
+    labels: &[f32],
+    coef: f32,
+    batch: usize,
+) -> f32 {
+    let f = net.forward(pixels, proprio, batch);
+    let w = vec![-coef / batch as f32; batch];
+    let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, labels, &w, ACTION_DIM);
+    let mse = mean(
+        f.mean
+            .chunks_exact(ACTION_DIM)
+            .zip(labels.chunks_exact(ACTION_DIM))
+            .map(|(m, a)| {
+                m.iter().zip(a).map(|(m, a)| (m - a).powi(2)).sum::<f32>() / ACTION_DIM as f32
+            }),
+    );
+    let grads = net.backward(&f, &dm, &ds, &vec![0.0; batch]);
+    opt.step(&grads.named, |name, delta| {
+        if let Some(p) = net.param_mut(name) {
+            for (p, d) in p.iter_mut().zip(delta) {
+                *p += d;
+            }
+        }
+    });
+    if config.state_independent_std && config.log_std_bounded {
+        net.project_log_std();
+    }
+    mse
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

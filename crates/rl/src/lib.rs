@@ -6,6 +6,7 @@
 
 pub mod checkpoint;
 pub mod curriculum;
+pub mod dagger;
 pub mod gae;
 pub mod gemm_bench;
 pub mod kfac;

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 29] = [
+pub const METRIC_COLUMNS: [&str; 30] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -57,6 +57,7 @@ pub const METRIC_COLUMNS: [&str; 29] = [
     "curriculum_k",
     "imitation_mse",
     "expert_action_prob",
+    "imitation_replay_mse",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -324,7 +325,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 29] {
+pub fn metric_values(m: &Metrics) -> [f64; 30] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -355,6 +356,7 @@ pub fn metric_values(m: &Metrics) -> [f64; 29] {
         m.curriculum_k as f64,
         m.imitation_mse as f64,
         m.expert_action_prob as f64,
+        m.imitation_replay_mse as f64,
     ]
 }
 
@@ -391,6 +393,7 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.curriculum_k),
         f(m.imitation_mse),
         f(m.expert_action_prob),
+        f(m.imitation_replay_mse),
     ]
     .join(",")
 }

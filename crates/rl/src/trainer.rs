@@ -16,6 +16,7 @@ use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
+use crate::dagger::DaggerDataset;
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
@@ -238,6 +239,28 @@ pub struct TrainConfig {
     /// (38 of 40 unfiltered).
     #[serde(default = "dagger_default_label_smoothing")]
     pub dagger_label_smoothing: f32,
+    /// DAgger's aggregated dataset (0 = off, the online DAgger above): keep up to this many
+    /// labelled samples of the workers' own states (≈ 31.7 KB of memory each; the oldest
+    /// episodes leave first) and, after each update's step, take `dagger_replay_steps`
+    /// RMSprop steps of the imitation loss alone on minibatches drawn from it. Needs
+    /// `learner = "a2c"`. Checkpoints keep the dataset as episode logs and re-simulate its
+    /// frames on load. `metrics.csv` logs `imitation_replay_mse`.
+    #[serde(default)]
+    pub dagger_replay_capacity: usize,
+    /// Steps on the dataset after each update.
+    #[serde(default = "dagger_default_replay_steps")]
+    pub dagger_replay_steps: u32,
+    /// Samples per step on the dataset (drawn uniformly, with replacement).
+    #[serde(default = "dagger_default_replay_batch")]
+    pub dagger_replay_batch: usize,
+}
+
+fn dagger_default_replay_steps() -> u32 {
+    4
+}
+
+fn dagger_default_replay_batch() -> usize {
+    360
 }
 
 fn dagger_default_label_smoothing() -> f32 {
@@ -344,6 +367,9 @@ impl Default for TrainConfig {
             dagger_expert_action_decay_updates: 0,
             dagger_policy_gradient: false,
             dagger_label_smoothing: dagger_default_label_smoothing(),
+            dagger_replay_capacity: 0,
+            dagger_replay_steps: dagger_default_replay_steps(),
+            dagger_replay_batch: dagger_default_replay_batch(),
         }
     }
 }
@@ -420,6 +446,20 @@ impl TrainConfig {
                 "dagger_imitation_coef: DAgger's expert follows episodes from the reset; it does not combine with expert starts or the curriculum"
                     .into(),
             );
+        }
+        if self.dagger_replay_capacity > 0 {
+            if !self.dagger() {
+                return Err("dagger_replay_capacity: the dataset is DAgger's; set dagger_imitation_coef > 0".into());
+            }
+            if self.learner != Learner::A2c {
+                return Err("dagger_replay_capacity: the steps on the dataset are RMSprop's; set learner = \"a2c\"".into());
+            }
+            if self.dagger_replay_steps == 0 || self.dagger_replay_batch == 0 {
+                return Err(format!(
+                    "dagger_replay_steps and dagger_replay_batch must be at least 1 with a dataset, got {} and {}",
+                    self.dagger_replay_steps, self.dagger_replay_batch
+                ));
+            }
         }
         if !self.state_independent_std {
             for (name, on) in [
@@ -562,6 +602,9 @@ pub struct Metrics {
     pub imitation_mse: f32,
     /// DAgger's β for this update's rollout (NaN without DAgger).
     pub expert_action_prob: f32,
+    /// DAgger's steps on the aggregated dataset: their mean error before each step (NaN
+    /// without a dataset).
+    pub imitation_replay_mse: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -626,6 +669,8 @@ pub struct Trainer {
     pub(crate) experts: Vec<Expert>,
     /// DAgger: each worker's filtered label (`dagger_label_smoothing`), 0 at each reset.
     pub(crate) teacher_labels: Vec<[f32; 4]>,
+    /// DAgger's aggregated dataset (with `dagger_replay_capacity`).
+    pub dagger_dataset: Option<DaggerDataset>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -699,6 +744,8 @@ impl Trainer {
         let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
         let n = first.len();
         let config_seed = config.seed;
+        let config_replay = config.dagger_replay_capacity;
+        let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
         Ok(Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
             proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
@@ -724,6 +771,8 @@ impl Trainer {
             curriculum,
             experts: vec![Expert::new(); n],
             teacher_labels: vec![[0.0; 4]; n],
+            dagger_dataset: (config_replay > 0)
+                .then(|| DaggerDataset::new(config_replay, rngs_at_reset)),
         })
     }
 
@@ -761,6 +810,7 @@ impl Trainer {
             batch,
             &mut self.patch_buffer,
         );
+        let replay_mse = self.imitate_on_dataset();
         self.updates_done += 1;
         self.skipped += report.skipped as u64;
         // ── the curriculum: its frontier from the finished expert-start episodes ──
@@ -774,7 +824,37 @@ impl Trainer {
             }
         }
         // ── metrics ──
-        Ok(self.metrics(&rollout.finished, &report, rollout_ms, t0))
+        let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
+        m.imitation_replay_mse = replay_mse;
+        Ok(m)
+    }
+
+    /// DAgger's steps on the aggregated dataset (`dagger_replay_steps` minibatches, each
+    /// [`learn::imitate`]); the mean of their errors before each step, NaN without a dataset.
+    fn imitate_on_dataset(&mut self) -> f32 {
+        let (Some(d), Optimizer::Rmsprop(opt)) = (&self.dagger_dataset, &mut self.opt) else {
+            return f32::NAN;
+        };
+        let batch = self.config.dagger_replay_batch;
+        let mut errors = Vec::new();
+        for _ in 0..self.config.dagger_replay_steps {
+            let (px, pr, labels) = d.sample(&mut self.rng, batch);
+            if labels.is_empty() {
+                break;
+            }
+            let pr = self.norm.normalize(&pr);
+            errors.push(learn::imitate(
+                &mut self.net,
+                opt,
+                &self.config,
+                &px,
+                &pr,
+                &labels,
+                self.config.dagger_imitation_coef,
+                batch,
+            ));
+        }
+        mean(errors.into_iter())
     }
 
     /// Acts `num_steps` times in every env with the current policy, keeping what the learner
@@ -835,6 +915,16 @@ impl Trainer {
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
                         actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&label);
+                    }
+                    if let Some(d) = &mut self.dagger_dataset {
+                        let a = &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+                        d.push(
+                            i,
+                            &self.pixels[i],
+                            &self.proprio[i],
+                            label,
+                            [a[0], a[1], a[2], a[3]],
+                        );
                     }
                 }
             }
@@ -904,6 +994,9 @@ impl Trainer {
                     if dagger {
                         self.experts[i] = Expert::new();
                         self.teacher_labels[i] = [0.0; 4];
+                    }
+                    if let Some(d) = &mut self.dagger_dataset {
+                        d.end_episode(i, self.venv.logs()[i].rng_at_reset.clone());
                     }
                 }
                 self.pixels[i] = o.obs.pixels;
@@ -1034,6 +1127,7 @@ impl Trainer {
             } else {
                 f32::NAN
             },
+            imitation_replay_mse: f32::NAN,
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],

@@ -15,8 +15,9 @@
 //! [`BAR_PASS`] within its budget of updates.
 
 use corvid_env::rng::Rng;
+use corvid_rl::dagger::DaggerDataset;
 use corvid_rl::kfac::StatSubsample;
-use corvid_rl::learn::{learn, Batch, Optimizer};
+use corvid_rl::learn::{imitate, learn, Batch, Optimizer};
 use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
 use corvid_rl::policy;
 use corvid_rl::trainer::{Learner, TrainConfig};
@@ -231,6 +232,89 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
         );
     }
     errors
+}
+
+/// DAgger's aggregated dataset on the bar task: a fixed dataset of [`REPLAY_SAMPLES`] labelled
+/// images in a [`DaggerDataset`], minibatches drawn from it as the trainer draws them, each a
+/// step of [`imitate`] (the trainer's own replay step); the error is measured on fresh images
+/// the dataset does not hold. Returns that error after every step.
+fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
+    let mut net = Network::new(net_config(config), config.seed);
+    let Optimizer::Rmsprop(mut opt) = Optimizer::new(config, &net) else {
+        panic!("the dataset's steps are RMSprop's")
+    };
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, vec![Rng::new(0)]);
+    while dataset.len() < REPLAY_SAMPLES {
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
+        for b in 0..BAR_BATCH {
+            dataset.push(
+                0,
+                &px[b * per_px..(b + 1) * per_px],
+                &pr[b * per_pr..(b + 1) * per_pr],
+                [target[b], 0.0, 0.0, 0.0],
+                [0.0; 4],
+            );
+        }
+        dataset.end_episode(0, Rng::new(0));
+    }
+    let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut errors = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let (px, pr, labels) = dataset.sample(&mut draw, BAR_BATCH);
+        imitate(
+            &mut net,
+            &mut opt,
+            config,
+            &px,
+            &pr,
+            &labels,
+            config.dagger_imitation_coef,
+            BAR_BATCH,
+        );
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let f = net.forward(&px, &pr, BAR_BATCH);
+        errors.push(
+            (0..BAR_BATCH)
+                .map(|b| (f.mean[b * ACTION_DIM] - target[b]).powi(2))
+                .sum::<f32>()
+                / BAR_BATCH as f32,
+        );
+    }
+    errors
+}
+
+/// Samples in the bar task's fixed dataset.
+const REPLAY_SAMPLES: usize = 256;
+
+#[test]
+fn dagger_replay_learns_the_bar_from_a_dataset_and_nothing_without_its_loss() {
+    let config = TrainConfig {
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::A2c)
+    };
+    let steps = 400;
+    let errors = imitate_bar_from_a_dataset(&config, steps);
+    let (first, last) = (
+        errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
+        tail_mean(&errors),
+    );
+    eprintln!("dataset imitation (RMSprop): squared error on fresh images {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {steps} steps");
+    assert!(
+        last < IMITATION_PASS,
+        "dataset imitation: squared error of the last {BAR_TAIL} steps {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
+    );
+    let control = imitate_bar_from_a_dataset(
+        &TrainConfig {
+            dagger_imitation_coef: 0.0,
+            ..config
+        },
+        60,
+    );
+    let blind = tail_mean(&control);
+    eprintln!("  without the imitation loss: {blind:.3}");
+    assert!(blind > 0.2, "without the loss the error fell to {blind:.3}");
 }
 
 #[test]

@@ -1,0 +1,273 @@
+//! DAgger's aggregated dataset (Ross et al. 2011): every state the workers visited, with the
+//! teacher's label, kept across updates so that the student is trained on all of its own
+//! states so far rather than on the last batch alone.
+//!
+//! The samples live in memory as the stacked observations themselves (≈ 31.7 KB each), grouped
+//! by episode. A checkpoint does not store the frames: each episode is kept as its generator at
+//! the reset and its actions (a few KB), and its observations are re-simulated on load, exactly
+//! as the envs themselves are ([`corvid_env::vec_env::EpisodeLog`]). So a resumed run trains on
+//! the same samples bit for bit.
+
+use std::collections::VecDeque;
+
+use rayon::prelude::*;
+
+use corvid_env::rng::Rng;
+use corvid_env::start::StartSettings;
+use corvid_env::vec_env::{replay_observations, EpisodeLog};
+use corvid_env::{EnvError, ToolChoice};
+
+/// One episode's samples: sample t is the observation after t actions since the reset, with
+/// the teacher's label for it and the action the worker then took.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetEpisode {
+    /// The worker that played it (its tool choice re-simulates it).
+    pub worker: usize,
+    /// The env's generator just before the episode's reset.
+    pub rng_at_reset: Rng,
+    /// The action taken after each sample (its last one may have ended the episode).
+    pub actions: Vec<[f32; 4]>,
+    /// The teacher's label of each sample.
+    pub labels: Vec<[f32; 4]>,
+    /// Each sample's stacked pixels, concatenated (not checkpointed: re-simulated).
+    pixels: Vec<u8>,
+    /// Each sample's stacked raw proprioception, concatenated (not checkpointed).
+    proprio: Vec<f32>,
+}
+
+impl DatasetEpisode {
+    /// An episode with no samples yet.
+    pub fn new(worker: usize, rng_at_reset: Rng) -> DatasetEpisode {
+        DatasetEpisode {
+            worker,
+            rng_at_reset,
+            actions: Vec::new(),
+            labels: Vec::new(),
+            pixels: Vec::new(),
+            proprio: Vec::new(),
+        }
+    }
+
+    /// Its number of samples.
+    pub fn len(&self) -> usize {
+        self.labels.len()
+    }
+
+    /// Whether it has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.labels.is_empty()
+    }
+}
+
+/// How to rebuild a worker's env for re-simulation: its tool choice, the frame stack, k_w and
+/// the start settings of the run.
+#[derive(Debug, Clone)]
+pub struct ReplayEnvs {
+    /// Each worker's tool choice.
+    pub tools: Vec<ToolChoice>,
+    /// Frames per observation.
+    pub stack: usize,
+    /// The reward shaping's k_w (does not change observations, but the env checks it).
+    pub shaping_scale_m: f32,
+    /// The env's start settings.
+    pub start: StartSettings,
+}
+
+/// The aggregated dataset: finished episodes, oldest first, and each worker's current one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaggerDataset {
+    /// Samples kept at most; when over, the oldest finished episodes are dropped whole (the
+    /// workers' current episodes are always kept, so a very small capacity can be exceeded
+    /// by them).
+    pub capacity: usize,
+    /// Finished episodes, oldest first.
+    pub finished: VecDeque<DatasetEpisode>,
+    /// Each worker's current episode.
+    pub current: Vec<DatasetEpisode>,
+}
+
+impl DaggerDataset {
+    /// An empty dataset whose workers' current episodes began with these generators.
+    pub fn new(capacity: usize, rngs_at_reset: Vec<Rng>) -> DaggerDataset {
+        DaggerDataset {
+            capacity,
+            finished: VecDeque::new(),
+            current: rngs_at_reset
+                .into_iter()
+                .enumerate()
+                .map(|(w, r)| DatasetEpisode::new(w, r))
+                .collect(),
+        }
+    }
+
+    /// Samples held.
+    pub fn len(&self) -> usize {
+        self.finished
+            .iter()
+            .chain(&self.current)
+            .map(|e| e.len())
+            .sum()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Adds worker `worker`'s observation (stacked pixels and raw proprioception), its label
+    /// and the action the worker takes from it.
+    pub fn push(
+        &mut self,
+        worker: usize,
+        pixels: &[u8],
+        proprio: &[f32],
+        label: [f32; 4],
+        action: [f32; 4],
+    ) {
+        let e = &mut self.current[worker];
+        e.pixels.extend_from_slice(pixels);
+        e.proprio.extend_from_slice(proprio);
+        e.labels.push(label);
+        e.actions.push(action);
+    }
+
+    /// Worker `worker`'s episode ended; its next one began with `next_rng_at_reset`. The
+    /// finished episode joins the dataset and the oldest are dropped while over capacity.
+    pub fn end_episode(&mut self, worker: usize, next_rng_at_reset: Rng) {
+        let done = std::mem::replace(
+            &mut self.current[worker],
+            DatasetEpisode::new(worker, next_rng_at_reset),
+        );
+        if !done.is_empty() {
+            self.finished.push_back(done);
+        }
+        while self.len() > self.capacity && !self.finished.is_empty() {
+            self.finished.pop_front();
+        }
+    }
+
+    /// `count` samples drawn uniformly with replacement: their stacked pixels, stacked raw
+    /// proprioception and labels, each concatenated. Empty if the dataset is.
+    pub fn sample(&self, rng: &mut Rng, count: usize) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
+        let episodes: Vec<&DatasetEpisode> = self
+            .finished
+            .iter()
+            .chain(&self.current)
+            .filter(|e| !e.is_empty())
+            .collect();
+        let mut ends = Vec::with_capacity(episodes.len());
+        let mut total = 0usize;
+        for e in &episodes {
+            total += e.len();
+            ends.push(total);
+        }
+        let (mut px, mut pr, mut lb) = (Vec::new(), Vec::new(), Vec::new());
+        if total == 0 {
+            return (px, pr, lb);
+        }
+        for _ in 0..count {
+            let k = rng.below(total as u64) as usize;
+            let e = ends.partition_point(|&end| end <= k);
+            let ep = episodes[e];
+            let t = k - (ends[e] - ep.len());
+            let (pl, rl) = (ep.pixels.len() / ep.len(), ep.proprio.len() / ep.len());
+            px.extend_from_slice(&ep.pixels[t * pl..(t + 1) * pl]);
+            pr.extend_from_slice(&ep.proprio[t * rl..(t + 1) * rl]);
+            lb.extend_from_slice(&ep.labels[t]);
+        }
+        (px, pr, lb)
+    }
+
+    /// Rebuilds every episode's observations by re-simulating it (after a checkpoint's load,
+    /// which keeps only generators, actions and labels). Fails if an episode does not replay.
+    pub fn resimulate(&mut self, envs: &ReplayEnvs) -> Result<(), EnvError> {
+        let rebuild = |e: &mut DatasetEpisode| -> Result<(), EnvError> {
+            let tool = envs.tools.get(e.worker).cloned().ok_or_else(|| {
+                EnvError::BadAction(format!(
+                    "dataset episode of worker {} of {}",
+                    e.worker,
+                    envs.tools.len()
+                ))
+            })?;
+            if e.actions.len() != e.labels.len() {
+                return Err(EnvError::BadAction(format!(
+                    "dataset episode: {} actions for {} labels",
+                    e.actions.len(),
+                    e.labels.len()
+                )));
+            }
+            let log = EpisodeLog {
+                rng_at_reset: e.rng_at_reset.clone(),
+                actions: e.actions[..e.len().saturating_sub(1)].to_vec(),
+                expert_steps: 0,
+            };
+            let obs =
+                replay_observations(tool, envs.stack, &log, envs.shaping_scale_m, envs.start)?;
+            e.pixels = obs.iter().flat_map(|o| o.pixels.iter().copied()).collect();
+            e.proprio = obs.iter().flat_map(|o| o.proprio.iter().copied()).collect();
+            Ok(())
+        };
+        let mut all: Vec<&mut DatasetEpisode> = self
+            .finished
+            .iter_mut()
+            .chain(self.current.iter_mut())
+            .collect();
+        all.par_iter_mut()
+            .filter(|e| !e.is_empty())
+            .try_for_each(|e| rebuild(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn filled(capacity: usize) -> DaggerDataset {
+        let mut d = DaggerDataset::new(capacity, vec![Rng::new(1), Rng::new(2)]);
+        for t in 0..5u8 {
+            for w in 0..2 {
+                let v = (w as u8) * 100 + t;
+                d.push(w, &[v, v], &[v as f32], [v as f32; 4], [0.0; 4]);
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn finished_episodes_join_and_the_oldest_leave_when_over_capacity() {
+        let mut d = filled(12);
+        assert_eq!(d.len(), 10);
+        d.end_episode(0, Rng::new(3));
+        assert_eq!((d.finished.len(), d.len()), (1, 10));
+        assert_eq!(d.current[0].rng_at_reset, Rng::new(3));
+        for t in 0..4u8 {
+            d.push(0, &[t, t], &[0.0], [0.0; 4], [0.0; 4]);
+        }
+        // 14 > 12: the finished episode (worker 0's first) goes; the current ones stay.
+        d.end_episode(1, Rng::new(4));
+        assert_eq!(d.finished.len(), 1);
+        assert_eq!(d.finished[0].worker, 1);
+        assert_eq!(d.len(), 9);
+    }
+
+    #[test]
+    fn samples_are_whole_observations_with_their_labels() {
+        let d = filled(100);
+        let mut rng = Rng::new(9);
+        let (px, pr, lb) = d.sample(&mut rng, 50);
+        assert_eq!((px.len(), pr.len(), lb.len()), (100, 50, 200));
+        let mut seen = std::collections::HashSet::new();
+        for k in 0..50 {
+            let v = px[2 * k];
+            assert_eq!(px[2 * k + 1], v);
+            assert_eq!(pr[k], v as f32);
+            assert_eq!(lb[4 * k], v as f32);
+            seen.insert(v);
+        }
+        assert!(seen.len() >= 8, "uniform over the 10 samples: {seen:?}");
+        assert!(DaggerDataset::new(5, vec![Rng::new(0)])
+            .sample(&mut rng, 3)
+            .0
+            .is_empty());
+    }
+}
