@@ -327,6 +327,10 @@ pub struct Expert {
     long_turn_wanted: bool,
     /// The long turn's remaining set-point waypoints (ρ, ψ, θ, unwrapped); empty otherwise.
     long_turn: Vec<[f32; 3]>,
+    /// A teacher for DAgger (see [`Expert::following_the_arm`]): when the joint target leads
+    /// the arm by more than this (rad, any joint), the set-point restarts from the arm.
+    #[serde(default)]
+    follow_arm_rad: Option<f32>,
 }
 
 impl Default for Expert {
@@ -562,6 +566,21 @@ impl Expert {
             tool_radius: f32::MAX,
             long_turn_wanted: false,
             long_turn: Vec::new(),
+            follow_arm_rad: None,
+        }
+    }
+
+    /// The expert as a teacher of states it does not steer (DAgger): its set-point moves on
+    /// from where it was, so when someone else's actions move the arm, its target runs ahead
+    /// (a median lead of 0.9–1.5 rad under random torques, against 0.02–0.03 rad when it
+    /// drives itself) and its labels become saturated torques towards a point the observation
+    /// does not show. Following the arm, the set-point restarts from the arm's pose whenever
+    /// the joint target leads it by more than `tolerance_rad`, so the label is the expert's
+    /// next move from the state the student is in.
+    pub fn following_the_arm(tolerance_rad: f32) -> Expert {
+        Expert {
+            follow_arm_rad: Some(tolerance_rad),
+            ..Expert::new()
         }
     }
 
@@ -580,6 +599,12 @@ impl Expert {
         self.setpoint_vel = [0.0; 3];
     }
 
+    /// How far the arm is from the joint target the expert last aimed at (rad, per joint):
+    /// the set-point's lead over the arm. None before the first action.
+    pub fn joint_target_lead(&self, q: [f32; 3]) -> Option<[f32; 3]> {
+        self.last_q_target.map(|t| [0, 1, 2].map(|i| t[i] - q[i]))
+    }
+
     /// The current phase.
     pub fn phase(&self) -> Phase {
         self.phase
@@ -596,6 +621,11 @@ impl Expert {
         let s = &info.state;
         let pts = &info.points;
         let q = s.joints;
+        if let (Some(tol), Some(lead)) = (self.follow_arm_rad, self.joint_target_lead(q)) {
+            if lead.iter().any(|l| l.abs() > tol) {
+                self.reset_setpoint();
+            }
+        }
         let tool_angle = s.tool_pose[2];
         let (pinch, grip_angle) = kinematics::forward(q);
         let current = {
@@ -1125,6 +1155,57 @@ pub fn run_episode_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_teacher_following_the_arm_keeps_its_target_near_an_arm_it_does_not_steer() {
+        // Random torques drive the arm; the expert only labels. As it is, its target runs
+        // ahead along its own plan; following the arm, it stays within reach of the arm.
+        let median_lead = |make: &dyn Fn() -> Expert| {
+            let mut rng = crate::rng::Rng::new(5);
+            let mut leads = Vec::new();
+            for seed in 0..3 {
+                let mut env = crate::Env::new(crate::ToolChoice::parse("T").unwrap());
+                let (_, mut info) = env.reset(Some(seed), None).unwrap();
+                let shape = env.tool_shape().unwrap().clone();
+                let mut expert = make();
+                for _ in 0..300 {
+                    let a = expert.act(&info, &shape);
+                    let lead = expert.joint_target_lead(info.state.joints).unwrap();
+                    leads.push(lead.iter().fold(0.0f32, |m, l| m.max(l.abs())));
+                    let random = [0, 1, 2].map(|_| rng.unit() * 2.0 - 1.0);
+                    let step = env.step(&[random[0], random[1], random[2], a[3]]).unwrap();
+                    info = step.info;
+                    if step.terminated || step.truncated {
+                        break;
+                    }
+                }
+            }
+            leads.sort_by(f32::total_cmp);
+            leads[leads.len() / 2]
+        };
+        let (plain, following) = (
+            median_lead(&Expert::new),
+            median_lead(&|| Expert::following_the_arm(0.25)),
+        );
+        assert!(plain > 0.8, "plain expert's median lead {plain}");
+        assert!(
+            following < 0.4,
+            "following expert's median lead {following}"
+        );
+        // It still solves the task when it drives.
+        let mut env = crate::Env::new(crate::ToolChoice::parse("T").unwrap());
+        let (_, mut info) = env.reset(Some(1), None).unwrap();
+        let shape = env.tool_shape().unwrap().clone();
+        let mut expert = Expert::following_the_arm(0.25);
+        let solved = loop {
+            let step = env.step(&expert.act(&info, &shape)).unwrap();
+            info = step.info;
+            if step.terminated || step.truncated {
+                break step.terminated;
+            }
+        };
+        assert!(solved);
+    }
 
     #[test]
     fn a_long_turn_goes_round_through_straight_down_and_stays_reachable() {

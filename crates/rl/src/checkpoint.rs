@@ -964,6 +964,7 @@ mod tests {
             learner: crate::trainer::Learner::A2c,
             dagger_imitation_coef: 1.0,
             dagger_replay_capacity: 900,
+            dagger_teacher_follows_arm_rad: 0.25,
             dagger_replay_steps: 2,
             dagger_replay_batch: 16,
             ..Default::default()

@@ -247,6 +247,15 @@ pub struct TrainConfig {
     /// frames on load. `metrics.csv` logs `imitation_replay_mse`.
     #[serde(default)]
     pub dagger_replay_capacity: usize,
+    /// DAgger's teacher follows the arm (0 = off): when the expert's joint target leads the arm
+    /// by more than this (rad, any joint), its set-point restarts from the arm's pose
+    /// ([`Expert::following_the_arm`]). Without it, on the student's states the expert's
+    /// set-point runs ahead along its own plan (median lead 0.9–1.5 rad under random torques,
+    /// 0.02–0.03 rad when it drives), and its labels are saturated torques towards a point the
+    /// observation does not show. At 0.25 the expert alone solves 34 of 40 episodes (35 as
+    /// it is), and with half its actions replaced by random ones 18 of 40 (12 as it is).
+    #[serde(default)]
+    pub dagger_teacher_follows_arm_rad: f32,
     /// Steps on the dataset after each update.
     #[serde(default = "dagger_default_replay_steps")]
     pub dagger_replay_steps: u32,
@@ -368,6 +377,7 @@ impl Default for TrainConfig {
             dagger_policy_gradient: false,
             dagger_label_smoothing: dagger_default_label_smoothing(),
             dagger_replay_capacity: 0,
+            dagger_teacher_follows_arm_rad: 0.0,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
         }
@@ -447,6 +457,12 @@ impl TrainConfig {
                     .into(),
             );
         }
+        let tol = self.dagger_teacher_follows_arm_rad;
+        if !(tol.is_finite() && tol >= 0.0) {
+            return Err(format!(
+                "dagger_teacher_follows_arm_rad must be a number ≥ 0 (0 = off), got {tol}"
+            ));
+        }
         if self.dagger_replay_capacity > 0 {
             if !self.dagger() {
                 return Err("dagger_replay_capacity: the dataset is DAgger's; set dagger_imitation_coef > 0".into());
@@ -479,6 +495,14 @@ impl TrainConfig {
     /// Whether DAgger from the scripted expert is on.
     pub fn dagger(&self) -> bool {
         self.dagger_imitation_coef > 0.0
+    }
+
+    /// A fresh DAgger teacher for an episode.
+    pub fn dagger_teacher(&self) -> Expert {
+        match self.dagger_teacher_follows_arm_rad {
+            t if t > 0.0 => Expert::following_the_arm(t),
+            _ => Expert::new(),
+        }
     }
 
     /// DAgger's β after `updates_done` updates: the probability that a step executes the
@@ -745,6 +769,7 @@ impl Trainer {
         let n = first.len();
         let config_seed = config.seed;
         let config_replay = config.dagger_replay_capacity;
+        let config_teacher = config.dagger_teacher();
         let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
         Ok(Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
@@ -769,7 +794,7 @@ impl Trainer {
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
             curriculum,
-            experts: vec![Expert::new(); n],
+            experts: vec![config_teacher; n],
             teacher_labels: vec![[0.0; 4]; n],
             dagger_dataset: (config_replay > 0)
                 .then(|| DaggerDataset::new(config_replay, rngs_at_reset)),
@@ -992,7 +1017,7 @@ impl Trainer {
                     self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
                     if dagger {
-                        self.experts[i] = Expert::new();
+                        self.experts[i] = self.config.dagger_teacher();
                         self.teacher_labels[i] = [0.0; 4];
                     }
                     if let Some(d) = &mut self.dagger_dataset {
