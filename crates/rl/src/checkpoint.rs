@@ -27,7 +27,7 @@ use corvid_env::rng::Rng;
 use corvid_env::vec_env::{EpisodeLog, VecEnv};
 use corvid_env::{ToolChoice, ToolKind};
 
-use crate::dagger::{DaggerDataset, DatasetEpisode, ReplayEnvs};
+use crate::dagger::{DaggerDataset, DatasetEpisode, ReplayEnvs, Teacher};
 use crate::trainer::{Optimizer, TrainConfig, Trainer};
 
 /// Version of the checkpoint layout; bumped on any change.
@@ -370,11 +370,14 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         kfac_stats_seen,
         kfac_stat_batches,
         curriculum: trainer.curriculum.clone(),
-        experts: trainer.config.dagger().then(|| trainer.experts.clone()),
+        experts: trainer
+            .config
+            .dagger()
+            .then(|| trainer.teachers.iter().map(|t| t.expert.clone()).collect()),
         teacher_labels: trainer
             .config
             .dagger()
-            .then(|| trainer.teacher_labels.clone()),
+            .then(|| trainer.teachers.iter().map(|t| t.label).collect()),
         dagger_dataset: trainer.dagger_dataset.as_ref().map(dataset_json),
         envs: trainer
             .venv
@@ -692,26 +695,29 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 "a DAgger run's checkpoint without its experts".to_string(),
             )
         })?;
-        if experts.len() != t.experts.len() {
+        let workers = t.teachers.len();
+        if experts.len() != workers {
             return Err(corrupt(
                 &json_path,
-                format!("{} experts for {} workers", experts.len(), t.experts.len()),
+                format!("{} experts for {workers} workers", experts.len()),
             ));
         }
-        t.experts = experts;
-        if let Some(labels) = &json.teacher_labels {
-            if labels.len() != t.teacher_labels.len() {
-                return Err(corrupt(
-                    &json_path,
-                    format!(
-                        "{} teacher labels for {} workers",
-                        labels.len(),
-                        t.teacher_labels.len()
-                    ),
-                ));
-            }
-            t.teacher_labels = labels.clone();
+        // Checkpoints from before the label filter have no labels: zeros, as at a reset.
+        let labels = json
+            .teacher_labels
+            .clone()
+            .unwrap_or_else(|| vec![[0.0; 4]; workers]);
+        if labels.len() != workers {
+            return Err(corrupt(
+                &json_path,
+                format!("{} teacher labels for {workers} workers", labels.len()),
+            ));
         }
+        t.teachers = experts
+            .into_iter()
+            .zip(labels)
+            .map(|(expert, label)| Teacher { expert, label })
+            .collect();
     }
     if let Some(d) = &mut t.dagger_dataset {
         let saved = json.dagger_dataset.as_ref().ok_or_else(|| {
@@ -1051,7 +1057,7 @@ mod tests {
         }
         let saved = save(&first, &dir).unwrap();
         assert_ne!(
-            first.experts[0],
+            first.teachers[0].expert,
             corvid_env::expert::Expert::new(),
             "mid-episode"
         );

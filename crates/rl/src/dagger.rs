@@ -1,6 +1,8 @@
-//! DAgger's aggregated dataset (Ross et al. 2011): every state the workers visited, with the
-//! teacher's label, kept across updates so that the student is trained on all of its own
-//! states so far rather than on the last batch alone.
+//! DAgger's parts (Ross et al. 2011) beside the trainer: each worker's [`Teacher`] (the
+//! scripted expert following the worker's episode, and its filtered label), and the aggregated
+//! dataset: every state the workers visited, with the teacher's label, kept across updates so
+//! that the student is trained on all of its own states so far rather than on the last batch
+//! alone.
 //!
 //! The samples live in memory as the stacked observations themselves (≈ 31.7 KB each), grouped
 //! by episode. A checkpoint does not store the frames: each episode is kept as its generator at
@@ -12,10 +14,43 @@ use std::collections::VecDeque;
 
 use rayon::prelude::*;
 
+use corvid_env::expert::Expert;
 use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
 use corvid_env::vec_env::{replay_observations, EpisodeLog};
-use corvid_env::{EnvError, ToolChoice};
+use corvid_env::{EnvError, Info, ToolChoice, ToolShape};
+
+/// One worker's DAgger teacher: the scripted expert, following the worker's current episode
+/// (fresh at each reset), and its label filtered over the episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Teacher {
+    /// The expert, mid-episode.
+    pub expert: Expert,
+    /// The last label (0 at the reset).
+    pub label: [f32; 4],
+}
+
+impl Teacher {
+    /// A teacher at an episode's start.
+    pub fn new(expert: Expert) -> Teacher {
+        Teacher {
+            expert,
+            label: [0.0; 4],
+        }
+    }
+
+    /// The label of the state `info` (true state, tool `shape`): the expert's action clamped to
+    /// [−1, 1], its three torques low-pass filtered, label = (1 − α)·label + α·a* (α = 1: the
+    /// expert itself); the gripper's command as it is.
+    pub fn label(&mut self, info: &Info, shape: &ToolShape, alpha: f32) -> [f32; 4] {
+        let a = self.expert.act(info, shape).map(|v| v.clamp(-1.0, 1.0));
+        for (l, a) in self.label.iter_mut().zip(&a).take(3) {
+            *l = (1.0 - alpha) * *l + alpha * a;
+        }
+        self.label[3] = a[3];
+        self.label
+    }
+}
 
 /// One episode's samples: sample t is the observation after t actions since the reset, with
 /// the teacher's label for it and the action the worker then took.

@@ -16,7 +16,7 @@ use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
-use crate::dagger::DaggerDataset;
+use crate::dagger::{DaggerDataset, Teacher};
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
@@ -688,11 +688,9 @@ pub struct Trainer {
     patch_buffer: Vec<f32>,
     /// The reverse curriculum's state (with `config.curriculum`).
     pub curriculum: Option<Curriculum>,
-    /// DAgger: each worker's scripted expert, following the worker's current episode (fresh
-    /// at each reset; unused without DAgger).
-    pub(crate) experts: Vec<Expert>,
-    /// DAgger: each worker's filtered label (`dagger_label_smoothing`), 0 at each reset.
-    pub(crate) teacher_labels: Vec<[f32; 4]>,
+    /// DAgger: each worker's teacher, following the worker's current episode (fresh at each
+    /// reset; unused without DAgger).
+    pub(crate) teachers: Vec<Teacher>,
     /// DAgger's aggregated dataset (with `dagger_replay_capacity`).
     pub dagger_dataset: Option<DaggerDataset>,
 }
@@ -794,8 +792,7 @@ impl Trainer {
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
             curriculum,
-            experts: vec![config_teacher; n],
-            teacher_labels: vec![[0.0; 4]; n],
+            teachers: vec![Teacher::new(config_teacher); n],
             dagger_dataset: (config_replay > 0)
                 .then(|| DaggerDataset::new(config_replay, rngs_at_reset)),
         })
@@ -929,14 +926,8 @@ impl Trainer {
                     let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
                         unreachable!("workers are always mid-episode") // reset before the first rollout
                     };
-                    let a = self.experts[i].act(info, shape).map(|v| v.clamp(-1.0, 1.0));
-                    let alpha = self.config.dagger_label_smoothing;
-                    let label = &mut self.teacher_labels[i];
-                    for d in 0..3 {
-                        label[d] = (1.0 - alpha) * label[d] + alpha * a[d];
-                    }
-                    label[3] = a[3];
-                    let label = *label;
+                    let label =
+                        self.teachers[i].label(info, shape, self.config.dagger_label_smoothing);
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
                         actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&label);
@@ -1017,8 +1008,7 @@ impl Trainer {
                     self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
                     if dagger {
-                        self.experts[i] = self.config.dagger_teacher();
-                        self.teacher_labels[i] = [0.0; 4];
+                        self.teachers[i] = Teacher::new(self.config.dagger_teacher());
                     }
                     if let Some(d) = &mut self.dagger_dataset {
                         d.end_episode(i, self.venv.logs()[i].rng_at_reset.clone());
