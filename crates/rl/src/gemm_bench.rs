@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use crate::linalg::{gram, matmul, matmul_tn_rows, Mat};
 use crate::network::{NetConfig, Network, IMAGE_HW, PROPRIO_IN, TRUNK_OUT};
+use crate::patch_gram::{patch_gram, PatchGrid};
 
 /// How a product is computed (each maps to one function of [`crate::linalg`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -17,6 +18,10 @@ pub enum Kind {
     Gram,
     /// `aᵀ·b` of `a` `[k, m]`, `b` `[k, n]` by [`matmul_tn_rows`] (weight gradients).
     TransposedRows,
+    /// `xᵀx` of a conv's patch matrix `x` `[k, m]` from the tiles its patches share, by
+    /// [`patch_gram`] (kernel twice the stride); counted as the Gram's work, so its GFLOP/s is
+    /// an effective rate that can pass the peak.
+    TiledGram(PatchGrid),
 }
 
 /// One product of the learner.
@@ -41,7 +46,9 @@ impl Case {
     /// triangle, the work that is needed).
     pub fn flops(&self) -> f64 {
         match self.kind {
-            Kind::Gram => self.k as f64 * self.m as f64 * (self.m as f64 + 1.0),
+            Kind::Gram | Kind::TiledGram(_) => {
+                self.k as f64 * self.m as f64 * (self.m as f64 + 1.0)
+            }
             _ => 2.0 * self.m as f64 * self.n as f64 * self.k as f64,
         }
     }
@@ -159,6 +166,23 @@ pub fn learner_cases(rollout_batch: usize, update_batch: usize) -> Vec<Case> {
             k: update_batch * s,
             kind: Kind::Gram,
         });
+        let grid = PatchGrid {
+            in_c: conv.in_c,
+            k: conv.k,
+            stride: conv.stride,
+            out_h: ho,
+            out_w: wo,
+        };
+        if grid.tiles_apply() {
+            cases.push(Case {
+                name: format!("conv{l}.factor_a.tiled"),
+                what: "K-FAC's A from the shared tiles (what the learner runs; effective rate)",
+                m: p,
+                n: p,
+                k: update_batch * s,
+                kind: Kind::TiledGram(grid),
+            });
+        }
         hw = (ho, wo);
     }
     cases.push(Case {
@@ -206,6 +230,12 @@ pub fn time_case(case: &Case, reps: usize) -> Timing {
             let x = fill(k * m, 3);
             let mut out = vec![0.0; m * m];
             Box::new(move || gram(&mut out, &x, k, m, 1.0))
+        }
+        Kind::TiledGram(grid) => {
+            let x = fill(k * m, 3);
+            let mut out = vec![0.0; m * m];
+            let batch = k / (grid.out_h * grid.out_w);
+            Box::new(move || patch_gram(&mut out, &x, batch, grid, 1.0))
         }
         Kind::TransposedRows => {
             let (a, b) = (fill(k * m, 4), fill(k * n, 5));

@@ -28,6 +28,21 @@ use corvid_env::rng::Rng;
 
 use crate::linalg::{gram, matmul, Mat as MatView};
 use crate::network::{Grads, Network};
+use crate::patch_gram::{patch_gram, PatchGrid};
+
+/// One layer's input to the factor statistics ([`Kfac::update_stats`]).
+#[derive(Debug, Clone, Copy)]
+pub struct StatInput<'a> {
+    /// The layer's name (`trunk.conv1`): its blocks are `<layer>.weight` and `<layer>.bias`.
+    pub layer: &'static str,
+    /// Its input rows, `[batch · positions, in_dim]` (a conv's patches).
+    pub x: &'a [f32],
+    /// Rows per sample: a conv's output positions, 1 for a dense layer.
+    pub positions: usize,
+    /// A conv's patch layout, when the exact A may be built from the tiles its patches share
+    /// ([`patch_gram`]: kernels of twice the stride, conv1 and conv2 of the paper's network).
+    pub patch_grid: Option<PatchGrid>,
+}
 
 /// K-FAC's settings (the paper's values by default).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -334,12 +349,7 @@ impl Kfac {
 
     /// Folds one batch's statistics into the running factors: the layers' inputs (from the
     /// forward pass) and their output gradients under the Fisher loss (from its backward pass).
-    pub fn update_stats(
-        &mut self,
-        inputs: &[(&'static str, &[f32], usize)],
-        fisher: &Grads,
-        batch: usize,
-    ) {
+    pub fn update_stats(&mut self, inputs: &[StatInput], fisher: &Grads, batch: usize) {
         let first = !self.stats_seen;
         let decay = if self.config.stat_mean_start {
             // The k-th batch (k ≥ 2) gets weight 1/k until that falls below 1 − stat_decay.
@@ -349,7 +359,8 @@ impl Kfac {
             self.config.stat_decay
         };
         let stat_fraction = self.config.stat_rows_fraction.clamp(1e-3, 1.0);
-        for (layer_index, (layer, x, positions)) in inputs.iter().enumerate() {
+        for (layer_index, input) in inputs.iter().enumerate() {
+            let (layer, x, positions) = (&input.layer, input.x, &input.positions);
             let Some((_, g)) = fisher.layer_out.iter().find(|(n, _)| n == layer) else {
                 continue;
             };
@@ -410,11 +421,18 @@ impl Kfac {
                                 .collect(),
                         )
                     };
-                    block.a.update(
-                        &covariance(&xs, picked.len(), in_dim, w / (s * s * b)),
-                        decay,
-                        first,
-                    );
+                    let a_scale = w / (s * s * b);
+                    let a = match input.patch_grid.filter(|g| g.tiles_apply()) {
+                        Some(grid) if picked.len() == rows => {
+                            // Exact statistics of a conv whose patches share tiles: the same
+                            // XᵀX with ≈ 1.9× fewer multiply-adds.
+                            let mut a = vec![0.0; in_dim * in_dim];
+                            patch_gram(&mut a, x, batch, grid, a_scale);
+                            a
+                        }
+                        _ => covariance(&xs, picked.len(), in_dim, a_scale),
+                    };
+                    block.a.update(&a, decay, first);
                     block.g.update(
                         &covariance(&gs, picked.len(), out, w / (b * s)),
                         decay,
@@ -788,7 +806,20 @@ mod tests {
             named: vec![],
             layer_out: vec![("trunk.conv1".into(), g.clone())],
         };
-        kfac.update_stats(&[("trunk.conv1", &patches, s)], &grads, batch);
+        let input = StatInput {
+            layer: "trunk.conv1",
+            x: &patches,
+            positions: s,
+            // Kernels of twice the stride (conv1, conv2) take the tiled product.
+            patch_grid: Some(PatchGrid {
+                in_c,
+                k,
+                stride,
+                out_h: ho,
+                out_w: wo,
+            }),
+        };
+        kfac.update_stats(&[input], &grads, batch);
         // Brute force: loop over samples and positions, straight from the definitions; the
         // patch (feature order c_in·kh·kw) is read from the input, not from im2col.
         let (bf, sf) = (batch as f64, s as f64);

@@ -159,6 +159,28 @@ impl Conv2d {
 
     /// [`Conv2d::im2col`] into `out` (`[batch·ho·wo, in_c·k·k]`).
     pub fn im2col_into(&self, x: &[f32], batch: usize, h: usize, w: usize, out: &mut [f32]) {
+        self.im2col_planar_into(
+            &nhwc_to_planar(x, batch, h * w, self.in_c),
+            batch,
+            h,
+            w,
+            out,
+        );
+    }
+
+    /// [`Conv2d::im2col_into`] from a channel-major input `[batch, in_c, h, w]`: a patch row
+    /// is `in_c · k` runs of `k` neighbouring floats of the input, each copied whole (reading
+    /// the NHWC input would gather one float at a time). The same patches, bit for bit.
+    pub fn im2col_planar_into(
+        &self,
+        planar: &[f32],
+        batch: usize,
+        h: usize,
+        w: usize,
+        out: &mut [f32],
+    ) {
+        /// Patch rows per parallel task: enough work to be worth a task.
+        const ROWS_PER_TASK: usize = 32;
         let (ho, wo) = self.out_hw(h, w);
         let (c, k, s, p) = (self.in_c, self.k, self.stride, self.patch_len());
         assert_eq!(
@@ -166,20 +188,23 @@ impl Conv2d {
             batch * ho * wo * p,
             "patch buffer does not match"
         ); // caller bug
-           // Rows are independent: gather them on all cores.
-        out.par_chunks_mut(p).enumerate().for_each(|(row, patch)| {
-            let b = row / (ho * wo);
-            let (oy, ox) = ((row / wo) % ho, row % wo);
-            for i in 0..k {
-                for j in 0..k {
-                    let (y, xx) = (oy * s + i, ox * s + j);
-                    let pixel = &x[((b * h + y) * w + xx) * c..((b * h + y) * w + xx + 1) * c];
-                    for (ci, v) in pixel.iter().enumerate() {
-                        patch[(ci * k + i) * k + j] = *v;
+        assert_eq!(planar.len(), batch * c * h * w, "input does not match"); // caller bug
+        out.par_chunks_mut(p * ROWS_PER_TASK)
+            .enumerate()
+            .for_each(|(task, rows)| {
+                for (r, patch) in rows.chunks_exact_mut(p).enumerate() {
+                    let row = task * ROWS_PER_TASK + r;
+                    let b = row / (ho * wo);
+                    let (oy, ox) = ((row / wo) % ho, row % wo);
+                    let image = &planar[b * c * h * w..(b + 1) * c * h * w];
+                    for ci in 0..c {
+                        for i in 0..k {
+                            let src = (ci * h + oy * s + i) * w + ox * s;
+                            patch[(ci * k + i) * k..][..k].copy_from_slice(&image[src..src + k]);
+                        }
                     }
                 }
-            }
-        });
+            });
     }
 
     fn col2im(&self, dpatches: &[f32], batch: usize, h: usize, w: usize) -> Vec<f32> {
@@ -280,6 +305,27 @@ impl Conv2d {
         let params = self.backward_params(patches, dy);
         (self.backward_input(dy, batch, h, w), params)
     }
+}
+
+/// `[batch, positions, channels]` → `[batch, channels, positions]`.
+pub fn nhwc_to_planar(x: &[f32], batch: usize, positions: usize, channels: usize) -> Vec<f32> {
+    assert_eq!(
+        x.len(),
+        batch * positions * channels,
+        "input does not match"
+    ); // caller bug
+    let mut out = vec![0.0; x.len()];
+    for (src, dst) in x
+        .chunks_exact(positions * channels)
+        .zip(out.chunks_exact_mut(positions * channels))
+    {
+        for (pos, px) in src.chunks_exact(channels).enumerate() {
+            for (ci, v) in px.iter().enumerate() {
+                dst[ci * positions + pos] = *v;
+            }
+        }
+    }
+    out
 }
 
 /// Leaky ReLU, elementwise.

@@ -15,6 +15,7 @@ pub mod learn;
 pub mod linalg;
 pub mod network;
 pub mod normalizer;
+pub mod patch_gram;
 pub mod policy;
 pub mod rmsprop;
 pub mod run;

@@ -10,7 +10,9 @@
 //! Value: FC 64, FC 64, FC 1 with Leaky ReLU (the paper), the output activation an option.
 //! Parameters are named by path (`trunk.conv1.weight`).
 
+use crate::kfac::StatInput;
 use crate::layers::{self, Conv2d, Linear, ParamGrads};
+use crate::patch_gram::PatchGrid;
 use corvid_env::rng::Rng;
 
 /// Stacked frames per observation.
@@ -367,26 +369,45 @@ impl Network {
         }
     }
 
-    /// The K-FAC layers in order: (path, input rows as used by the layer's GEMM, positions per
-    /// sample). Conv inputs are the im2col patches `[batch·positions, in_c·k·k]`.
-    pub fn layer_inputs<'f>(&self, f: &'f Forward) -> Vec<(&'static str, &'f [f32], usize)> {
-        let pos = |i: usize| {
-            let conv = [&self.conv1, &self.conv2, &self.conv3][i];
+    /// The K-FAC layers in order: each one's name, input rows as used by its GEMM and positions
+    /// per sample. Conv inputs are the im2col patches `[batch·positions, in_c·k·k]`, with their
+    /// layout (for the tiled factor of conv1 and conv2).
+    pub fn layer_inputs<'f>(&self, f: &'f Forward) -> Vec<StatInput<'f>> {
+        let convs = [&self.conv1, &self.conv2, &self.conv3];
+        let conv = |i: usize, layer: &'static str| {
+            let c = convs[i];
             let (h, w) = f.conv_in_hw[i];
-            let (ho, wo) = conv.out_hw(h, w);
-            ho * wo
+            let (out_h, out_w) = c.out_hw(h, w);
+            StatInput {
+                layer,
+                x: &f.patches[i][..],
+                positions: out_h * out_w,
+                patch_grid: Some(PatchGrid {
+                    in_c: c.in_c,
+                    k: c.k,
+                    stride: c.stride,
+                    out_h,
+                    out_w,
+                }),
+            }
+        };
+        let dense = |layer: &'static str, x: &'f [f32]| StatInput {
+            layer,
+            x,
+            positions: 1,
+            patch_grid: None,
         };
         vec![
-            ("trunk.conv1", &f.patches[0][..], pos(0)),
-            ("trunk.conv2", &f.patches[1][..], pos(1)),
-            ("trunk.conv3", &f.patches[2][..], pos(2)),
-            ("trunk.fc", &f.flat[..], 1),
-            ("policy.fc1", &f.pi_in[0][..], 1),
-            ("policy.fc2", &f.pi_in[1][..], 1),
-            ("policy.fc3", &f.pi_in[2][..], 1),
-            ("value.fc1", &f.v_in[0][..], 1),
-            ("value.fc2", &f.v_in[1][..], 1),
-            ("value.fc3", &f.v_in[2][..], 1),
+            conv(0, "trunk.conv1"),
+            conv(1, "trunk.conv2"),
+            conv(2, "trunk.conv3"),
+            dense("trunk.fc", &f.flat[..]),
+            dense("policy.fc1", &f.pi_in[0][..]),
+            dense("policy.fc2", &f.pi_in[1][..]),
+            dense("policy.fc3", &f.pi_in[2][..]),
+            dense("value.fc1", &f.v_in[0][..]),
+            dense("value.fc2", &f.v_in[1][..]),
+            dense("value.fc3", &f.v_in[2][..]),
         ]
     }
 
@@ -442,9 +463,9 @@ impl Network {
         self.forward_impl(Conv1Input::Patches(conv1_patches), proprio, batch)
     }
 
-    /// The pixels `[batch, 4, h, w, 3]` u8 as conv1's NHWC input, channel = frame·3 + rgb,
-    /// scaled to [0, 1].
-    fn pixels_nhwc(pixels: &[u8], batch: usize) -> Vec<f32> {
+    /// The pixels `[batch, 4, h, w, 3]` u8 as conv1's channel-major input `[batch, 12, h, w]`,
+    /// channel = frame·3 + rgb, scaled to [0, 1] (whole runs of it make conv1's patch rows).
+    fn pixels_planar(pixels: &[u8], batch: usize) -> Vec<f32> {
         let (h, w) = IMAGE_HW;
         let frame = h * w * 3;
         assert_eq!(
@@ -452,15 +473,18 @@ impl Network {
             batch * STACK * frame,
             "pixels do not match [batch, 4, 55, 48, 3]"
         ); // caller bug
-        let mut x = vec![0.0; batch * h * w * IN_CHANNELS];
-        for b in 0..batch {
-            for f in 0..STACK {
-                let src = &pixels[(b * STACK + f) * frame..(b * STACK + f + 1) * frame];
-                for (p, rgb) in src.chunks_exact(3).enumerate() {
-                    for c in 0..3 {
-                        x[(b * h * w + p) * IN_CHANNELS + f * 3 + c] = rgb[c] as f32 / 255.0;
-                    }
-                }
+        let mut x = vec![0.0; batch * IN_CHANNELS * h * w];
+        for (src, dst) in pixels
+            .chunks_exact(frame)
+            .zip(x.chunks_exact_mut(3 * h * w))
+        {
+            // One frame's RGB pixels → its three channel planes (channel f·3 + c of the sample).
+            let (r, gb) = dst.split_at_mut(h * w);
+            let (g, b) = gb.split_at_mut(h * w);
+            for (p, rgb) in src.chunks_exact(3).enumerate() {
+                r[p] = rgb[0] as f32 / 255.0;
+                g[p] = rgb[1] as f32 / 255.0;
+                b[p] = rgb[2] as f32 / 255.0;
             }
         }
         x
@@ -479,14 +503,16 @@ impl Network {
         in_hw[0] = hw;
         let z1 = match conv1_in {
             Conv1Input::Pixels(pixels, buf) => {
-                let x = Self::pixels_nhwc(pixels, batch);
+                let x = Self::pixels_planar(pixels, batch);
                 match buf {
                     Some(buf) => {
-                        self.conv1.im2col_into(&x, batch, hw.0, hw.1, buf);
+                        self.conv1.im2col_planar_into(&x, batch, hw.0, hw.1, buf);
                         self.conv1.forward_patches(buf)
                     }
                     None => {
-                        let (z, p) = self.conv1.forward(&x, batch, hw.0, hw.1);
+                        let mut p = vec![0.0; self.conv1_patches_len(batch)];
+                        self.conv1.im2col_planar_into(&x, batch, hw.0, hw.1, &mut p);
+                        let z = self.conv1.forward_patches(&p);
                         patches[0] = p;
                         z
                     }
