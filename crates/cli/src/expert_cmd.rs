@@ -1,28 +1,98 @@
-//! `corvid expert`: the scripted expert's success rates.
+//! `corvid expert`: the scripted expert's success rates, and how smooth its torques are (what
+//! a DAgger teacher's labels look like).
 
 use super::*;
+
+/// Which expert: the gains' scale and the arm-following tolerance (DAgger's teacher options).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ExpertVariant {
+    pub gain_scale: f32,
+    pub follows_arm_rad: f32,
+}
+
+impl ExpertVariant {
+    fn expert(&self) -> expert::Expert {
+        let e = if self.follows_arm_rad > 0.0 {
+            expert::Expert::following_the_arm(self.follows_arm_rad)
+        } else {
+            expert::Expert::new()
+        };
+        e.with_gain_scale(self.gain_scale)
+    }
+}
+
+/// The torques' smoothness over a set of episodes (the three joints; the gripper's command is
+/// left out): mean squared step-to-step change, variance about their mean, share saturated.
+fn torque_stats(episodes: &[Vec<[f32; 4]>]) -> (f64, f64, f64) {
+    let (mut change, mut changes) = (0.0f64, 0usize);
+    let mut sum = [0.0f64; 3];
+    let mut n = 0usize;
+    let mut saturated = 0usize;
+    for actions in episodes {
+        for w in actions.windows(2) {
+            change += (0..3)
+                .map(|i| ((w[1][i] - w[0][i]) as f64).powi(2))
+                .sum::<f64>();
+            changes += 3;
+        }
+        for a in actions {
+            for i in 0..3 {
+                sum[i] += a[i] as f64;
+                saturated += usize::from(a[i].abs() >= 0.999);
+            }
+            n += 1;
+        }
+    }
+    let mean = sum.map(|s| s / n.max(1) as f64);
+    let var = episodes
+        .iter()
+        .flatten()
+        .map(|a| (0..3).map(|i| (a[i] as f64 - mean[i]).powi(2)).sum::<f64>())
+        .sum::<f64>()
+        / (3 * n).max(1) as f64;
+    (
+        change / changes.max(1) as f64,
+        var,
+        saturated as f64 / (3 * n).max(1) as f64,
+    )
+}
 
 pub(crate) fn cmd_expert(
     episodes: u64,
     start: &corvid_env::start::StartSettings,
     tool: &str,
     seed: u64,
+    variant: ExpertVariant,
     as_json: bool,
 ) -> Result<()> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
+    if !(variant.gain_scale.is_finite() && variant.gain_scale > 0.0) {
+        bail!(
+            "--gain-scale must be a number > 0 (1 = the expert's gains), got {}",
+            variant.gain_scale
+        );
+    }
+    if !(variant.follows_arm_rad.is_finite() && variant.follows_arm_rad >= 0.0) {
+        bail!(
+            "--follows-arm-rad must be a number ≥ 0 (0 = off), got {}",
+            variant.follows_arm_rad
+        );
+    }
     let tools = parse_tools(tool)?;
     let mut report = serde_json::Map::new();
     for kind in tools {
-        let results: Vec<expert::EpisodeResult> = (0..episodes)
+        let runs: Vec<(expert::EpisodeResult, Vec<[f32; 4]>)> = (0..episodes)
             .into_par_iter()
             .map(|k| {
                 let mut env = Env::new(ToolChoice::Fixed(kind));
                 env.set_start_settings(*start)?;
-                expert::run_episode(&mut env, seed + k, false)
+                expert::run_controller(&mut env, seed + k, variant.expert())
             })
             .collect::<Result<_, _>>()?;
+        let (results, actions): (Vec<_>, Vec<_>) = runs.into_iter().unzip();
+        let (change, variance, saturated) = torque_stats(&actions);
         let n = results.len() as f64;
         let successes = results.iter().filter(|r| r.success).count() as f64;
         let steps: Vec<f64> = results.iter().map(|r| r.steps as f64).collect();
@@ -31,15 +101,21 @@ pub(crate) fn cmd_expert(
             "mean_steps": steps.iter().sum::<f64>() / n,
             "median_steps": median(steps.clone()),
             "mean_reward": results.iter().map(|r| r.reward as f64).sum::<f64>() / n,
+            "torque_step_change_ms": change,
+            "torque_variance": variance,
+            "torque_saturated_share": saturated,
         });
         if !as_json {
             say!(
-                "{:8} success {:5.1} %  mean steps {:6.1}  median steps {:5.1}  mean reward {:7.1}",
+                "{:8} success {:5.1} %  mean steps {:6.1}  median steps {:5.1}  mean reward {:7.1}  torques: step change² {:.3}, variance {:.3}, saturated {:.0} %",
                 kind.name(),
                 100.0 * stats["success_rate"].as_f64().unwrap_or(0.0),
                 stats["mean_steps"].as_f64().unwrap_or(0.0),
                 stats["median_steps"].as_f64().unwrap_or(0.0),
                 stats["mean_reward"].as_f64().unwrap_or(0.0),
+                change,
+                variance,
+                100.0 * saturated,
             );
         }
         report.insert(kind.name().to_string(), stats);
@@ -47,8 +123,36 @@ pub(crate) fn cmd_expert(
     if as_json {
         say!(
             "{}",
-            json!({"episodes_per_tool": episodes, "tools": report})
+            json!({
+                "episodes_per_tool": episodes,
+                "gain_scale": variant.gain_scale,
+                "follows_arm_rad": variant.follows_arm_rad,
+                "tools": report,
+            })
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn torque_stats_measure_change_spread_and_saturation() {
+        // Joint 0 flips between ±1 (chatter), joints 1 and 2 hold still.
+        let chatter = vec![
+            [1.0, 0.5, 0.0, 1.0],
+            [-1.0, 0.5, 0.0, 1.0],
+            [1.0, 0.5, 0.0, -1.0],
+        ];
+        let (change, variance, saturated) = torque_stats(&[chatter]);
+        assert!((change - 4.0 / 3.0).abs() < 1e-9, "{change}"); // (4 + 0 + 0) / 3 per step
+        assert!((variance - (8.0 / 9.0) / 3.0).abs() < 1e-9, "{variance}");
+        assert!((saturated - 1.0 / 3.0).abs() < 1e-9, "{saturated}");
+        // The gripper's command (±1 here) is not counted, nor changes across episodes.
+        let still = vec![[0.2, 0.2, 0.2, 1.0]];
+        let (change, variance, _) = torque_stats(&[still.clone(), still]);
+        assert_eq!((change, variance), (0.0, 0.0));
+    }
 }

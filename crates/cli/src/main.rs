@@ -49,6 +49,13 @@ enum Command {
         /// Seed of the first episode; episode k uses seed + k.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The expert with its PD gains scaled by this (DAgger's `dagger_teacher_gain_scale`).
+        #[arg(long, default_value_t = 1.0)]
+        gain_scale: f32,
+        /// The expert following the arm at this tolerance (rad; 0 = off; DAgger's
+        /// `dagger_teacher_follows_arm_rad`).
+        #[arg(long, default_value_t = 0.0)]
+        follows_arm_rad: f32,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -392,8 +399,16 @@ fn run(cli: Cli) -> Result<()> {
             start,
             tool,
             seed,
+            gain_scale,
+            follows_arm_rad,
             json,
-        } => cmd_expert(episodes, &start.settings()?, &tool, seed, json),
+        } => {
+            let controller = ExpertVariant {
+                gain_scale,
+                follows_arm_rad,
+            };
+            cmd_expert(episodes, &start.settings()?, &tool, seed, controller, json)
+        }
         Command::Demo {
             tool,
             seed,

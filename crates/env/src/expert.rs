@@ -331,6 +331,9 @@ pub struct Expert {
     /// the arm by more than this (rad, any joint), the set-point restarts from the arm.
     #[serde(default)]
     follow_arm_rad: Option<f32>,
+    /// Scale of the PD law's gains (see [`Expert::with_gain_scale`]); `None` is 1.
+    #[serde(default)]
+    gain_scale: Option<f32>,
 }
 
 impl Default for Expert {
@@ -567,6 +570,15 @@ impl Expert {
             long_turn_wanted: false,
             long_turn: Vec::new(),
             follow_arm_rad: None,
+            gain_scale: None,
+        }
+    }
+
+    /// The same controller with its PD gains scaled by `scale` (1 is the expert).
+    pub fn with_gain_scale(self, scale: f32) -> Expert {
+        Expert {
+            gain_scale: Some(scale),
+            ..self
         }
     }
 
@@ -1041,7 +1053,8 @@ impl Expert {
         self.last_q_target = Some(target);
         let mut a = [0.0; 4];
         for i in 0..3 {
-            let tau = KP[i] * (target[i] - q[i]) + KD[i] * (target_vel[i] - qd[i]);
+            let g = self.gain_scale.unwrap_or(1.0);
+            let tau = g * (KP[i] * (target[i] - q[i]) + KD[i] * (target_vel[i] - qd[i]));
             a[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
         }
         a[3] = if close { 1.0 } else { -1.0 };
@@ -1133,21 +1146,34 @@ pub fn run_episode_with(
     mode: Mode,
 ) -> Result<EpisodeResult, crate::EnvError> {
     env.set_recording(record);
+    run_controller(env, seed, Expert::with_mode(mode)).map(|(result, _)| result)
+}
+
+/// One episode from seed `seed` steered by `expert` (a variant: [`Expert::with_gain_scale`],
+/// [`Expert::following_the_arm`]), with the actions it took (clamped to [−1, 1] as the env
+/// applies them).
+pub fn run_controller(
+    env: &mut crate::Env,
+    seed: u64,
+    mut expert: Expert,
+) -> Result<(EpisodeResult, Vec<[f32; 4]>), crate::EnvError> {
     let (_, mut info) = env.reset(Some(seed), None)?;
     let shape = env.tool_shape().expect("reset makes an episode").clone(); // reset succeeded
-    let mut expert = Expert::with_mode(mode);
     let mut reward = 0.0;
+    let mut actions = Vec::new();
     loop {
         let action = expert.act(&info, &shape);
+        actions.push(action.map(|v| v.clamp(-1.0, 1.0)));
         let step = env.step(&action)?;
         reward += step.reward;
         info = step.info;
         if step.terminated || step.truncated {
-            return Ok(EpisodeResult {
+            let result = EpisodeResult {
                 success: step.terminated,
                 steps: info.step,
                 reward,
-            });
+            };
+            return Ok((result, actions));
         }
     }
 }

@@ -971,6 +971,7 @@ mod tests {
             dagger_imitation_coef: 1.0,
             dagger_replay_capacity: 900,
             dagger_teacher_follows_arm_rad: 0.25,
+            dagger_teacher_gain_scale: 0.3,
             dagger_replay_steps: 2,
             dagger_replay_batch: 16,
             ..Default::default()

@@ -256,6 +256,15 @@ pub struct TrainConfig {
     /// it is), and with half its actions replaced by random ones 18 of 40 (12 as it is).
     #[serde(default)]
     pub dagger_teacher_follows_arm_rad: f32,
+    /// DAgger's teacher is the expert with its PD gains scaled by this (1 = the expert;
+    /// [`Expert::with_gain_scale`]); the executed expert actions (β) are the same teacher's.
+    /// The expert's torques chatter: over 40 episodes their mean squared step-to-step change
+    /// per joint is 1.13, more than their variance (0.45), because its gains put the loop at
+    /// the edge of stability at 10 ms steps. At 0.3 they are smooth without any filter over
+    /// time (0.017 against a variance of 0.12), so the label stays a function of the state,
+    /// and the expert still solves 36 of 40 episodes (35 at 1).
+    #[serde(default = "one_f32")]
+    pub dagger_teacher_gain_scale: f32,
     /// Steps on the dataset after each update.
     #[serde(default = "dagger_default_replay_steps")]
     pub dagger_replay_steps: u32,
@@ -277,6 +286,10 @@ fn dagger_default_label_smoothing() -> f32 {
 }
 
 fn dagger_default_expert_action_prob() -> f32 {
+    1.0
+}
+
+fn one_f32() -> f32 {
     1.0
 }
 
@@ -378,6 +391,7 @@ impl Default for TrainConfig {
             dagger_label_smoothing: dagger_default_label_smoothing(),
             dagger_replay_capacity: 0,
             dagger_teacher_follows_arm_rad: 0.0,
+            dagger_teacher_gain_scale: 1.0,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
         }
@@ -463,6 +477,12 @@ impl TrainConfig {
                 "dagger_teacher_follows_arm_rad must be a number ≥ 0 (0 = off), got {tol}"
             ));
         }
+        let g = self.dagger_teacher_gain_scale;
+        if !(g.is_finite() && g > 0.0) {
+            return Err(format!(
+                "dagger_teacher_gain_scale must be a number > 0 (1 = the expert's gains), got {g}"
+            ));
+        }
         if self.dagger_replay_capacity > 0 {
             if !self.dagger() {
                 return Err("dagger_replay_capacity: the dataset is DAgger's; set dagger_imitation_coef > 0".into());
@@ -499,9 +519,14 @@ impl TrainConfig {
 
     /// A fresh DAgger teacher for an episode.
     pub fn dagger_teacher(&self) -> Expert {
-        match self.dagger_teacher_follows_arm_rad {
+        let expert = match self.dagger_teacher_follows_arm_rad {
             t if t > 0.0 => Expert::following_the_arm(t),
             _ => Expert::new(),
+        };
+        if self.dagger_teacher_gain_scale == 1.0 {
+            expert
+        } else {
+            expert.with_gain_scale(self.dagger_teacher_gain_scale)
         }
     }
 
