@@ -214,15 +214,7 @@ pub fn learn(
             for (d, g) in ds.iter_mut().zip(&is) {
                 *d += g;
             }
-            report.imitation_mse = mean(
-                f.mean
-                    .chunks_exact(ACTION_DIM)
-                    .zip(expert_actions.chunks_exact(ACTION_DIM))
-                    .map(|(m, a)| {
-                        m.iter().zip(a).map(|(m, a)| (m - a).powi(2)).sum::<f32>()
-                            / ACTION_DIM as f32
-                    }),
-            );
+            report.imitation_mse = label_mse(&f.mean, &expert_actions);
         }
         let dv: Vec<f32> = f
             .value
@@ -298,6 +290,18 @@ pub fn learn(
     report
 }
 
+/// The imitation error of a batch: the mean over samples of ‖μ(s) − a*‖² / 4.
+fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
+    mean(
+        means
+            .chunks_exact(ACTION_DIM)
+            .zip(labels.chunks_exact(ACTION_DIM))
+            .map(|(m, a)| {
+                m.iter().zip(a).map(|(m, a)| (m - a).powi(2)).sum::<f32>() / ACTION_DIM as f32
+            }),
+    )
+}
+
 /// One DAgger step on samples of the aggregated dataset (not the rollout's batch): the
 /// gradient of `coef`·(−mean log π(a*|s)) alone, through a fresh forward pass of `pixels`
 /// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio`, applied by RMSprop. The
@@ -318,14 +322,7 @@ pub fn imitate(
     let f = net.forward(pixels, proprio, batch);
     let w = vec![-coef / batch as f32; batch];
     let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, labels, &w, ACTION_DIM);
-    let mse = mean(
-        f.mean
-            .chunks_exact(ACTION_DIM)
-            .zip(labels.chunks_exact(ACTION_DIM))
-            .map(|(m, a)| {
-                m.iter().zip(a).map(|(m, a)| (m - a).powi(2)).sum::<f32>() / ACTION_DIM as f32
-            }),
-    );
+    let mse = label_mse(&f.mean, labels);
     let grads = net.backward(&f, &dm, &ds, &vec![0.0; batch]);
     opt.step(&grads.named, |name, delta| {
         if let Some(p) = net.param_mut(name) {
