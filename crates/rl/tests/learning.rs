@@ -288,24 +288,27 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
 /// Samples in the bar task's fixed dataset.
 const REPLAY_SAMPLES: usize = 256;
 
-#[test]
-fn dagger_replay_learns_the_bar_from_a_dataset_and_nothing_without_its_loss() {
-    let config = TrainConfig {
-        dagger_imitation_coef: 1.0,
-        ..bar_config(Learner::A2c)
-    };
-    let steps = 400;
-    let errors = imitate_bar_from_a_dataset(&config, steps);
+/// Imitation learns the bar and nothing without its loss: `imitate(config, n)` gives the
+/// squared errors of `n` steps. With the loss the last steps' error must be under
+/// [`IMITATION_PASS`]; the control (coefficient 0, so the labels are unused) must stay above
+/// 0.2 after 60 steps.
+fn assert_imitation_learns(
+    name: &str,
+    config: TrainConfig,
+    steps: usize,
+    imitate: impl Fn(&TrainConfig, usize) -> Vec<f32>,
+) {
+    let errors = imitate(&config, steps);
     let (first, last) = (
         errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
         tail_mean(&errors),
     );
-    eprintln!("dataset imitation (RMSprop): squared error on fresh images {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {steps} steps");
+    eprintln!("{name}: squared error {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {steps} steps");
     assert!(
         last < IMITATION_PASS,
-        "dataset imitation: squared error of the last {BAR_TAIL} steps {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
+        "{name}: squared error of the last {BAR_TAIL} steps {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
     );
-    let control = imitate_bar_from_a_dataset(
+    let control = imitate(
         &TrainConfig {
             dagger_imitation_coef: 0.0,
             ..config
@@ -314,7 +317,25 @@ fn dagger_replay_learns_the_bar_from_a_dataset_and_nothing_without_its_loss() {
     );
     let blind = tail_mean(&control);
     eprintln!("  without the imitation loss: {blind:.3}");
-    assert!(blind > 0.2, "without the loss the error fell to {blind:.3}");
+    assert!(
+        blind > 0.2,
+        "{name}: without the loss the error fell to {blind:.3}"
+    );
+}
+
+#[test]
+fn dagger_replay_learns_the_bar_from_a_dataset_and_nothing_without_its_loss() {
+    let config = TrainConfig {
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::A2c)
+    };
+    // The error is measured on fresh images, not the dataset's.
+    assert_imitation_learns(
+        "dataset imitation (RMSprop)",
+        config,
+        400,
+        imitate_bar_from_a_dataset,
+    );
 }
 
 #[test]
@@ -323,28 +344,7 @@ fn imitation_learns_where_the_bar_is_and_nothing_without_its_loss() {
         dagger_imitation_coef: 1.0,
         ..bar_config(Learner::Acktr)
     };
-    let updates = 100;
-    let errors = imitate_bar(&config, updates);
-    let (first, last) = (
-        errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
-        tail_mean(&errors),
-    );
-    eprintln!("ACKTR imitation: squared error {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {updates} updates");
-    assert!(
-        last < IMITATION_PASS,
-        "imitation: squared error of the last {BAR_TAIL} updates {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
-    );
-    // The control: the labels unused (coefficient 0, advantages 0), nothing is learnt.
-    let control = imitate_bar(
-        &TrainConfig {
-            dagger_imitation_coef: 0.0,
-            ..config
-        },
-        60,
-    );
-    let blind = tail_mean(&control);
-    eprintln!("  without the imitation loss: {blind:.3}");
-    assert!(blind > 0.2, "without the loss the error fell to {blind:.3}");
+    assert_imitation_learns("ACKTR imitation", config, 100, imitate_bar);
 }
 
 // ── The reach task: real ReachDrag physics ──────────────────────────────────────────────────
