@@ -13,7 +13,7 @@ use crate::kfac::{Kfac, KfacConfig};
 use crate::network::{Forward, Grads, Network, ACTION_DIM};
 use crate::policy;
 use crate::rmsprop::{Rmsprop, RmspropConfig};
-use crate::trainer::{Learner, TrainConfig};
+use crate::trainer::{ImitationLoss, Learner, TrainConfig};
 
 /// The optimizer a run updates its network with.
 #[derive(Debug, Clone, PartialEq)]
@@ -205,9 +205,14 @@ pub fn learn(
             *d -= config.entropy_coef / (nf * s);
         }
         if dagger {
-            // + coef · (−mean log π(a*|s)): maximum likelihood of the expert's actions.
-            let w = vec![-config.dagger_imitation_coef / nf; total];
-            let (im, is) = policy::log_prob_grads(&f.mean, &f.std, &expert_actions, &w, ACTION_DIM);
+            // + coef · the imitation loss of the expert's actions.
+            let (im, is) = imitation_grads(
+                config.dagger_imitation_loss,
+                &f.mean,
+                &f.std,
+                &expert_actions,
+                config.dagger_imitation_coef,
+            );
             for (d, g) in dm.iter_mut().zip(&im) {
                 *d += g;
             }
@@ -290,6 +295,32 @@ pub fn learn(
     report
 }
 
+/// Gradients (mean, σ) of `coef` · the imitation loss of `labels`, averaged over the batch.
+fn imitation_grads(
+    loss: ImitationLoss,
+    means: &[f32],
+    stds: &[f32],
+    labels: &[f32],
+    coef: f32,
+) -> (Vec<f32>, Vec<f32>) {
+    let n = (means.len() / ACTION_DIM) as f32;
+    match loss {
+        ImitationLoss::Likelihood => {
+            // −mean log π(a*|s): maximum likelihood of the expert's actions.
+            let w = vec![-coef / n; means.len() / ACTION_DIM];
+            policy::log_prob_grads(means, stds, labels, &w, ACTION_DIM)
+        }
+        ImitationLoss::MeanSquaredError => (
+            means
+                .iter()
+                .zip(labels)
+                .map(|(m, a)| coef * 2.0 * (m - a) / n)
+                .collect(),
+            vec![0.0; stds.len()],
+        ),
+    }
+}
+
 /// The imitation error of a batch: the mean over samples of ‖μ(s) − a*‖² / 4.
 fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
     mean(
@@ -320,8 +351,7 @@ pub fn imitate(
     batch: usize,
 ) -> f32 {
     let f = net.forward(pixels, proprio, batch);
-    let w = vec![-coef / batch as f32; batch];
-    let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, labels, &w, ACTION_DIM);
+    let (dm, ds) = imitation_grads(config.dagger_imitation_loss, &f.mean, &f.std, labels, coef);
     let mse = label_mse(&f.mean, labels);
     let grads = net.backward(&f, &dm, &ds, &vec![0.0; batch]);
     opt.step(&grads.named, |name, delta| {

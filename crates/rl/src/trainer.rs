@@ -35,6 +35,19 @@ pub enum Learner {
     A2c,
 }
 
+/// DAgger's imitation loss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImitationLoss {
+    /// −mean log π(a*|s): the mean and σ both fit the labels; the mean's gradient is scaled
+    /// by 1/σ², so it shrinks as σ grows.
+    #[default]
+    Likelihood,
+    /// mean ‖μ(s) − a*‖²: the mean alone, with a gradient that σ does not scale (σ gets no
+    /// imitation gradient and stays where it is).
+    MeanSquaredError,
+}
+
 /// Every setting of a training run. `configs/paper.toml` holds the paper's values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -231,6 +244,10 @@ pub struct TrainConfig {
     /// executed by the expert is not the policy's).
     #[serde(default)]
     pub dagger_policy_gradient: bool,
+    /// DAgger's imitation loss: "likelihood" (the default) or "mean_squared_error" (see
+    /// [`ImitationLoss`]); the online step and the dataset's steps both use it.
+    #[serde(default)]
+    pub dagger_imitation_loss: ImitationLoss,
     /// DAgger's teacher is the expert with its three torques low-pass filtered: label_t =
     /// (1 − α)·label_{t−1} + α·a*_t, restarting from 0 each episode (the gripper's command is
     /// not filtered). 1 (the default) is the expert itself. The expert's torques chatter (their
@@ -388,6 +405,7 @@ impl Default for TrainConfig {
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
             dagger_policy_gradient: false,
+            dagger_imitation_loss: ImitationLoss::Likelihood,
             dagger_label_smoothing: dagger_default_label_smoothing(),
             dagger_replay_capacity: 0,
             dagger_teacher_follows_arm_rad: 0.0,

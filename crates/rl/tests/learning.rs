@@ -20,7 +20,7 @@ use corvid_rl::kfac::StatSubsample;
 use corvid_rl::learn::{imitate, learn, Batch, Optimizer};
 use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
 use corvid_rl::policy;
-use corvid_rl::trainer::{Learner, TrainConfig};
+use corvid_rl::trainer::{ImitationLoss, Learner, TrainConfig};
 
 /// Samples per update.
 const BAR_BATCH: usize = 64;
@@ -332,6 +332,21 @@ fn dagger_replay_learns_the_bar_from_a_dataset_and_nothing_without_its_loss() {
     // The error is measured on fresh images, not the dataset's.
     assert_imitation_learns(
         "dataset imitation (RMSprop)",
+        config,
+        400,
+        imitate_bar_from_a_dataset,
+    );
+}
+
+#[test]
+fn dagger_replay_learns_the_bar_with_the_squared_error_loss_too() {
+    let config = TrainConfig {
+        dagger_imitation_coef: 1.0,
+        dagger_imitation_loss: ImitationLoss::MeanSquaredError,
+        ..bar_config(Learner::A2c)
+    };
+    assert_imitation_learns(
+        "dataset imitation, squared error (RMSprop)",
         config,
         400,
         imitate_bar_from_a_dataset,
