@@ -304,19 +304,19 @@ fn imitation_grads(
     coef: f32,
 ) -> (Vec<f32>, Vec<f32>) {
     let n = (means.len() / ACTION_DIM) as f32;
+    // −mean log π(a*|s): maximum likelihood of the expert's actions.
+    let w = vec![-coef / n; means.len() / ACTION_DIM];
+    let (dm, ds) = policy::log_prob_grads(means, stds, labels, &w, ACTION_DIM);
     match loss {
-        ImitationLoss::Likelihood => {
-            // −mean log π(a*|s): maximum likelihood of the expert's actions.
-            let w = vec![-coef / n; means.len() / ACTION_DIM];
-            policy::log_prob_grads(means, stds, labels, &w, ACTION_DIM)
-        }
+        ImitationLoss::Likelihood => (dm, ds),
+        // The mean by its squared error; σ still by the likelihood, so it fits the residual.
         ImitationLoss::MeanSquaredError => (
             means
                 .iter()
                 .zip(labels)
                 .map(|(m, a)| coef * 2.0 * (m - a) / n)
                 .collect(),
-            vec![0.0; stds.len()],
+            ds,
         ),
     }
 }

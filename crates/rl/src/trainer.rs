@@ -43,8 +43,8 @@ pub enum ImitationLoss {
     /// by 1/σ², so it shrinks as σ grows.
     #[default]
     Likelihood,
-    /// mean ‖μ(s) − a*‖²: the mean alone, with a gradient that σ does not scale (σ gets no
-    /// imitation gradient and stays where it is).
+    /// mean ‖μ(s) − a*‖² for the mean, with a gradient that σ does not scale; σ still
+    /// follows the likelihood's gradient, so it fits the residual as before.
     MeanSquaredError,
 }
 
