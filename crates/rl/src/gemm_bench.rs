@@ -166,13 +166,7 @@ pub fn learner_cases(rollout_batch: usize, update_batch: usize) -> Vec<Case> {
             k: update_batch * s,
             kind: Kind::Gram,
         });
-        let grid = PatchGrid {
-            in_c: conv.in_c,
-            k: conv.k,
-            stride: conv.stride,
-            out_h: ho,
-            out_w: wo,
-        };
+        let grid = conv.patch_grid(hw.0, hw.1);
         if grid.tiles_apply() {
             cases.push(Case {
                 name: format!("conv{l}.factor_a.tiled"),

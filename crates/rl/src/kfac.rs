@@ -811,13 +811,7 @@ mod tests {
             x: &patches,
             positions: s,
             // Kernels of twice the stride (conv1, conv2) take the tiled product.
-            patch_grid: Some(PatchGrid {
-                in_c,
-                k,
-                stride,
-                out_h: ho,
-                out_w: wo,
-            }),
+            patch_grid: Some(conv.patch_grid(h, w)),
         };
         kfac.update_stats(&[input], &grads, batch);
         // Brute force: loop over samples and positions, straight from the definitions; the

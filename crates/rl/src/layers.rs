@@ -143,6 +143,18 @@ impl Conv2d {
         )
     }
 
+    /// The layout of its patches for an input of `h × w` (for [`crate::patch_gram`]).
+    pub fn patch_grid(&self, h: usize, w: usize) -> crate::patch_gram::PatchGrid {
+        let (out_h, out_w) = self.out_hw(h, w);
+        crate::patch_gram::PatchGrid {
+            in_c: self.in_c,
+            k: self.k,
+            stride: self.stride,
+            out_h,
+            out_w,
+        }
+    }
+
     /// Length of one patch: in_c·k·k.
     pub fn patch_len(&self) -> usize {
         self.in_c * self.k * self.k

@@ -12,7 +12,6 @@
 
 use crate::kfac::StatInput;
 use crate::layers::{self, Conv2d, Linear, ParamGrads};
-use crate::patch_gram::PatchGrid;
 use corvid_env::rng::Rng;
 
 /// Stacked frames per observation.
@@ -375,20 +374,13 @@ impl Network {
     pub fn layer_inputs<'f>(&self, f: &'f Forward) -> Vec<StatInput<'f>> {
         let convs = [&self.conv1, &self.conv2, &self.conv3];
         let conv = |i: usize, layer: &'static str| {
-            let c = convs[i];
             let (h, w) = f.conv_in_hw[i];
-            let (out_h, out_w) = c.out_hw(h, w);
+            let grid = convs[i].patch_grid(h, w);
             StatInput {
                 layer,
                 x: &f.patches[i][..],
-                positions: out_h * out_w,
-                patch_grid: Some(PatchGrid {
-                    in_c: c.in_c,
-                    k: c.k,
-                    stride: c.stride,
-                    out_h,
-                    out_w,
-                }),
+                positions: grid.out_h * grid.out_w,
+                patch_grid: Some(grid),
             }
         };
         let dense = |layer: &'static str, x: &'f [f32]| StatInput {

@@ -214,14 +214,8 @@ mod tests {
             .map(|i| ((i * 7919 % 263) as f32 - 131.0) / 97.0)
             .collect();
         let patches = conv.im2col(&x, batch, h, w);
-        let (oh, ow) = conv.out_hw(h, w);
-        let grid = PatchGrid {
-            in_c,
-            k,
-            stride,
-            out_h: oh,
-            out_w: ow,
-        };
+        let grid = conv.patch_grid(h, w);
+        let (oh, ow) = (grid.out_h, grid.out_w);
         let p = grid.patch_len();
         let mut want = vec![0.0; p * p];
         gram(&mut want, &patches, batch * oh * ow, p, 0.25);
@@ -253,13 +247,7 @@ mod tests {
             .map(|i| ((i * 104_729 % 509) as f32) / 509.0)
             .collect();
         let patches = conv.im2col(&x, 7, 55, 48);
-        let grid = PatchGrid {
-            in_c: 12,
-            k: 8,
-            stride: 4,
-            out_h: 12,
-            out_w: 11,
-        };
+        let grid = conv.patch_grid(55, 48);
         let run = || {
             let mut out = vec![0.0; 768 * 768];
             patch_gram(&mut out, &patches, 7, grid, 1.0);
