@@ -6,6 +6,7 @@
 
 pub mod behaviour;
 pub mod eval;
+pub mod imitation;
 pub mod pictures;
 pub mod probe;
 pub mod report;

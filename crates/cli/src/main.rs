@@ -301,6 +301,72 @@ enum ProbeWhat {
         #[arg(long)]
         json: bool,
     },
+    /// Whether the network can fit the teacher's labels at all: labelled episodes (by default
+    /// on the student's own states) split by episode, the network trained on the first part
+    /// by the squared error and scored on both, beside the labels' variance, the phase mean
+    /// and the copycat.
+    FitLabels {
+        /// A checkpoint folder, or a run folder (its latest checkpoint).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Labelled episodes in all (T, L_left, L_right, I in turn).
+        #[arg(long, default_value_t = 24)]
+        episodes: usize,
+        /// Of them, how many (the last) are held out of training.
+        #[arg(long, default_value_t = 6)]
+        held_out: usize,
+        /// Who executes while the teacher labels: teacher or student.
+        #[arg(long, default_value = "student")]
+        steer: String,
+        /// The student's actions when it steers: its mean, or samples.
+        #[arg(long, default_value = "sample")]
+        policy: String,
+        /// Where the fit starts: the checkpoint's network, or a fresh one of its shape.
+        #[arg(long, default_value = "checkpoint")]
+        init: String,
+        /// Gradient steps.
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        /// Minibatch size.
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        /// RMSprop's learning rate (default: the checkpoint's a2c_lr).
+        #[arg(long)]
+        lr: Option<f32>,
+        /// Score both splits every this many steps.
+        #[arg(long, default_value_t = 250)]
+        eval_every: usize,
+        /// Seed of the first episode (the k-th uses seed + k) and of the minibatches.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Where a cloned or DAgger student's imitation error sits: the checkpoint's policy beside
+    /// the teacher its run was trained on (the run's dagger_teacher_* and label smoothing), on
+    /// the teacher's states and on the student's own, per action dimension and teacher phase,
+    /// with the copycat (previous label) and phase-mean baselines.
+    Imitation {
+        /// A checkpoint folder, or a run folder (its latest checkpoint).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Episodes per steering mode (T, L_left, L_right, I in turn).
+        #[arg(long, default_value_t = 40)]
+        episodes: usize,
+        /// Who executes, comma-separated: teacher, student.
+        #[arg(long, default_value = "teacher,student")]
+        steer: String,
+        /// The student's actions when it steers: its mean, or samples.
+        #[arg(long, default_value = "mean")]
+        policy: String,
+        /// Seed of the first episode (the k-th uses seed + k).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -513,6 +579,49 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             checkpoint.as_deref(),
             &start.settings()?,
+            json,
+        ),
+        Command::Probe {
+            what:
+                ProbeWhat::Imitation {
+                    checkpoint,
+                    episodes,
+                    steer,
+                    policy,
+                    seed,
+                    json,
+                },
+        } => cmd_probe_imitation(&checkpoint, episodes, &steer, &policy, seed, json),
+        Command::Probe {
+            what:
+                ProbeWhat::FitLabels {
+                    checkpoint,
+                    episodes,
+                    held_out,
+                    steer,
+                    policy,
+                    init,
+                    steps,
+                    batch,
+                    lr,
+                    eval_every,
+                    seed,
+                    json,
+                },
+        } => cmd_probe_fit_labels(
+            &checkpoint,
+            FitArgs {
+                episodes,
+                held_out,
+                steer,
+                policy,
+                init,
+                steps,
+                batch,
+                lr,
+                eval_every,
+                seed,
+            },
             json,
         ),
         Command::Bench {

@@ -1,4 +1,6 @@
 //! `corvid probe grasp`: how often simple exploration policies reach and grasp the handle.
+//! `corvid probe imitation`: where a student's imitation error sits.
+//! `corvid probe fit-labels`: whether the network can fit the teacher's labels at all.
 
 use super::*;
 
@@ -72,6 +74,170 @@ pub(crate) fn cmd_probe_grasp(
             100.0 * c.median,
             100.0 * c.p90
         );
+    }
+    Ok(())
+}
+
+pub(crate) fn cmd_probe_imitation(
+    checkpoint: &Path,
+    episodes: usize,
+    steer: &str,
+    policy: &str,
+    seed: u64,
+    as_json: bool,
+) -> Result<()> {
+    use corvid_analysis::imitation::{imitation_report, report_text, Steer, TeacherSpec};
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let mode = action_mode(policy)?;
+    let steers = steer
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| Steer::parse(s).map_err(|e| anyhow::anyhow!("--steer: {e}")))
+        .collect::<Result<Vec<_>>>()?;
+    if steers.is_empty() {
+        bail!("--steer: give teacher, student or both");
+    }
+    let dir = resolve_checkpoint(checkpoint)?;
+    let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+    let teacher = TeacherSpec {
+        expert: cfg.dagger_teacher(),
+        label_smoothing: cfg.dagger_label_smoothing,
+    };
+    let tools: Vec<ToolChoice> = ToolKind::ALL
+        .iter()
+        .map(|&k| ToolChoice::Fixed(k))
+        .collect();
+    let start = cfg.start_settings();
+    let mut reports = Vec::new();
+    for s in steers {
+        let r = imitation_report(
+            &net, &norm, &teacher, &tools, episodes, seed, &start, s, mode,
+        )?;
+        if !as_json {
+            say!("{}", report_text(&r));
+        }
+        reports.push(r);
+    }
+    if as_json {
+        say!(
+            "{}",
+            json!({
+                "checkpoint": dir.display().to_string(),
+                "teacher_gain_scale": cfg.dagger_teacher_gain_scale,
+                "teacher_follows_arm_rad": cfg.dagger_teacher_follows_arm_rad,
+                "label_smoothing": cfg.dagger_label_smoothing,
+                "student_policy": policy,
+                "seed": seed,
+                "reports": reports,
+            })
+        );
+    }
+    Ok(())
+}
+
+fn action_mode(policy: &str) -> Result<corvid_analysis::eval::ActionMode> {
+    use corvid_analysis::eval::ActionMode;
+    match policy {
+        "mean" => Ok(ActionMode::Mean),
+        "sample" => Ok(ActionMode::Sample),
+        other => bail!("--policy must be mean or sample, got {other:?}"),
+    }
+}
+
+/// `corvid probe fit-labels`'s options.
+pub(crate) struct FitArgs {
+    pub episodes: usize,
+    pub held_out: usize,
+    pub steer: String,
+    pub policy: String,
+    pub init: String,
+    pub steps: usize,
+    pub batch: usize,
+    pub lr: Option<f32>,
+    pub eval_every: usize,
+    pub seed: u64,
+}
+
+pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool) -> Result<()> {
+    use corvid_analysis::imitation::{
+        collect_label_set, fit_labels, fit_text, FitSettings, Steer, TeacherSpec,
+    };
+    if a.episodes < 2 {
+        bail!("--episodes must be at least 2 (some to fit, some held out)");
+    }
+    let steer = Steer::parse(&a.steer).map_err(|e| anyhow::anyhow!("--steer: {e}"))?;
+    let mode = action_mode(&a.policy)?;
+    let dir = resolve_checkpoint(checkpoint)?;
+    let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+    let start_net = match a.init.as_str() {
+        "checkpoint" => net.clone(),
+        "fresh" => corvid_rl::network::Network::new(cfg.net_config(), a.seed),
+        other => bail!("--init must be checkpoint or fresh, got {other:?}"),
+    };
+    let lr = a.lr.unwrap_or(cfg.a2c_lr);
+    if !(lr.is_finite() && lr > 0.0) {
+        bail!("--lr must be a positive number, got {lr}");
+    }
+    let settings = FitSettings {
+        steps: a.steps,
+        batch: a.batch,
+        eval_every: a.eval_every,
+        lr,
+        held_out_episodes: a.held_out,
+        eval_cap: 3000,
+        seed: a.seed,
+    };
+    let teacher = TeacherSpec {
+        expert: cfg.dagger_teacher(),
+        label_smoothing: cfg.dagger_label_smoothing,
+    };
+    let tools: Vec<ToolChoice> = ToolKind::ALL
+        .iter()
+        .map(|&k| ToolChoice::Fixed(k))
+        .collect();
+    // The checkpoint's policy steers (when the student does), whatever the fit starts from.
+    let set = collect_label_set(
+        &net,
+        &norm,
+        &teacher,
+        &tools,
+        a.episodes,
+        a.seed,
+        &cfg.start_settings(),
+        steer,
+        mode,
+    )?;
+    eprintln!(
+        "collected {} labelled steps in {} episodes; fitting ({} steps of {})",
+        set.len(),
+        set.episode_starts.len(),
+        a.steps,
+        a.batch
+    );
+    let report = fit_labels(&start_net, &norm, &cfg, &set, settings, |p| {
+        eprintln!(
+            "step {:>6}: torques' error {:.4} train, {:.4} held out",
+            p.step, p.train.torques, p.held_out.torques
+        )
+    })
+    .map_err(|e| anyhow::anyhow!(e))?;
+    if as_json {
+        say!(
+            "{}",
+            json!({
+                "checkpoint": dir.display().to_string(),
+                "steer": steer,
+                "student_policy": a.policy,
+                "init": a.init,
+                "seed": a.seed,
+                "report": report,
+            })
+        );
+    } else {
+        say!("{}", fit_text(&report));
     }
     Ok(())
 }
