@@ -63,6 +63,11 @@ pub struct LabelledStep {
     pub label: [f32; 4],
     /// The student's mean action on the same observation.
     pub mean: [f32; 4],
+    /// A fresh teacher's label for the same state (a clone of the template that has seen no
+    /// earlier state, so no set-point, plan or elbow choice carried over): a label that is a
+    /// function of the present state alone. It starts in Approach, so it is comparable in
+    /// that phase only.
+    pub fresh: [f32; 4],
 }
 
 /// Plays one episode from `seed` with `steer` executing, the teacher labelling every state and
@@ -126,6 +131,19 @@ fn play_labelled(
         }
         filtered[3] = a[3];
         let label = filtered;
+        let fresh = {
+            let f = teacher
+                .expert
+                .clone()
+                .act(&info, &shape)
+                .map(|v| v.clamp(-1.0, 1.0));
+            let mut l = [0.0; 4];
+            for (l, f) in l.iter_mut().zip(&f).take(3) {
+                *l = alpha * f;
+            }
+            l[3] = f[3];
+            l
+        };
         let pr = norm.normalize(&stacked.proprio);
         let f = net.forward(&stacked.pixels, &pr, 1);
         let mean = [f.mean[0], f.mean[1], f.mean[2], f.mean[3]];
@@ -133,6 +151,7 @@ fn play_labelled(
             phase: expert.phase(),
             label,
             mean,
+            fresh,
         };
         visit(&stacked, &labelled);
         let action = match (steer, mode) {
@@ -188,6 +207,10 @@ pub struct PhaseErrors {
     pub copycat: DimErrors,
     /// The phase's mean label against the label (for `all`: each step's own phase's mean).
     pub phase_mean: DimErrors,
+    /// A fresh teacher's label against the label ([`LabelledStep::fresh`]): how much of the
+    /// label comes from what the teacher carried over from earlier states (Approach only;
+    /// other phases compare different phases' laws).
+    pub fresh_teacher: DimErrors,
 }
 
 /// The errors of a set of labelled episodes, overall and per phase in the expert's order.
@@ -245,6 +268,7 @@ pub fn summarise(steer: Steer, episodes: &[Vec<LabelledStep>]) -> ImitationRepor
     let mut student = vec![[0.0f64; 4]; np];
     let mut copycat = vec![[0.0f64; 4]; np];
     let mut spread = vec![[0.0f64; 4]; np];
+    let mut fresh = vec![[0.0f64; 4]; np];
     for ep in episodes {
         let mut previous = [0.0f32; 4];
         for s in ep {
@@ -254,18 +278,20 @@ pub fn summarise(steer: Steer, episodes: &[Vec<LabelledStep>]) -> ImitationRepor
                 student[p][d] += (s.mean[d] as f64 - l).powi(2);
                 copycat[p][d] += (previous[d] as f64 - l).powi(2);
                 spread[p][d] += (phase_mean[p][d] - l).powi(2);
+                fresh[p][d] += (s.fresh[d] as f64 - l).powi(2);
             }
             previous = s.label;
         }
     }
     let total: usize = count.iter().sum();
-    let row = |name: String, n: usize, st: [f64; 4], cc: [f64; 4], sp: [f64; 4]| PhaseErrors {
+    let row = |name: String, n: usize, sums: [[f64; 4]; 4]| PhaseErrors {
         phase: name,
         steps: n,
         share: n as f64 / total.max(1) as f64,
-        student: DimErrors::from_sums(st, n),
-        copycat: DimErrors::from_sums(cc, n),
-        phase_mean: DimErrors::from_sums(sp, n),
+        student: DimErrors::from_sums(sums[0], n),
+        copycat: DimErrors::from_sums(sums[1], n),
+        phase_mean: DimErrors::from_sums(sums[2], n),
+        fresh_teacher: DimErrors::from_sums(sums[3], n),
     };
     let add = |rows: &[[f64; 4]]| {
         rows.iter().fold([0.0; 4], |mut acc, r| {
@@ -281,9 +307,7 @@ pub fn summarise(steer: Steer, episodes: &[Vec<LabelledStep>]) -> ImitationRepor
             row(
                 format!("{:?}", PHASE_ORDER[p]),
                 count[p],
-                student[p],
-                copycat[p],
-                spread[p],
+                [student[p], copycat[p], spread[p], fresh[p]],
             )
         })
         .collect();
@@ -293,9 +317,7 @@ pub fn summarise(steer: Steer, episodes: &[Vec<LabelledStep>]) -> ImitationRepor
         all: row(
             "all".into(),
             total,
-            add(&student),
-            add(&copycat),
-            add(&spread),
+            [add(&student), add(&copycat), add(&spread), add(&fresh)],
         ),
         phases,
     }
@@ -342,7 +364,7 @@ pub fn imitation_report(
 /// the copycat and the phase mean, then the student's error per dimension.
 pub fn report_text(r: &ImitationReport) -> String {
     let mut s = format!(
-        "{} steers, {} episodes: mean squared error against the teacher's label\n{:<9} {:>6} {:>6} | {:>8} {:>8} {:>8} | student per dim: j1 j2 j3 gripper\n",
+        "{} steers, {} episodes: mean squared error against the teacher's label\n{:<9} {:>6} {:>6} | {:>8} {:>8} {:>8} {:>8} | student per dim: j1 j2 j3 gripper\n",
         match r.steer {
             Steer::Teacher => "the teacher",
             Steer::Student => "the student",
@@ -353,17 +375,19 @@ pub fn report_text(r: &ImitationReport) -> String {
         "share",
         "student",
         "copycat",
-        "ph.mean"
+        "ph.mean",
+        "fresh"
     );
     for p in std::iter::once(&r.all).chain(&r.phases) {
         s.push_str(&format!(
-            "{:<9} {:>6} {:>5.1}% | {:>8.4} {:>8.4} {:>8.4} | {:.4} {:.4} {:.4} {:.4}\n",
+            "{:<9} {:>6} {:>5.1}% | {:>8.4} {:>8.4} {:>8.4} {:>8.4} | {:.4} {:.4} {:.4} {:.4}\n",
             p.phase,
             p.steps,
             100.0 * p.share,
             p.student.torques,
             p.copycat.torques,
             p.phase_mean.torques,
+            p.fresh_teacher.torques,
             p.student.per_dim[0],
             p.student.per_dim[1],
             p.student.per_dim[2],
@@ -385,6 +409,8 @@ pub struct LabelSet {
     pub proprio: Vec<f32>,
     /// The teacher's labels, `[n, 4]`.
     pub labels: Vec<f32>,
+    /// A fresh teacher's labels ([`LabelledStep::fresh`]), `[n, 4]`.
+    pub fresh_labels: Vec<f32>,
     /// Each step's teacher phase.
     pub phases: Vec<Phase>,
     /// Where each episode begins (an index into the steps), ascending.
@@ -409,6 +435,7 @@ impl LabelSet {
         self.pixels.extend(other.pixels);
         self.proprio.extend(other.proprio);
         self.labels.extend(other.labels);
+        self.fresh_labels.extend(other.fresh_labels);
         self.phases.extend(other.phases);
     }
 
@@ -455,6 +482,7 @@ pub fn collect_label_set(
                     set.pixels.extend_from_slice(&obs.pixels);
                     set.proprio.extend_from_slice(&obs.proprio);
                     set.labels.extend_from_slice(&step.label);
+                    set.fresh_labels.extend_from_slice(&step.fresh);
                     set.phases.push(step.phase);
                 },
             )?;
@@ -521,6 +549,9 @@ pub struct FitReport {
     pub phase_mean_held_out: DimErrors,
     /// The previous label, on the held-out episodes.
     pub copycat_held_out: DimErrors,
+    /// A fresh teacher's label, on the held-out steps in Approach (NaN without any): what a
+    /// student that knew the true state exactly but not the teacher's history could score.
+    pub fresh_teacher_held_out_approach: DimErrors,
     /// Errors along the fit.
     pub curve: Vec<FitPoint>,
 }
@@ -699,6 +730,22 @@ pub fn fit_labels(
         mean_label_held_out: errors_of(set, &held_all, |_| mean),
         phase_mean_held_out: errors_of(set, &held_all, |i| phase_mean[phase_index(set.phases[i])]),
         copycat_held_out: errors_of(set, &held_all, copycat),
+        fresh_teacher_held_out_approach: {
+            let rows: Vec<usize> = held_all
+                .iter()
+                .copied()
+                .filter(|&i| set.phases[i] == Phase::Approach)
+                .collect();
+            let e = errors_of(set, &rows, |i| {
+                let f = &set.fresh_labels[4 * i..4 * i + 4];
+                [f[0], f[1], f[2], f[3]]
+            });
+            if rows.is_empty() {
+                DimErrors::from_sums([f64::NAN; 4], 1)
+            } else {
+                e
+            }
+        },
         curve,
     })
 }
@@ -708,7 +755,7 @@ pub fn fit_text(r: &FitReport) -> String {
     let mut s = format!(
         "fit on {} episodes ({} steps), held out {} ({} steps); batch {}, lr {}\n\
          baselines on the torques: training labels' mean {:.4} (train) / {:.4} (held out), \
-         phase mean {:.4}, copycat {:.4} (held out)\n{:>7} {:>9} {:>9}\n",
+         phase mean {:.4}, copycat {:.4} (held out); a fresh teacher {:.4} (held out, Approach)\n{:>7} {:>9} {:>9}\n",
         r.train_episodes,
         r.train_steps,
         r.held_out_episodes,
@@ -719,6 +766,7 @@ pub fn fit_text(r: &FitReport) -> String {
         r.mean_label_held_out.torques,
         r.phase_mean_held_out.torques,
         r.copycat_held_out.torques,
+        r.fresh_teacher_held_out_approach.torques,
         "step",
         "train",
         "held out"
@@ -737,7 +785,12 @@ mod tests {
     use super::*;
 
     fn step(phase: Phase, label: [f32; 4], mean: [f32; 4]) -> LabelledStep {
-        LabelledStep { phase, label, mean }
+        LabelledStep {
+            phase,
+            label,
+            mean,
+            fresh: label,
+        }
     }
 
     #[test]
@@ -768,6 +821,8 @@ mod tests {
         assert!((r.all.student.per_dim[3] - 4.0 / 3.0).abs() < 1e-12);
         assert!((r.all.phase_mean.per_dim[0] - 0.5 / 3.0).abs() < 1e-12);
         assert!((a.share - 2.0 / 3.0).abs() < 1e-12);
+        // The helper's fresh label is the label itself.
+        assert_eq!(r.all.fresh_teacher.per_dim, [0.0; 4]);
     }
 
     #[test]
@@ -799,6 +854,10 @@ mod tests {
         let labels: Vec<[f32; 4]> = steps.iter().map(|s| s.label).collect();
         assert_eq!(labels, actions);
         assert_eq!(steps[0].phase, Phase::Approach);
+        // At the first state the teacher has no history, so a fresh one agrees with it; later,
+        // in other phases, it does not.
+        assert_eq!(steps[0].fresh, steps[0].label);
+        assert!(steps.iter().any(|s| s.fresh != s.label));
         assert!(
             steps.iter().any(|s| s.phase == Phase::Sweep),
             "the expert got to the sweep"
@@ -824,7 +883,9 @@ mod tests {
             for _ in 0..len {
                 set.pixels.extend(std::iter::repeat_n(128u8, PIXELS_IN));
                 let pr: Vec<f32> = (0..PROPRIO_IN).map(|_| rng.uniform(-1.0, 1.0)).collect();
-                set.labels.extend(label(&pr, &mut rng));
+                let l = label(&pr, &mut rng);
+                set.labels.extend(l);
+                set.fresh_labels.extend(l);
                 set.proprio.extend(pr);
                 set.phases.push(Phase::Approach);
             }
