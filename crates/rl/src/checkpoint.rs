@@ -972,6 +972,7 @@ mod tests {
             dagger_replay_capacity: 900,
             dagger_teacher_follows_arm_rad: 0.25,
             dagger_teacher_gain_scale: 0.3,
+            dagger_teacher_action_noise: 0.5,
             dagger_replay_steps: 2,
             dagger_replay_batch: 16,
             ..Default::default()
@@ -984,6 +985,22 @@ mod tests {
         let d = straight.dagger_dataset.as_ref().unwrap();
         assert!(!d.finished.is_empty(), "episodes ended within the run");
         assert!(d.len() <= 900 + 2 * 500, "{}", d.len());
+        // β = 1 and DART's noise: the executed torques are the labels perturbed (clamped), the
+        // gripper's command is the label's.
+        let e = d
+            .finished
+            .iter()
+            .chain(&d.current)
+            .find(|e| !e.labels.is_empty())
+            .unwrap();
+        let pairs = || e.actions.iter().zip(&e.labels);
+        assert!(pairs().all(|(a, l)| a[3] == l[3] && a.iter().all(|v| v.abs() <= 1.0)));
+        let moved = pairs().filter(|(a, l)| a[..3] != l[..3]).count();
+        assert!(
+            moved * 10 > e.labels.len() * 9,
+            "{moved} of {}",
+            e.labels.len()
+        );
         let want: Vec<_> = rows.iter().map(key).collect();
         let mut first = Trainer::new(cfg.clone()).unwrap();
         for _ in 0..5 {
@@ -1013,6 +1030,7 @@ mod tests {
         for bad in [
             TrainConfig {
                 dagger_imitation_coef: 0.0,
+                dagger_teacher_action_noise: 0.0,
                 ..cfg.clone()
             },
             TrainConfig {

@@ -282,6 +282,15 @@ pub struct TrainConfig {
     /// and the expert still solves 36 of 40 episodes (35 at 1).
     #[serde(default = "one_f32")]
     pub dagger_teacher_gain_scale: f32,
+    /// DART (Laskey et al. 2017): the executed expert actions (those β picks) get i.i.d.
+    /// Gaussian noise of this standard deviation on the three torques, clamped to [−1, 1];
+    /// the labels stay the teacher's, and the gripper's command is not perturbed. The data
+    /// then covers the states around the teacher's path, where a student that drifts needs
+    /// its corrections, and not the path alone: on the teacher's path a clone generalises to
+    /// new episodes (held-out error 0.046), on a drifting student's states it does not (0.43;
+    /// LEARNER_NOTES session 11). 0 = off.
+    #[serde(default)]
+    pub dagger_teacher_action_noise: f32,
     /// Steps on the dataset after each update.
     #[serde(default = "dagger_default_replay_steps")]
     pub dagger_replay_steps: u32,
@@ -410,6 +419,7 @@ impl Default for TrainConfig {
             dagger_replay_capacity: 0,
             dagger_teacher_follows_arm_rad: 0.0,
             dagger_teacher_gain_scale: 1.0,
+            dagger_teacher_action_noise: 0.0,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
         }
@@ -500,6 +510,15 @@ impl TrainConfig {
             return Err(format!(
                 "dagger_teacher_gain_scale must be a number > 0 (1 = the expert's gains), got {g}"
             ));
+        }
+        let noise = self.dagger_teacher_action_noise;
+        if !(noise.is_finite() && noise >= 0.0) {
+            return Err(format!(
+                "dagger_teacher_action_noise must be a number ≥ 0 (0 = off), got {noise}"
+            ));
+        }
+        if noise > 0.0 && !self.dagger() {
+            return Err("dagger_teacher_action_noise: the noise is on DAgger's expert actions; set dagger_imitation_coef > 0".into());
         }
         if self.dagger_replay_capacity > 0 {
             if !self.dagger() {
@@ -973,7 +992,15 @@ impl Trainer {
                         self.teachers[i].label(info, shape, self.config.dagger_label_smoothing);
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
-                        actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&label);
+                        let a = &mut actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+                        a.copy_from_slice(&label);
+                        let sd = self.config.dagger_teacher_action_noise;
+                        if sd > 0.0 {
+                            for v in &mut a[..3] {
+                                *v = (*v + sd * policy::standard_normal(&mut self.rng))
+                                    .clamp(-1.0, 1.0);
+                            }
+                        }
                     }
                     if let Some(d) = &mut self.dagger_dataset {
                         let a = &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
@@ -1245,5 +1272,20 @@ mod tests {
             log_std_option.contains("log_std_bounded"),
             "{log_std_option}"
         );
+        for (noise, coef, wanted) in [
+            (-0.1, 1.0, "dagger_teacher_action_noise must be"),
+            (f32::NAN, 1.0, "dagger_teacher_action_noise must be"),
+            (0.5, 0.0, "set dagger_imitation_coef"),
+        ] {
+            let err = TrainConfig {
+                learner: Learner::A2c,
+                dagger_imitation_coef: coef,
+                dagger_teacher_action_noise: noise,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(err.contains(wanted), "{noise} {coef}: {err}");
+        }
     }
 }
