@@ -68,6 +68,8 @@ pub struct LabelledStep {
     /// function of the present state alone. It starts in Approach, so it is comparable in
     /// that phase only.
     pub fresh: [f32; 4],
+    /// The arm's joint angles (rad) at this state.
+    pub joints: [f32; 3],
 }
 
 /// Plays one episode from `seed` with `steer` executing, the teacher labelling every state and
@@ -152,6 +154,7 @@ fn play_labelled(
             label,
             mean,
             fresh,
+            joints: info.state.joints,
         };
         visit(&stacked, &labelled);
         let action = match (steer, mode) {
@@ -224,6 +227,85 @@ pub struct ImitationReport {
     pub all: PhaseErrors,
     /// Per teacher phase that occurred, in the expert's order.
     pub phases: Vec<PhaseErrors>,
+    /// Per span of steps since the reset ([`TIME_SPANS`]), where there were any.
+    pub by_time: Vec<TimeErrors>,
+}
+
+/// The spans of steps since the reset that [`TimeErrors`] splits an episode into.
+pub const TIME_SPANS: [(usize, usize); 6] = [
+    (0, 10),
+    (10, 30),
+    (30, 100),
+    (100, 200),
+    (200, 300),
+    (300, usize::MAX),
+];
+
+/// The errors of the steps in one span of time since the reset: whether the student goes
+/// wrong at once or drifts, and how far the arm has moved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TimeErrors {
+    /// First step of the span.
+    pub from: usize,
+    /// One past its last step (`usize::MAX`: to the episode's end).
+    pub to: usize,
+    /// Labelled steps in it.
+    pub steps: usize,
+    /// The student's mean against the label.
+    pub student: DimErrors,
+    /// The span's mean label against the label (the labels' variance in the span).
+    pub span_mean: DimErrors,
+    /// A fresh teacher's label against the label.
+    pub fresh_teacher: DimErrors,
+    /// Mean over the span of the joints' largest distance from their angles at the reset (rad).
+    pub joints_moved_rad: f64,
+}
+
+fn time_errors(episodes: &[Vec<LabelledStep>]) -> Vec<TimeErrors> {
+    TIME_SPANS
+        .iter()
+        .filter_map(|&(from, to)| {
+            let steps: Vec<(&LabelledStep, &LabelledStep)> = episodes
+                .iter()
+                .filter(|e| !e.is_empty())
+                .flat_map(|e| e.iter().take(to).skip(from).map(move |s| (&e[0], s)))
+                .collect();
+            if steps.is_empty() {
+                return None;
+            }
+            let n = steps.len();
+            let mut mean = [0.0f64; 4];
+            for (_, s) in &steps {
+                for (m, l) in mean.iter_mut().zip(&s.label) {
+                    *m += *l as f64 / n as f64;
+                }
+            }
+            let (mut st, mut sp, mut fr, mut moved) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4], 0.0);
+            for (first, s) in &steps {
+                for d in 0..4 {
+                    let l = s.label[d] as f64;
+                    st[d] += (s.mean[d] as f64 - l).powi(2);
+                    sp[d] += (mean[d] - l).powi(2);
+                    fr[d] += (s.fresh[d] as f64 - l).powi(2);
+                }
+                moved += s
+                    .joints
+                    .iter()
+                    .zip(&first.joints)
+                    .map(|(a, b)| (a - b).abs() as f64)
+                    .fold(0.0, f64::max);
+            }
+            Some(TimeErrors {
+                from,
+                to,
+                steps: n,
+                student: DimErrors::from_sums(st, n),
+                span_mean: DimErrors::from_sums(sp, n),
+                fresh_teacher: DimErrors::from_sums(fr, n),
+                joints_moved_rad: moved / n as f64,
+            })
+        })
+        .collect()
 }
 
 /// Every phase, in the order an episode passes through them.
@@ -320,6 +402,7 @@ pub fn summarise(steer: Steer, episodes: &[Vec<LabelledStep>]) -> ImitationRepor
             [add(&student), add(&copycat), add(&spread), add(&fresh)],
         ),
         phases,
+        by_time: time_errors(episodes),
     }
 }
 
@@ -392,6 +475,26 @@ pub fn report_text(r: &ImitationReport) -> String {
             p.student.per_dim[1],
             p.student.per_dim[2],
             p.student.per_dim[3],
+        ));
+    }
+    s.push_str(&format!(
+        "{:<9} {:>6} | {:>8} {:>8} {:>8} | joints moved (rad)\n",
+        "steps", "count", "student", "sp.mean", "fresh"
+    ));
+    for t in &r.by_time {
+        let span = if t.to == usize::MAX {
+            format!("{}-", t.from)
+        } else {
+            format!("{}-{}", t.from, t.to - 1)
+        };
+        s.push_str(&format!(
+            "{:<9} {:>6} | {:>8.4} {:>8.4} {:>8.4} | {:.3}\n",
+            span,
+            t.steps,
+            t.student.torques,
+            t.span_mean.torques,
+            t.fresh_teacher.torques,
+            t.joints_moved_rad
         ));
     }
     s
@@ -790,6 +893,7 @@ mod tests {
             label,
             mean,
             fresh: label,
+            joints: [0.0; 3],
         }
     }
 
@@ -823,6 +927,20 @@ mod tests {
         assert!((a.share - 2.0 / 3.0).abs() < 1e-12);
         // The helper's fresh label is the label itself.
         assert_eq!(r.all.fresh_teacher.per_dim, [0.0; 4]);
+        // All three steps fall in the first span of time; its mean label is every step's.
+        assert_eq!(r.by_time.len(), 1);
+        let t = &r.by_time[0];
+        assert_eq!((t.from, t.to, t.steps), (0, 10, 3));
+        assert!((t.student.per_dim[3] - 4.0 / 3.0).abs() < 1e-12);
+        // j1's labels 1, 0, 0.5 about their mean 0.5; the gripper's 1, 1, −1 about 1/3.
+        assert!((t.span_mean.per_dim[0] - 0.5 / 3.0).abs() < 1e-12);
+        assert!(
+            (t.span_mean.per_dim[3]
+                - (2.0 * (2.0f64 / 3.0).powi(2) + (4.0f64 / 3.0).powi(2)) / 3.0)
+                .abs()
+                < 1e-9
+        );
+        assert_eq!(t.joints_moved_rad, 0.0);
     }
 
     #[test]
@@ -858,6 +976,10 @@ mod tests {
         // in other phases, it does not.
         assert_eq!(steps[0].fresh, steps[0].label);
         assert!(steps.iter().any(|s| s.fresh != s.label));
+        // The expert moves the arm: more in later spans than in the first.
+        let spans = time_errors(std::slice::from_ref(&steps));
+        assert!(spans.len() >= 4, "{}", spans.len());
+        assert!(spans[0].joints_moved_rad < spans[3].joints_moved_rad);
         assert!(
             steps.iter().any(|s| s.phase == Phase::Sweep),
             "the expert got to the sweep"
