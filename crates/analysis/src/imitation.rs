@@ -96,13 +96,17 @@ pub fn labelled_episode(
         start,
         steer,
         mode,
-        |_, s| steps.push(*s),
+        |_, s| {
+            steps.push(*s);
+            true
+        },
     )?;
     Ok(steps)
 }
 
 /// [`labelled_episode`]'s loop, handing every labelled step to `visit` with the stacked
-/// observation it was labelled on (the network's input: pixels and raw proprioception).
+/// observation it was labelled on (the network's input: pixels and raw proprioception);
+/// the episode stops early where `visit` returns false.
 #[allow(clippy::too_many_arguments)]
 fn play_labelled(
     net: &Network,
@@ -113,7 +117,7 @@ fn play_labelled(
     start: &StartSettings,
     steer: Steer,
     mode: ActionMode,
-    mut visit: impl FnMut(&Stacked, &LabelledStep),
+    mut visit: impl FnMut(&Stacked, &LabelledStep) -> bool,
 ) -> Result<(), EnvError> {
     let mut env = Env::new(tool);
     env.set_start_settings(*start)?;
@@ -156,7 +160,9 @@ fn play_labelled(
             fresh,
             joints: info.state.joints,
         };
-        visit(&stacked, &labelled);
+        if !visit(&stacked, &labelled) {
+            break;
+        }
         let action = match (steer, mode) {
             (Steer::Teacher, _) => label,
             (Steer::Student, ActionMode::Mean) => mean,
@@ -547,7 +553,8 @@ impl LabelSet {
     }
 }
 
-/// Plays `episodes` labelled episodes as [`imitation_report`] does, keeping their inputs.
+/// Plays `episodes` labelled episodes as [`imitation_report`] does, keeping their inputs:
+/// of each episode its first `first_steps` steps (0: all of them).
 #[allow(clippy::too_many_arguments)]
 pub fn collect_label_set(
     net: &Network,
@@ -559,6 +566,7 @@ pub fn collect_label_set(
     start: &StartSettings,
     steer: Steer,
     mode: ActionMode,
+    first_steps: usize,
 ) -> Result<LabelSet, EnvError> {
     if tools.is_empty() {
         return Err(EnvError::BadAction(
@@ -587,6 +595,7 @@ pub fn collect_label_set(
                     set.labels.extend_from_slice(&step.label);
                     set.fresh_labels.extend_from_slice(&step.fresh);
                     set.phases.push(step.phase);
+                    first_steps == 0 || set.phases.len() < first_steps
                 },
             )?;
             Ok(set)
@@ -1092,6 +1101,53 @@ mod tests {
         settings.held_out_episodes = 1;
         let r = fit_labels(&net, &norm, &TrainConfig::default(), &set, settings, |_| {}).unwrap();
         assert_eq!((r.train_steps, r.held_out_steps), (3, 3));
+    }
+
+    #[test]
+    fn a_label_set_keeps_each_episodes_first_steps() {
+        use corvid_env::ToolKind;
+        use corvid_rl::network::{NetConfig, PROPRIO_IN};
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let teacher = TeacherSpec {
+            expert: Expert::new().with_gain_scale(0.3),
+            label_smoothing: 1.0,
+        };
+        let tools = [
+            ToolChoice::Fixed(ToolKind::T),
+            ToolChoice::Fixed(ToolKind::I),
+        ];
+        let set = collect_label_set(
+            &net,
+            &norm,
+            &teacher,
+            &tools,
+            3,
+            7,
+            &StartSettings::V0,
+            Steer::Teacher,
+            ActionMode::Mean,
+            4,
+        )
+        .unwrap();
+        assert_eq!((set.len(), set.episode_starts.clone()), (12, vec![0, 4, 8]));
+        assert_eq!(set.pixels.len(), 12 * 4 * 55 * 48 * 3);
+        assert_eq!(set.proprio.len(), 12 * PROPRIO_IN);
+        // The third episode is the first tool again, from seed 9: its labels are that
+        // episode's own first four.
+        let whole = labelled_episode(
+            &net,
+            &norm,
+            &teacher,
+            tools[0].clone(),
+            9,
+            &StartSettings::V0,
+            Steer::Teacher,
+            ActionMode::Mean,
+        )
+        .unwrap();
+        let want: Vec<f32> = whole[..4].iter().flat_map(|s| s.label).collect();
+        assert_eq!(&set.labels[32..], &want[..]);
     }
 
     #[test]

@@ -321,6 +321,10 @@ enum ProbeWhat {
         /// The student's actions when it steers: its mean, or samples.
         #[arg(long, default_value = "sample")]
         policy: String,
+        /// Keep only each episode's first this many steps (0: all): e.g. the states at the
+        /// reset pose, where the label depends on where the tool lies.
+        #[arg(long, default_value_t = 0)]
+        first_steps: usize,
         /// Where the fit starts: the checkpoint's network, or a fresh one of its shape.
         #[arg(long, default_value = "checkpoint")]
         init: String,
@@ -600,6 +604,7 @@ fn run(cli: Cli) -> Result<()> {
                     held_out,
                     steer,
                     policy,
+                    first_steps,
                     init,
                     steps,
                     batch,
@@ -615,6 +620,7 @@ fn run(cli: Cli) -> Result<()> {
                 held_out,
                 steer,
                 policy,
+                first_steps,
                 init,
                 steps,
                 batch,

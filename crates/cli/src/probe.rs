@@ -153,6 +153,7 @@ pub(crate) struct FitArgs {
     pub held_out: usize,
     pub steer: String,
     pub policy: String,
+    pub first_steps: usize,
     pub init: String,
     pub steps: usize,
     pub batch: usize,
@@ -209,6 +210,7 @@ pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool)
         &cfg.start_settings(),
         steer,
         mode,
+        a.first_steps,
     )?;
     eprintln!(
         "collected {} labelled steps in {} episodes; fitting ({} steps of {})",
