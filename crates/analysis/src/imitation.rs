@@ -54,6 +54,16 @@ pub struct TeacherSpec {
     pub label_smoothing: f32,
 }
 
+impl TeacherSpec {
+    /// The teacher a run was trained on: its config's `dagger_teacher_*` and label smoothing.
+    pub fn of_run(config: &TrainConfig) -> TeacherSpec {
+        TeacherSpec {
+            expert: config.dagger_teacher(),
+            label_smoothing: config.dagger_label_smoothing,
+        }
+    }
+}
+
 /// One labelled step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LabelledStep {
@@ -679,6 +689,17 @@ fn errors_of(set: &LabelSet, rows: &[usize], predict: impl Fn(usize) -> [f32; 4]
     DimErrors::from_sums(sums, rows.len())
 }
 
+/// [`errors_of`] for predictions made in the order of `rows`.
+fn errors_of_predictions(set: &LabelSet, rows: &[usize], predictions: &[[f32; 4]]) -> DimErrors {
+    let mut sums = [0.0f64; 4];
+    for (&i, p) in rows.iter().zip(predictions) {
+        for (d, (p, l)) in p.iter().zip(set.label(i)).enumerate() {
+            sums[d] += (*p as f64 - *l as f64).powi(2);
+        }
+    }
+    DimErrors::from_sums(sums, rows.len())
+}
+
 fn spaced(range: std::ops::Range<usize>, cap: usize) -> Vec<usize> {
     let n = range.len();
     if n <= cap {
@@ -792,17 +813,10 @@ pub fn fit_labels(
     let score = |net: &Network, step: usize| {
         let tp = predict_rows(net, norm, set, &train_rows);
         let hp = predict_rows(net, norm, set, &held_rows);
-        let ti: std::collections::HashMap<usize, usize> = train_rows
-            .iter()
-            .enumerate()
-            .map(|(k, &i)| (i, k))
-            .collect();
-        let hi: std::collections::HashMap<usize, usize> =
-            held_rows.iter().enumerate().map(|(k, &i)| (i, k)).collect();
         FitPoint {
             step,
-            train: errors_of(set, &train_rows, |i| tp[ti[&i]]),
-            held_out: errors_of(set, &held_rows, |i| hp[hi[&i]]),
+            train: errors_of_predictions(set, &train_rows, &tp),
+            held_out: errors_of_predictions(set, &held_rows, &hp),
         }
     };
     let mut curve = vec![score(&net, 0)];

@@ -102,10 +102,7 @@ pub(crate) fn cmd_probe_imitation(
     }
     let dir = resolve_checkpoint(checkpoint)?;
     let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
-    let teacher = TeacherSpec {
-        expert: cfg.dagger_teacher(),
-        label_smoothing: cfg.dagger_label_smoothing,
-    };
+    let teacher = TeacherSpec::of_run(&cfg);
     let tools: Vec<ToolChoice> = ToolKind::ALL
         .iter()
         .map(|&k| ToolChoice::Fixed(k))
@@ -191,10 +188,7 @@ pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool)
         eval_cap: 3000,
         seed: a.seed,
     };
-    let teacher = TeacherSpec {
-        expert: cfg.dagger_teacher(),
-        label_smoothing: cfg.dagger_label_smoothing,
-    };
+    let teacher = TeacherSpec::of_run(&cfg);
     let tools: Vec<ToolChoice> = ToolKind::ALL
         .iter()
         .map(|&k| ToolChoice::Fixed(k))
