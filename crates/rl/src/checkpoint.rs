@@ -27,7 +27,7 @@ use corvid_env::rng::Rng;
 use corvid_env::vec_env::{EpisodeLog, VecEnv};
 use corvid_env::{ToolChoice, ToolKind};
 
-use crate::dagger::{DaggerDataset, DatasetEpisode, ReplayEnvs, Teacher};
+use crate::dagger::{DaggerDataset, DatasetEpisode, KeepSteps, ReplayEnvs, Teacher};
 use crate::trainer::{Optimizer, TrainConfig, Trainer};
 
 /// Version of the checkpoint layout; bumped on any change.
@@ -149,7 +149,7 @@ fn dataset_json(d: &DaggerDataset) -> DatasetJson {
     let meta = |e: &DatasetEpisode| DatasetEpisodeJson {
         worker: e.worker,
         rng_at_reset: e.rng_at_reset.clone(),
-        samples: e.len(),
+        samples: e.steps(),
     };
     DatasetJson {
         finished: d.finished.iter().map(meta).collect(),
@@ -736,7 +736,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 ),
             ));
         }
-        *d = read_dataset(saved, &r, d.capacity, &state_path)?;
+        *d = read_dataset(saved, &r, d.capacity, d.keep, &state_path)?;
         let envs = ReplayEnvs {
             tools: cfg
                 .workers
@@ -763,6 +763,7 @@ fn read_dataset(
     saved: &DatasetJson,
     r: &TensorReader,
     capacity: usize,
+    keep: KeepSteps,
     state_path: &Path,
 ) -> Result<DaggerDataset, CheckpointError> {
     let actions = r.f32_any("dagger.actions")?;
@@ -801,6 +802,7 @@ fn read_dataset(
     let current = saved.current.iter().map(&mut episode).collect();
     Ok(DaggerDataset {
         capacity,
+        keep,
         finished,
         current,
     })
@@ -975,6 +977,10 @@ mod tests {
             dagger_teacher_action_noise: 0.5,
             dagger_replay_steps: 2,
             dagger_replay_batch: 16,
+            // Thinned: the first 10 steps, then every 3rd, so the re-simulation must pick the
+            // same steps it kept.
+            dagger_replay_keep_first: 10,
+            dagger_replay_keep_every: 3,
             ..Default::default()
         };
         let dir = std::env::temp_dir().join(format!("corvid-ckpt-dataset-{}", std::process::id()));
@@ -985,6 +991,13 @@ mod tests {
         let d = straight.dagger_dataset.as_ref().unwrap();
         assert!(!d.finished.is_empty(), "episodes ended within the run");
         assert!(d.len() <= 900 + 2 * 500, "{}", d.len());
+        let e = &d.finished[0];
+        assert_eq!(
+            e.len(),
+            10 + (e.steps() - 10).div_ceil(3),
+            "{} steps",
+            e.steps()
+        );
         // β = 1 and DART's noise: the executed torques are the labels perturbed (clamped), the
         // gripper's command is the label's.
         let e = d
@@ -1039,6 +1052,14 @@ mod tests {
             },
             TrainConfig {
                 dagger_replay_steps: 0,
+                ..cfg.clone()
+            },
+            TrainConfig {
+                dagger_replay_keep_every: 0,
+                ..cfg.clone()
+            },
+            TrainConfig {
+                dagger_replay_capacity: 0,
                 ..cfg
             },
         ] {

@@ -52,8 +52,35 @@ impl Teacher {
     }
 }
 
-/// One episode's samples: sample t is the observation after t actions since the reset, with
-/// the teacher's label for it and the action the worker then took.
+/// Which of an episode's steps keep their observation as a sample ([`DaggerDataset`]'s
+/// `keep`): the first `first` steps, then every `every`-th step counted from the reset. The
+/// states of one episode are alike (a student that hardly moves visits one small cluster of
+/// them), and what the network generalises from is the number of distinct episodes (tool
+/// poses), not of samples (LEARNER_NOTES session 11): thinning the steps holds many more
+/// episodes in the same memory, and keeping the first steps whole keeps the reset pose's
+/// decision, which every episode shares, as often as before.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeepSteps {
+    /// The steps since the reset always kept.
+    pub first: usize,
+    /// After them, one step in this many (1 = every step).
+    pub every: usize,
+}
+
+impl KeepSteps {
+    /// Every step.
+    pub const ALL: KeepSteps = KeepSteps { first: 0, every: 1 };
+
+    /// Whether step `t` (the observation after `t` actions since the reset) is kept.
+    pub fn keeps(&self, t: usize) -> bool {
+        t < self.first || t % self.every.max(1) == 0
+    }
+}
+
+/// One episode's steps: step t is the observation after t actions since the reset, with the
+/// teacher's label for it and the action the worker then took. Every step keeps its label and
+/// action (the actions re-simulate the episode); only the steps [`KeepSteps`] picks keep their
+/// observation and are samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DatasetEpisode {
     /// The worker that played it (its tool choice re-simulates it).
@@ -62,8 +89,10 @@ pub struct DatasetEpisode {
     pub rng_at_reset: Rng,
     /// The action taken after each sample (its last one may have ended the episode).
     pub actions: Vec<[f32; 4]>,
-    /// The teacher's label of each sample.
+    /// The teacher's label of each step.
     pub labels: Vec<[f32; 4]>,
+    /// The steps that are samples (their observations below), in order.
+    kept: Vec<usize>,
     /// Each sample's stacked pixels, concatenated (not checkpointed: re-simulated).
     pixels: Vec<u8>,
     /// Each sample's stacked raw proprioception, concatenated (not checkpointed).
@@ -78,19 +107,25 @@ impl DatasetEpisode {
             rng_at_reset,
             actions: Vec::new(),
             labels: Vec::new(),
+            kept: Vec::new(),
             pixels: Vec::new(),
             proprio: Vec::new(),
         }
     }
 
-    /// Its number of samples.
+    /// Its number of samples (steps with their observation kept).
     pub fn len(&self) -> usize {
-        self.labels.len()
+        self.kept.len()
     }
 
     /// Whether it has no samples.
     pub fn is_empty(&self) -> bool {
-        self.labels.is_empty()
+        self.kept.is_empty()
+    }
+
+    /// Its number of steps (labels and actions), samples or not.
+    pub fn steps(&self) -> usize {
+        self.labels.len()
     }
 }
 
@@ -119,13 +154,16 @@ pub struct DaggerDataset {
     pub finished: VecDeque<DatasetEpisode>,
     /// Each worker's current episode.
     pub current: Vec<DatasetEpisode>,
+    /// Which steps of an episode are samples.
+    pub keep: KeepSteps,
 }
 
 impl DaggerDataset {
     /// An empty dataset whose workers' current episodes began with these generators.
-    pub fn new(capacity: usize, rngs_at_reset: Vec<Rng>) -> DaggerDataset {
+    pub fn new(capacity: usize, keep: KeepSteps, rngs_at_reset: Vec<Rng>) -> DaggerDataset {
         DaggerDataset {
             capacity,
+            keep,
             finished: VecDeque::new(),
             current: rngs_at_reset
                 .into_iter()
@@ -149,8 +187,9 @@ impl DaggerDataset {
         self.len() == 0
     }
 
-    /// Adds worker `worker`'s observation (stacked pixels and raw proprioception), its label
-    /// and the action the worker takes from it.
+    /// Adds worker `worker`'s next step: its observation (stacked pixels and raw
+    /// proprioception; kept only if [`KeepSteps`] keeps the step), its label and the action the
+    /// worker takes from it.
     pub fn push(
         &mut self,
         worker: usize,
@@ -160,8 +199,12 @@ impl DaggerDataset {
         action: [f32; 4],
     ) {
         let e = &mut self.current[worker];
-        e.pixels.extend_from_slice(pixels);
-        e.proprio.extend_from_slice(proprio);
+        let t = e.steps();
+        if self.keep.keeps(t) {
+            e.kept.push(t);
+            e.pixels.extend_from_slice(pixels);
+            e.proprio.extend_from_slice(proprio);
+        }
         e.labels.push(label);
         e.actions.push(action);
     }
@@ -208,14 +251,15 @@ impl DaggerDataset {
             let (pl, rl) = (ep.pixels.len() / ep.len(), ep.proprio.len() / ep.len());
             px.extend_from_slice(&ep.pixels[t * pl..(t + 1) * pl]);
             pr.extend_from_slice(&ep.proprio[t * rl..(t + 1) * rl]);
-            lb.extend_from_slice(&ep.labels[t]);
+            lb.extend_from_slice(&ep.labels[ep.kept[t]]);
         }
         (px, pr, lb)
     }
 
-    /// Rebuilds every episode's observations by re-simulating it (after a checkpoint's load,
-    /// which keeps only generators, actions and labels). Fails if an episode does not replay.
+    /// Rebuilds every episode's samples by re-simulating it (after a checkpoint's load, which
+    /// keeps only generators, actions and labels). Fails if an episode does not replay.
     pub fn resimulate(&mut self, envs: &ReplayEnvs) -> Result<(), EnvError> {
+        let keep = self.keep;
         let rebuild = |e: &mut DatasetEpisode| -> Result<(), EnvError> {
             let tool = envs.tools.get(e.worker).cloned().ok_or_else(|| {
                 EnvError::BadAction(format!(
@@ -233,13 +277,22 @@ impl DaggerDataset {
             }
             let log = EpisodeLog {
                 rng_at_reset: e.rng_at_reset.clone(),
-                actions: e.actions[..e.len().saturating_sub(1)].to_vec(),
+                actions: e.actions[..e.steps().saturating_sub(1)].to_vec(),
                 expert_steps: 0,
             };
             let obs =
                 replay_observations(tool, envs.stack, &log, envs.shaping_scale_m, envs.start)?;
-            e.pixels = obs.iter().flat_map(|o| o.pixels.iter().copied()).collect();
-            e.proprio = obs.iter().flat_map(|o| o.proprio.iter().copied()).collect();
+            e.kept = (0..obs.len()).filter(|&t| keep.keeps(t)).collect();
+            e.pixels = e
+                .kept
+                .iter()
+                .flat_map(|&t| obs[t].pixels.iter().copied())
+                .collect();
+            e.proprio = e
+                .kept
+                .iter()
+                .flat_map(|&t| obs[t].proprio.iter().copied())
+                .collect();
             Ok(())
         };
         let mut all: Vec<&mut DatasetEpisode> = self
@@ -248,7 +301,7 @@ impl DaggerDataset {
             .chain(self.current.iter_mut())
             .collect();
         all.par_iter_mut()
-            .filter(|e| !e.is_empty())
+            .filter(|e| e.steps() > 0)
             .try_for_each(|e| rebuild(e))
     }
 }
@@ -258,7 +311,7 @@ mod tests {
     use super::*;
 
     fn filled(capacity: usize) -> DaggerDataset {
-        let mut d = DaggerDataset::new(capacity, vec![Rng::new(1), Rng::new(2)]);
+        let mut d = DaggerDataset::new(capacity, KeepSteps::ALL, vec![Rng::new(1), Rng::new(2)]);
         for t in 0..5u8 {
             for w in 0..2 {
                 let v = (w as u8) * 100 + t;
@@ -300,9 +353,40 @@ mod tests {
             seen.insert(v);
         }
         assert!(seen.len() >= 8, "uniform over the 10 samples: {seen:?}");
-        assert!(DaggerDataset::new(5, vec![Rng::new(0)])
+        assert!(DaggerDataset::new(5, KeepSteps::ALL, vec![Rng::new(0)])
             .sample(&mut rng, 3)
             .0
             .is_empty());
+    }
+
+    #[test]
+    fn thinned_episodes_keep_their_first_steps_and_every_kth_as_samples() {
+        let keep = KeepSteps { first: 3, every: 4 };
+        let kept: Vec<usize> = (0..14).filter(|&t| keep.keeps(t)).collect();
+        assert_eq!(kept, [0, 1, 2, 4, 8, 12]);
+        let mut d = DaggerDataset::new(100, keep, vec![Rng::new(1)]);
+        for t in 0..14u8 {
+            d.push(0, &[t, t], &[t as f32], [t as f32; 4], [t as f32; 4]);
+        }
+        // Every step keeps its label and action (the episode must replay); six are samples.
+        assert_eq!((d.current[0].steps(), d.len()), (14, 6));
+        let mut rng = Rng::new(5);
+        let (px, pr, lb) = d.sample(&mut rng, 200);
+        let mut seen = std::collections::BTreeSet::new();
+        for k in 0..200 {
+            // Each sample's observation goes with its own step's label.
+            assert_eq!((pr[k], lb[4 * k]), (px[2 * k] as f32, px[2 * k] as f32));
+            seen.insert(px[2 * k] as usize);
+        }
+        assert_eq!(seen.into_iter().collect::<Vec<_>>(), kept);
+        // Capacity counts samples: two thinned episodes of 6 fit in 12.
+        d.end_episode(0, Rng::new(2));
+        let mut d2 = d.clone();
+        d2.capacity = 12;
+        for t in 0..14u8 {
+            d2.push(0, &[t, t], &[0.0], [0.0; 4], [0.0; 4]);
+        }
+        d2.end_episode(0, Rng::new(3));
+        assert_eq!((d2.finished.len(), d2.len()), (2, 12));
     }
 }

@@ -16,7 +16,7 @@ use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
-use crate::dagger::{DaggerDataset, Teacher};
+use crate::dagger::{DaggerDataset, KeepSteps, Teacher};
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
@@ -297,6 +297,24 @@ pub struct TrainConfig {
     /// Samples per step on the dataset (drawn uniformly, with replacement).
     #[serde(default = "dagger_default_replay_batch")]
     pub dagger_replay_batch: usize,
+    /// The dataset keeps, of each episode, the observations of its first
+    /// `dagger_replay_keep_first` steps and then of one step in `dagger_replay_keep_every`
+    /// (1 = every step, as before), so the same capacity holds that many times more episodes
+    /// and the reset pose's steps are sampled that many times more often than the rest.
+    /// Labels and actions of every step are kept (the episode must re-simulate). Why: a
+    /// student's states within one episode are alike, and the fits of LEARNER_NOTES
+    /// session 11 generalised with the number of distinct episodes (80 → 400: held-out
+    /// 0.37–0.44 → 0.20–0.28), while the run's 60,000 samples held only ≈ 120 of them and
+    /// each sample was drawn ≈ 1.4 times before it left.
+    #[serde(default = "one_u32")]
+    pub dagger_replay_keep_every: u32,
+    /// See `dagger_replay_keep_every` (0 = no steps kept beyond the thinning's).
+    #[serde(default)]
+    pub dagger_replay_keep_first: u32,
+}
+
+fn one_u32() -> u32 {
+    1
 }
 
 fn dagger_default_replay_steps() -> u32 {
@@ -422,6 +440,8 @@ impl Default for TrainConfig {
             dagger_teacher_action_noise: 0.0,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
+            dagger_replay_keep_every: 1,
+            dagger_replay_keep_first: 0,
         }
     }
 }
@@ -520,12 +540,20 @@ impl TrainConfig {
         if noise > 0.0 && !self.dagger() {
             return Err("dagger_teacher_action_noise: the noise is on DAgger's expert actions; set dagger_imitation_coef > 0".into());
         }
+        if self.dagger_replay_capacity == 0
+            && (self.dagger_replay_keep_every != 1 || self.dagger_replay_keep_first != 0)
+        {
+            return Err("dagger_replay_keep_every / dagger_replay_keep_first thin DAgger's dataset; set dagger_replay_capacity > 0".into());
+        }
         if self.dagger_replay_capacity > 0 {
             if !self.dagger() {
                 return Err("dagger_replay_capacity: the dataset is DAgger's; set dagger_imitation_coef > 0".into());
             }
             if self.learner != Learner::A2c {
                 return Err("dagger_replay_capacity: the steps on the dataset are RMSprop's; set learner = \"a2c\"".into());
+            }
+            if self.dagger_replay_keep_every == 0 {
+                return Err("dagger_replay_keep_every must be at least 1 (1 = every step)".into());
             }
             if self.dagger_replay_steps == 0 || self.dagger_replay_batch == 0 {
                 return Err(format!(
@@ -564,6 +592,14 @@ impl TrainConfig {
             expert
         } else {
             expert.with_gain_scale(self.dagger_teacher_gain_scale)
+        }
+    }
+
+    /// Which steps of an episode DAgger's dataset keeps as samples.
+    pub fn dagger_replay_keep(&self) -> KeepSteps {
+        KeepSteps {
+            first: self.dagger_replay_keep_first as usize,
+            every: self.dagger_replay_keep_every as usize,
         }
     }
 
@@ -829,6 +865,7 @@ impl Trainer {
         let n = first.len();
         let config_seed = config.seed;
         let config_replay = config.dagger_replay_capacity;
+        let config_keep = config.dagger_replay_keep();
         let config_teacher = config.dagger_teacher();
         let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
         Ok(Trainer {
@@ -856,7 +893,7 @@ impl Trainer {
             curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
             dagger_dataset: (config_replay > 0)
-                .then(|| DaggerDataset::new(config_replay, rngs_at_reset)),
+                .then(|| DaggerDataset::new(config_replay, config_keep, rngs_at_reset)),
         })
     }
 

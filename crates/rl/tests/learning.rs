@@ -15,7 +15,7 @@
 //! [`BAR_PASS`] within its budget of updates.
 
 use corvid_env::rng::Rng;
-use corvid_rl::dagger::DaggerDataset;
+use corvid_rl::dagger::{DaggerDataset, KeepSteps};
 use corvid_rl::kfac::StatSubsample;
 use corvid_rl::learn::{imitate, learn, Batch, Optimizer};
 use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
@@ -244,7 +244,7 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
         panic!("the dataset's steps are RMSprop's")
     };
     let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
-    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, vec![Rng::new(0)]);
+    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
     while dataset.len() < REPLAY_SAMPLES {
         let (px, pr, target) = bar_batch(&mut task_rng);
         let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
