@@ -838,6 +838,7 @@ pub fn fit_labels(
             &px,
             &norm.normalize(&pr),
             &lb,
+            &[],
             1.0,
             settings.batch,
         );

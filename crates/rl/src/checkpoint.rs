@@ -747,6 +747,11 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             stack: PAPER_STACK,
             shaping_scale_m: cfg.reward_shaping_scale_m,
             start: cfg.start_settings(),
+            aux_entries: if cfg.aux_state_coef > 0.0 {
+                crate::trainer::aux_state_indices()
+            } else {
+                Vec::new()
+            },
         };
         d.resimulate(&envs)
             .map_err(|e| corrupt(&state_path, format!("re-simulating DAgger's dataset: {e}")))?;
@@ -981,23 +986,23 @@ mod tests {
             // same steps it kept.
             dagger_replay_keep_first: 10,
             dagger_replay_keep_every: 3,
+            // The auxiliary head: its parameters and optimiser state travel, and the
+            // dataset's re-simulated targets are the targets.
+            aux_state_coef: 0.5,
             ..Default::default()
         };
         let dir = std::env::temp_dir().join(format!("corvid-ckpt-dataset-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         let mut straight = Trainer::new(cfg.clone()).unwrap();
         let rows: Vec<_> = (0..8).map(|_| straight.update().unwrap()).collect();
-        assert!(rows.iter().all(|m| m.imitation_replay_mse.is_finite()));
+        assert!(rows
+            .iter()
+            .all(|m| m.imitation_replay_mse.is_finite() && m.aux_mse.is_finite()));
         let d = straight.dagger_dataset.as_ref().unwrap();
         assert!(!d.finished.is_empty(), "episodes ended within the run");
         assert!(d.len() <= 900 + 2 * 500, "{}", d.len());
         let e = &d.finished[0];
-        assert_eq!(
-            e.len(),
-            10 + (e.steps() - 10).div_ceil(3),
-            "{} steps",
-            e.steps()
-        );
+        assert_eq!(e.len(), 7 + (e.steps() - 1) / 3, "{} steps", e.steps());
         // β = 1 and DART's noise: the executed torques are the labels perturbed (clamped), the
         // gripper's command is the label's.
         let e = d
@@ -1048,6 +1053,7 @@ mod tests {
             },
             TrainConfig {
                 learner: crate::trainer::Learner::Acktr,
+                aux_state_coef: 0.0,
                 ..cfg.clone()
             },
             TrainConfig {
@@ -1060,11 +1066,29 @@ mod tests {
             },
             TrainConfig {
                 dagger_replay_capacity: 0,
-                ..cfg
+                ..cfg.clone()
             },
         ] {
             assert!(bad.validate().unwrap_err().contains("dagger_replay"));
         }
+        for (bad, why) in [
+            (f32::NAN, "aux_state_coef must be a number"),
+            (-1.0, "aux_state_coef must be a number"),
+        ] {
+            let c = TrainConfig {
+                aux_state_coef: bad,
+                ..cfg.clone()
+            };
+            assert!(c.validate().unwrap_err().contains(why));
+        }
+        let acktr = TrainConfig {
+            learner: crate::trainer::Learner::Acktr,
+            dagger_replay_capacity: 0,
+            dagger_replay_keep_every: 1,
+            dagger_replay_keep_first: 0,
+            ..cfg
+        };
+        assert!(acktr.validate().unwrap_err().contains("aux_state_coef"));
     }
 
     #[test]

@@ -97,6 +97,8 @@ pub struct DatasetEpisode {
     pixels: Vec<u8>,
     /// Each sample's stacked raw proprioception, concatenated (not checkpointed).
     proprio: Vec<f32>,
+    /// Each sample's auxiliary targets, concatenated (empty without them; not checkpointed).
+    aux: Vec<f32>,
 }
 
 impl DatasetEpisode {
@@ -110,6 +112,7 @@ impl DatasetEpisode {
             kept: Vec::new(),
             pixels: Vec::new(),
             proprio: Vec::new(),
+            aux: Vec::new(),
         }
     }
 
@@ -141,6 +144,21 @@ pub struct ReplayEnvs {
     pub shaping_scale_m: f32,
     /// The env's start settings.
     pub start: StartSettings,
+    /// The state entries that are the samples' auxiliary targets (empty: none).
+    pub aux_entries: Vec<usize>,
+}
+
+/// Samples drawn from the dataset, each field concatenated over them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DatasetBatch {
+    /// Stacked pixels.
+    pub pixels: Vec<u8>,
+    /// Stacked raw proprioception.
+    pub proprio: Vec<f32>,
+    /// The teacher's labels, 4 each.
+    pub labels: Vec<f32>,
+    /// The auxiliary targets (empty without them).
+    pub aux: Vec<f32>,
 }
 
 /// The aggregated dataset: finished episodes, oldest first, and each worker's current one.
@@ -188,13 +206,14 @@ impl DaggerDataset {
     }
 
     /// Adds worker `worker`'s next step: its observation (stacked pixels and raw
-    /// proprioception; kept only if [`KeepSteps`] keeps the step), its label and the action the
-    /// worker takes from it.
+    /// proprioception) and auxiliary targets (empty without them), kept only if [`KeepSteps`]
+    /// keeps the step, its label and the action the worker takes from it.
     pub fn push(
         &mut self,
         worker: usize,
         pixels: &[u8],
         proprio: &[f32],
+        aux: &[f32],
         label: [f32; 4],
         action: [f32; 4],
     ) {
@@ -204,6 +223,7 @@ impl DaggerDataset {
             e.kept.push(t);
             e.pixels.extend_from_slice(pixels);
             e.proprio.extend_from_slice(proprio);
+            e.aux.extend_from_slice(aux);
         }
         e.labels.push(label);
         e.actions.push(action);
@@ -224,9 +244,8 @@ impl DaggerDataset {
         }
     }
 
-    /// `count` samples drawn uniformly with replacement: their stacked pixels, stacked raw
-    /// proprioception and labels, each concatenated. Empty if the dataset is.
-    pub fn sample(&self, rng: &mut Rng, count: usize) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
+    /// `count` samples drawn uniformly with replacement. Empty if the dataset is.
+    pub fn sample(&self, rng: &mut Rng, count: usize) -> DatasetBatch {
         let episodes: Vec<&DatasetEpisode> = self
             .finished
             .iter()
@@ -239,21 +258,25 @@ impl DaggerDataset {
             total += e.len();
             ends.push(total);
         }
-        let (mut px, mut pr, mut lb) = (Vec::new(), Vec::new(), Vec::new());
+        let mut out = DatasetBatch::default();
         if total == 0 {
-            return (px, pr, lb);
+            return out;
         }
         for _ in 0..count {
             let k = rng.below(total as u64) as usize;
             let e = ends.partition_point(|&end| end <= k);
             let ep = episodes[e];
             let t = k - (ends[e] - ep.len());
-            let (pl, rl) = (ep.pixels.len() / ep.len(), ep.proprio.len() / ep.len());
-            px.extend_from_slice(&ep.pixels[t * pl..(t + 1) * pl]);
-            pr.extend_from_slice(&ep.proprio[t * rl..(t + 1) * rl]);
-            lb.extend_from_slice(&ep.labels[ep.kept[t]]);
+            let n = ep.len();
+            let (pl, rl, al) = (ep.pixels.len() / n, ep.proprio.len() / n, ep.aux.len() / n);
+            out.pixels
+                .extend_from_slice(&ep.pixels[t * pl..(t + 1) * pl]);
+            out.proprio
+                .extend_from_slice(&ep.proprio[t * rl..(t + 1) * rl]);
+            out.labels.extend_from_slice(&ep.labels[ep.kept[t]]);
+            out.aux.extend_from_slice(&ep.aux[t * al..(t + 1) * al]);
         }
-        (px, pr, lb)
+        out
     }
 
     /// Rebuilds every episode's samples by re-simulating it (after a checkpoint's load, which
@@ -293,6 +316,14 @@ impl DaggerDataset {
                 .iter()
                 .flat_map(|&t| obs[t].proprio.iter().copied())
                 .collect();
+            e.aux = e
+                .kept
+                .iter()
+                .flat_map(|&t| {
+                    let state = &obs[t].state;
+                    envs.aux_entries.iter().map(move |&i| state[i])
+                })
+                .collect();
             Ok(())
         };
         let mut all: Vec<&mut DatasetEpisode> = self
@@ -315,7 +346,7 @@ mod tests {
         for t in 0..5u8 {
             for w in 0..2 {
                 let v = (w as u8) * 100 + t;
-                d.push(w, &[v, v], &[v as f32], [v as f32; 4], [0.0; 4]);
+                d.push(w, &[v, v], &[v as f32], &[], [v as f32; 4], [0.0; 4]);
             }
         }
         d
@@ -329,7 +360,7 @@ mod tests {
         assert_eq!((d.finished.len(), d.len()), (1, 10));
         assert_eq!(d.current[0].rng_at_reset, Rng::new(3));
         for t in 0..4u8 {
-            d.push(0, &[t, t], &[0.0], [0.0; 4], [0.0; 4]);
+            d.push(0, &[t, t], &[0.0], &[], [0.0; 4], [0.0; 4]);
         }
         // 14 > 12: the finished episode (worker 0's first) goes; the current ones stay.
         d.end_episode(1, Rng::new(4));
@@ -342,8 +373,13 @@ mod tests {
     fn samples_are_whole_observations_with_their_labels() {
         let d = filled(100);
         let mut rng = Rng::new(9);
-        let (px, pr, lb) = d.sample(&mut rng, 50);
-        assert_eq!((px.len(), pr.len(), lb.len()), (100, 50, 200));
+        let DatasetBatch {
+            pixels: px,
+            proprio: pr,
+            labels: lb,
+            aux,
+        } = d.sample(&mut rng, 50);
+        assert_eq!((px.len(), pr.len(), lb.len(), aux.len()), (100, 50, 200, 0));
         let mut seen = std::collections::HashSet::new();
         for k in 0..50 {
             let v = px[2 * k];
@@ -355,7 +391,7 @@ mod tests {
         assert!(seen.len() >= 8, "uniform over the 10 samples: {seen:?}");
         assert!(DaggerDataset::new(5, KeepSteps::ALL, vec![Rng::new(0)])
             .sample(&mut rng, 3)
-            .0
+            .pixels
             .is_empty());
     }
 
@@ -366,16 +402,25 @@ mod tests {
         assert_eq!(kept, [0, 1, 2, 4, 8, 12]);
         let mut d = DaggerDataset::new(100, keep, vec![Rng::new(1)]);
         for t in 0..14u8 {
-            d.push(0, &[t, t], &[t as f32], [t as f32; 4], [t as f32; 4]);
+            d.push(
+                0,
+                &[t, t],
+                &[t as f32],
+                &[-(t as f32)],
+                [t as f32; 4],
+                [t as f32; 4],
+            );
         }
         // Every step keeps its label and action (the episode must replay); six are samples.
         assert_eq!((d.current[0].steps(), d.len()), (14, 6));
         let mut rng = Rng::new(5);
-        let (px, pr, lb) = d.sample(&mut rng, 200);
+        let b = d.sample(&mut rng, 200);
+        let (px, pr, lb) = (&b.pixels, &b.proprio, &b.labels);
         let mut seen = std::collections::BTreeSet::new();
         for k in 0..200 {
-            // Each sample's observation goes with its own step's label.
-            assert_eq!((pr[k], lb[4 * k]), (px[2 * k] as f32, px[2 * k] as f32));
+            // Each sample's observation goes with its own step's label and targets.
+            let v = px[2 * k] as f32;
+            assert_eq!((pr[k], lb[4 * k], b.aux[k]), (v, v, -v));
             seen.insert(px[2 * k] as usize);
         }
         assert_eq!(seen.into_iter().collect::<Vec<_>>(), kept);
@@ -384,7 +429,7 @@ mod tests {
         let mut d2 = d.clone();
         d2.capacity = 12;
         for t in 0..14u8 {
-            d2.push(0, &[t, t], &[0.0], [0.0; 4], [0.0; 4]);
+            d2.push(0, &[t, t], &[0.0], &[], [0.0; 4], [0.0; 4]);
         }
         d2.end_episode(0, Rng::new(3));
         assert_eq!((d2.finished.len(), d2.len()), (2, 12));

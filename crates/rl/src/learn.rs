@@ -84,6 +84,9 @@ pub struct Batch {
     /// DAgger's labels: the expert's action for each sample's state, `[batch, 4]` (empty
     /// without DAgger).
     pub expert_actions: Vec<f32>,
+    /// The auxiliary head's targets, `[batch, aux_outputs]` (empty without
+    /// `aux_state_coef`).
+    pub aux_targets: Vec<f32>,
 }
 
 /// What one learner step did.
@@ -113,6 +116,9 @@ pub struct LearnReport {
     pub phases_ms: [f32; 6],
     /// DAgger: mean over the batch of ‖μ(s) − a*‖² / 4 before the step (NaN without DAgger).
     pub imitation_mse: f32,
+    /// The auxiliary head's mean squared error over the batch and its outputs, before the step
+    /// (NaN without it).
+    pub aux_mse: f32,
 }
 
 /// Mean in f64 of `v` as f32 (NaN when empty).
@@ -167,6 +173,7 @@ pub fn learn(
         mut advantages,
         returns,
         expert_actions,
+        aux_targets,
     } = batch;
     let total = f.batch;
     let t_fb = std::time::Instant::now();
@@ -189,6 +196,7 @@ pub fn learn(
         kl_predicted: f32::NAN,
         kl_value: f32::NAN,
         imitation_mse: f32::NAN,
+        aux_mse: f32::NAN,
         ..Default::default()
     };
     let dagger = config.dagger() && !expert_actions.is_empty();
@@ -227,7 +235,13 @@ pub fn learn(
             .zip(&returns)
             .map(|(v, r)| config.value_coef * 2.0 * (v - r) / nf)
             .collect();
-        net.backward(&f, &dm, &ds, &dv)
+        match aux_grads(&f, &aux_targets, config.aux_state_coef) {
+            Some((d_aux, mse)) => {
+                report.aux_mse = mse;
+                net.backward_with_aux(&f, &dm, &ds, &dv, &d_aux)
+            }
+            None => net.backward(&f, &dm, &ds, &dv),
+        }
     };
     report.phases_ms[0] = t_fb.elapsed().as_secs_f32() * 1e3;
 
@@ -321,6 +335,28 @@ fn imitation_grads(
     }
 }
 
+/// The auxiliary head's output gradient of `coef` · mean((prediction − target)²) over the
+/// batch and the outputs, and that mean before the step; `None` without the head or targets.
+fn aux_grads(f: &Forward, targets: &[f32], coef: f32) -> Option<(Vec<f32>, f32)> {
+    if coef <= 0.0 || targets.is_empty() || f.aux.is_empty() {
+        return None;
+    }
+    assert_eq!(
+        f.aux.len(),
+        targets.len(),
+        "auxiliary targets do not match the head's outputs"
+    ); // caller bug
+    let n = f.aux.len() as f32;
+    let mse = mean(f.aux.iter().zip(targets).map(|(p, t)| (p - t).powi(2)));
+    let d = f
+        .aux
+        .iter()
+        .zip(targets)
+        .map(|(p, t)| coef * 2.0 * (p - t) / n)
+        .collect();
+    Some((d, mse))
+}
+
 /// The imitation error of a batch: the mean over samples of ‖μ(s) − a*‖² / 4.
 fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
     mean(
@@ -334,7 +370,8 @@ fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
 }
 
 /// One DAgger step on samples of the aggregated dataset (not the rollout's batch): the
-/// gradient of `coef`·(−mean log π(a*|s)) alone, through a fresh forward pass of `pixels`
+/// gradient of `coef`·(−mean log π(a*|s)) (and of the auxiliary loss on `aux_targets`, with
+/// `aux_state_coef` and non-empty targets), through a fresh forward pass of `pixels`
 /// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio`, applied by RMSprop. The
 /// value head is left alone (the dataset has no returns). Returns the batch's mean
 /// ‖μ(s) − a*‖² / 4 before the step. [`crate::trainer::Trainer::update`] calls it after its
@@ -347,13 +384,18 @@ pub fn imitate(
     pixels: &[u8],
     proprio: &[f32],
     labels: &[f32],
+    aux_targets: &[f32],
     coef: f32,
     batch: usize,
 ) -> f32 {
     let f = net.forward(pixels, proprio, batch);
     let (dm, ds) = imitation_grads(config.dagger_imitation_loss, &f.mean, &f.std, labels, coef);
     let mse = label_mse(&f.mean, labels);
-    let grads = net.backward(&f, &dm, &ds, &vec![0.0; batch]);
+    let dv = vec![0.0; batch];
+    let grads = match aux_grads(&f, aux_targets, config.aux_state_coef) {
+        Some((d_aux, _)) => net.backward_with_aux(&f, &dm, &ds, &dv, &d_aux),
+        None => net.backward(&f, &dm, &ds, &dv),
+    };
     opt.step(&grads.named, |name, delta| {
         if let Some(p) = net.param_mut(name) {
             for (p, d) in p.iter_mut().zip(delta) {

@@ -46,6 +46,11 @@ pub struct NetConfig {
     /// [`Network::critic_from_state`]) instead of the trunk ⊕ proprio, and its gradient does not
     /// reach the trunk. The policy still sees only pixels and proprioception.
     pub critic_sees_state: bool,
+    /// Outputs of an auxiliary head (0 = none; not the paper's): a linear map of the
+    /// standardised trunk output to privileged quantities of the scene (the trainer's
+    /// `aux_state_coef`), trained by their squared error as a training aid, so the trunk must
+    /// encode them. The policy does not read it; at test time it is ignored.
+    pub aux_outputs: usize,
 }
 
 /// Width of the asymmetric critic's input: the env's state vector.
@@ -110,6 +115,7 @@ impl Default for NetConfig {
             value_output_leaky: true,
             init: Init::Glorot,
             critic_sees_state: false,
+            aux_outputs: 0,
         }
     }
 }
@@ -141,6 +147,8 @@ pub struct Network {
     pub v: [Linear; 3],
     /// State-independent log standard deviations (used with `state_independent_std`).
     pub log_std: Vec<f32>,
+    /// The auxiliary head, 512 → `aux_outputs` (with `aux_outputs` > 0).
+    pub aux: Option<Linear>,
 }
 
 /// Everything the forward pass computed that the backward pass (and K-FAC) needs.
@@ -177,6 +185,8 @@ pub struct Forward {
     pub std: Vec<f32>,
     /// State values `[batch]`.
     pub value: Vec<f32>,
+    /// The auxiliary head's predictions `[batch, aux_outputs]` (empty without it).
+    pub aux: Vec<f32>,
 }
 
 impl Forward {
@@ -208,6 +218,7 @@ impl Forward {
             &mut out.mean,
             &mut out.std,
             &mut out.value,
+            &mut out.aux,
         ] {
             v.reserve(v.len() * more);
         }
@@ -233,6 +244,7 @@ impl Forward {
             out.mean.extend(p.mean);
             out.std.extend(p.std);
             out.value.extend(p.value);
+            out.aux.extend(p.aux);
         }
         out
     }
@@ -283,7 +295,10 @@ impl Network {
                 Linear::new(64, 1, &mut rng),
             ],
             log_std: vec![0.0; ACTION_DIM],
+            aux: None,
         };
+        // Drawn after every other layer, so a network without it is initialised as before.
+        let aux_rng = |rng: &mut Rng| Linear::new(TRUNK_OUT, config.aux_outputs, rng);
         if config.init == Init::Orthogonal {
             let hidden = ORTHOGONAL_HIDDEN_GAIN;
             for conv in [&mut net.conv1, &mut net.conv2, &mut net.conv3] {
@@ -305,6 +320,9 @@ impl Network {
             for (l, gain) in linears {
                 l.weight = orthogonal(l.out_dim, l.in_dim, gain, &mut rng);
             }
+        }
+        if config.aux_outputs > 0 {
+            net.aux = Some(aux_rng(&mut rng));
         }
         net
     }
@@ -335,6 +353,10 @@ impl Network {
             }
         }
         out.push(("policy.log_std".to_string(), &self.log_std));
+        if let Some(aux) = &self.aux {
+            out.push(("aux.fc.weight".to_string(), &aux.weight));
+            out.push(("aux.fc.bias".to_string(), &aux.bias));
+        }
         out
     }
 
@@ -349,6 +371,10 @@ impl Network {
             "trunk.conv2" => (&mut self.conv2.weight, &mut self.conv2.bias),
             "trunk.conv3" => (&mut self.conv3.weight, &mut self.conv3.bias),
             "trunk.fc" => (&mut self.fc.weight, &mut self.fc.bias),
+            "aux.fc" => {
+                let aux = self.aux.as_mut()?;
+                (&mut aux.weight, &mut aux.bias)
+            }
             _ => {
                 let (head, fc) = layer.split_once('.')?;
                 let i: usize = fc.strip_prefix("fc")?.parse().ok()?;
@@ -568,6 +594,10 @@ impl Network {
         } else {
             self.value_head(head_in.clone(), batch)
         };
+        let aux = match &self.aux {
+            Some(l) => l.forward(&trunk.0, batch),
+            None => Vec::new(),
+        };
         Forward {
             batch,
             patches,
@@ -584,6 +614,7 @@ impl Network {
             mean,
             std,
             value,
+            aux,
         }
     }
 
@@ -631,7 +662,21 @@ impl Network {
     /// # Shapes
     /// `d_mean`, `d_std`: `[batch, 4]`; `d_value`: `[batch]`.
     pub fn backward(&self, f: &Forward, d_mean: &[f32], d_std: &[f32], d_value: &[f32]) -> Grads {
-        self.backward_impl(f, d_mean, d_std, d_value, true)
+        self.backward_impl(f, d_mean, d_std, d_value, None, true)
+    }
+
+    /// [`Network::backward`] with the auxiliary head's output gradient `d_aux`
+    /// (`[batch, aux_outputs]`), which reaches the trunk as the heads' do. Without `d_aux`
+    /// (or in [`Network::backward`]) the auxiliary head's gradients are zero.
+    pub fn backward_with_aux(
+        &self,
+        f: &Forward,
+        d_mean: &[f32],
+        d_std: &[f32],
+        d_value: &[f32],
+        d_aux: &[f32],
+    ) -> Grads {
+        self.backward_impl(f, d_mean, d_std, d_value, Some(d_aux), true)
     }
 
     /// Projects the state-independent log-std into [ln STD_MIN, ln STD_MAX], the σ range of
@@ -652,7 +697,7 @@ impl Network {
         d_std: &[f32],
         d_value: &[f32],
     ) -> Grads {
-        self.backward_impl(f, d_mean, d_std, d_value, false)
+        self.backward_impl(f, d_mean, d_std, d_value, None, false)
     }
 
     fn backward_impl(
@@ -661,6 +706,7 @@ impl Network {
         d_mean: &[f32],
         d_std: &[f32],
         d_value: &[f32],
+        d_aux: Option<&[f32]>,
         conv_params: bool,
     ) -> Grads {
         let batch = f.batch;
@@ -715,6 +761,25 @@ impl Network {
                     d_head_pi[b * head + j] + if from_value { d[b * head + j] } else { 0.0 };
             }
         }
+        // The auxiliary head reads the standardised trunk output too.
+        let aux_grads = self.aux.as_ref().map(|aux| match d_aux {
+            Some(d_aux) => {
+                assert_eq!(
+                    d_aux.len(),
+                    batch * aux.out_dim,
+                    "d_aux does not match [batch, aux_outputs]"
+                ); // caller bug
+                let (dx, g) = aux.backward(&f.trunk.0, d_aux, batch);
+                for (d, x) in d_trunk.iter_mut().zip(&dx) {
+                    *d += x;
+                }
+                g
+            }
+            None => ParamGrads {
+                weight: vec![0.0; aux.weight.len()],
+                bias: vec![0.0; aux.bias.len()],
+            },
+        });
         let d_act = layers::standardise_backward(&f.trunk.0, &f.trunk.1, &d_trunk, TRUNK_OUT);
         let d_fc = layers::leaky_relu_backward(&f.fc_pre, &d_act);
         let (mut d, g_fc) = self.fc.backward(&f.flat, &d_fc, batch);
@@ -761,6 +826,10 @@ impl Network {
             flat.push((format!("{name}.bias"), g.bias));
         }
         flat.push(("policy.log_std".into(), d_log_std));
+        if let Some(g) = aux_grads {
+            flat.push(("aux.fc.weight".into(), g.weight));
+            flat.push(("aux.fc.bias".into(), g.bias));
+        }
         if self.config.state_independent_std {
             // Per-sample log-σ gradients: K-FAC's statistics for the log-std block.
             let per_sample: Vec<f32> = d_std.iter().zip(&f.std).map(|(d, s)| d * s).collect();
@@ -865,6 +934,9 @@ mod tests {
             .map(|_| rng.uniform(-1.0, 1.0))
             .collect();
         let rv: Vec<f32> = (0..batch).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let ra: Vec<f32> = (0..batch * config.aux_outputs)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
         let state: Vec<f32> = (0..batch * CRITIC_STATE_IN)
             .map(|_| rng.uniform(-1.0, 1.0))
             .collect();
@@ -883,10 +955,14 @@ mod tests {
                     .map(|(x, y)| (*x as f64) * (*y as f64))
                     .sum::<f64>()
             };
-            d(&f.mean, &rm) + d(&f.std, &rs) + d(&f.value, &rv)
+            d(&f.mean, &rm) + d(&f.std, &rs) + d(&f.value, &rv) + d(&f.aux, &ra)
         };
         let f = fwd(&net);
-        let grads = net.backward(&f, &rm, &rs, &rv);
+        let grads = if config.aux_outputs > 0 {
+            net.backward_with_aux(&f, &rm, &rs, &rv, &ra)
+        } else {
+            net.backward(&f, &rm, &rs, &rv)
+        };
         for (name, g) in &grads.named {
             if name == "policy.log_std" && !config.state_independent_std {
                 assert!(g.iter().all(|v| *v == 0.0));
@@ -922,6 +998,39 @@ mod tests {
         check_whole_network(NetConfig::default());
     }
 
+    /// The auxiliary head: its gradients and the trunk's share of them are right, it changes
+    /// nothing else about the network, and without its output gradient it is left alone.
+    #[test]
+    fn whole_network_gradient_with_an_auxiliary_head() {
+        let config = NetConfig {
+            aux_outputs: 3,
+            ..NetConfig::default()
+        };
+        check_whole_network(config);
+        let (plain, net) = (
+            Network::new(NetConfig::default(), 5),
+            Network::new(config, 5),
+        );
+        let (pixels, proprio) = inputs(2, 6);
+        let (fp, f) = (
+            plain.forward(&pixels, &proprio, 2),
+            net.forward(&pixels, &proprio, 2),
+        );
+        assert_eq!((f.mean.clone(), f.value.clone()), (fp.mean, fp.value));
+        assert_eq!(f.aux.len(), 6);
+        let names: Vec<String> = net.params().into_iter().map(|(n, _)| n).collect();
+        assert_eq!(&names[names.len() - 2..], ["aux.fc.weight", "aux.fc.bias"]);
+        let g = net.backward(&f, &[0.1; 8], &[0.1; 8], &[0.1; 2]);
+        let gnames: Vec<&String> = g.named.iter().map(|(n, _)| n).collect();
+        assert_eq!(gnames, names.iter().collect::<Vec<_>>());
+        assert!(g
+            .named
+            .iter()
+            .rev()
+            .take(2)
+            .all(|(_, v)| v.iter().all(|x| *x == 0.0)));
+    }
+
     #[test]
     fn orthogonal_init_has_orthonormal_rows_or_columns() {
         let mut rng = Rng::new(4);
@@ -954,6 +1063,7 @@ mod tests {
             value_output_leaky: false,
             init: Init::Orthogonal,
             critic_sees_state: false,
+            aux_outputs: 0,
         });
     }
 

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 30] = [
+pub const METRIC_COLUMNS: [&str; 31] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -58,6 +58,7 @@ pub const METRIC_COLUMNS: [&str; 30] = [
     "imitation_mse",
     "expert_action_prob",
     "imitation_replay_mse",
+    "aux_mse",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -325,7 +326,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 30] {
+pub fn metric_values(m: &Metrics) -> [f64; 31] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -357,6 +358,7 @@ pub fn metric_values(m: &Metrics) -> [f64; 30] {
         m.imitation_mse as f64,
         m.expert_action_prob as f64,
         m.imitation_replay_mse as f64,
+        m.aux_mse as f64,
     ]
 }
 
@@ -394,6 +396,7 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.imitation_mse),
         f(m.expert_action_prob),
         f(m.imitation_replay_mse),
+        f(m.aux_mse),
     ]
     .join(",")
 }

@@ -25,6 +25,39 @@ use crate::network::{Forward, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
 
+/// The privileged state entries the auxiliary head predicts (`TrainConfig::aux_state_coef`),
+/// by name in [`corvid_env::STATE_NAMES`]: where the tool lies and how it is turned, its
+/// handle, and the object. All are of order 1 in their units (m in a 1.15 m arena, cos/sin), so
+/// they are used unscaled.
+pub const AUX_STATE_ENTRIES: [&str; 8] = [
+    "tool_x_m",
+    "tool_y_m",
+    "tool_cos",
+    "tool_sin",
+    "handle_x_m",
+    "handle_y_m",
+    "object_x_m",
+    "object_y_m",
+];
+
+/// The indices of [`AUX_STATE_ENTRIES`] in the env's state vector.
+pub fn aux_state_indices() -> Vec<usize> {
+    AUX_STATE_ENTRIES
+        .iter()
+        .map(|name| {
+            corvid_env::STATE_NAMES
+                .iter()
+                .position(|n| n == name)
+                .expect("AUX_STATE_ENTRIES are names of STATE_NAMES") // tested
+        })
+        .collect()
+}
+
+/// The auxiliary head's targets of one state vector.
+pub fn aux_targets(state: &[f32; STATE_DIM]) -> Vec<f32> {
+    aux_state_indices().into_iter().map(|i| state[i]).collect()
+}
+
 /// Which learner updates the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -169,6 +202,16 @@ pub struct TrainConfig {
     /// only pixels and proprioception, and the trained policy needs no state at test time.
     #[serde(default)]
     pub critic_sees_state: bool,
+    /// A training aid, not the paper's (0 = off): an auxiliary head on the trunk predicts the
+    /// scene's privileged positions ([`AUX_STATE_ENTRIES`]: the tool's pose, its handle and
+    /// the object, in metres and as cos/sin), and this weight times their mean squared error
+    /// joins the loss, on the rollout's batch and on DAgger's dataset. The trunk must then
+    /// encode where the tool lies, which a policy at the reset pose needs and a clone does not
+    /// learn by itself (LEARNER_NOTES session 11). The policy does not read the head, and the
+    /// trained policy needs no state at test time. Needs `learner = "a2c"` (K-FAC has no
+    /// block for the head). `metrics.csv` logs `aux_mse`.
+    #[serde(default)]
+    pub aux_state_coef: f32,
     /// Scale the rewards the learner sees by the running standard deviation of each worker's
     /// discounted return, clipped to ±10 (Gymnasium's `NormalizeReward`, the reference's
     /// `VecNormalize`). Off in the paper's config; metrics always report the raw rewards.
@@ -405,6 +448,7 @@ impl Default for TrainConfig {
             log_std_bounded: false,
             kfac_value_own_trust_region: false,
             critic_sees_state: false,
+            aux_state_coef: 0.0,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
             start_arm_behind_handle_m: None,
@@ -540,6 +584,15 @@ impl TrainConfig {
         if noise > 0.0 && !self.dagger() {
             return Err("dagger_teacher_action_noise: the noise is on DAgger's expert actions; set dagger_imitation_coef > 0".into());
         }
+        let aux = self.aux_state_coef;
+        if !(aux.is_finite() && aux >= 0.0) {
+            return Err(format!(
+                "aux_state_coef must be a number ≥ 0 (0 = off), got {aux}"
+            ));
+        }
+        if aux > 0.0 && self.learner != Learner::A2c {
+            return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
+        }
         if self.dagger_replay_capacity == 0
             && (self.dagger_replay_keep_every != 1 || self.dagger_replay_keep_first != 0)
         {
@@ -620,6 +673,11 @@ impl TrainConfig {
             value_output_leaky: self.value_output_leaky,
             init: self.init,
             critic_sees_state: self.critic_sees_state,
+            aux_outputs: if self.aux_state_coef > 0.0 {
+                AUX_STATE_ENTRIES.len()
+            } else {
+                0
+            },
         }
     }
 
@@ -727,6 +785,9 @@ pub struct Metrics {
     /// DAgger's steps on the aggregated dataset: their mean error before each step (NaN
     /// without a dataset).
     pub imitation_replay_mse: f32,
+    /// The auxiliary head's mean squared error on the update's batch before its step (NaN
+    /// without `aux_state_coef`).
+    pub aux_mse: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -802,6 +863,8 @@ struct Rollout {
     actions: Vec<f32>,
     /// DAgger's labels, step-major like `actions` (empty without DAgger).
     expert_actions: Vec<f32>,
+    /// The auxiliary head's targets, step-major (empty without `aux_state_coef`).
+    aux_targets: Vec<f32>,
     /// Per env, its `num_steps` transitions.
     transitions: Vec<Vec<Transition>>,
     finished: Vec<Finished>,
@@ -921,6 +984,7 @@ impl Trainer {
             advantages,
             returns,
             expert_actions: rollout.expert_actions,
+            aux_targets: rollout.aux_targets,
         };
         let report = learn::learn(
             &mut self.net,
@@ -959,18 +1023,19 @@ impl Trainer {
         let batch = self.config.dagger_replay_batch;
         let mut errors = Vec::new();
         for _ in 0..self.config.dagger_replay_steps {
-            let (px, pr, labels) = d.sample(&mut self.rng, batch);
-            if labels.is_empty() {
+            let b = d.sample(&mut self.rng, batch);
+            if b.labels.is_empty() {
                 break;
             }
-            let pr = self.norm.normalize(&pr);
+            let pr = self.norm.normalize(&b.proprio);
             errors.push(learn::imitate(
                 &mut self.net,
                 opt,
                 &self.config,
-                &px,
+                &b.pixels,
                 &pr,
-                &labels,
+                &b.labels,
+                &b.aux,
                 self.config.dagger_imitation_coef,
                 batch,
             ));
@@ -999,7 +1064,16 @@ impl Trainer {
         let dagger = self.config.dagger();
         let beta = self.config.dagger_beta(self.updates_done);
         let mut expert_all: Vec<f32> = Vec::new();
+        let aux_on = self.config.aux_state_coef > 0.0;
+        let mut aux_all: Vec<f32> = Vec::new();
         for t in 0..steps {
+            // The auxiliary head's targets: this step's states, before they move on.
+            let aux_now: Vec<Vec<f32>> = if aux_on {
+                self.state.iter().map(aux_targets).collect()
+            } else {
+                vec![Vec::new(); n]
+            };
+            aux_all.extend(aux_now.iter().flatten());
             let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
             self.norm.update(&raw);
             let (px, pr) = self.batch_inputs(&self.pixels, &self.proprio);
@@ -1045,6 +1119,7 @@ impl Trainer {
                             i,
                             &self.pixels[i],
                             &self.proprio[i],
+                            &aux_now[i],
                             label,
                             [a[0], a[1], a[2], a[3]],
                         );
@@ -1137,6 +1212,7 @@ impl Trainer {
             forward,
             actions: actions_all,
             expert_actions: expert_all,
+            aux_targets: aux_all,
             transitions: trans,
             finished,
         })
@@ -1250,6 +1326,7 @@ impl Trainer {
                 f32::NAN
             },
             imitation_replay_mse: f32::NAN,
+            aux_mse: report.aux_mse,
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],
@@ -1266,6 +1343,27 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_auxiliary_targets_are_named_entries_of_the_state() {
+        let idx = aux_state_indices();
+        assert_eq!(idx.len(), AUX_STATE_ENTRIES.len());
+        let mut state = [0.0; STATE_DIM];
+        for (i, v) in state.iter_mut().enumerate() {
+            *v = i as f32;
+        }
+        let t = aux_targets(&state);
+        for (name, v) in AUX_STATE_ENTRIES.iter().zip(&t) {
+            assert_eq!(corvid_env::STATE_NAMES[*v as usize], *name);
+        }
+        let on = TrainConfig {
+            aux_state_coef: 0.1,
+            learner: Learner::A2c,
+            ..Default::default()
+        };
+        assert_eq!(on.net_config().aux_outputs, AUX_STATE_ENTRIES.len());
+        assert_eq!(TrainConfig::default().net_config().aux_outputs, 0);
+    }
 
     #[test]
     fn a_few_updates_run_and_are_deterministic() {

@@ -20,7 +20,7 @@ use corvid_rl::kfac::StatSubsample;
 use corvid_rl::learn::{imitate, learn, Batch, Optimizer};
 use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
 use corvid_rl::policy;
-use corvid_rl::trainer::{ImitationLoss, Learner, TrainConfig};
+use corvid_rl::trainer::{ImitationLoss, Learner, TrainConfig, AUX_STATE_ENTRIES};
 
 /// Samples per update.
 const BAR_BATCH: usize = 64;
@@ -90,6 +90,7 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             advantages,
             returns: reward,
             expert_actions: Vec::new(),
+            aux_targets: Vec::new(),
         };
         let report = learn(
             &mut net,
@@ -220,6 +221,7 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
             actions,
             advantages: vec![0.0; BAR_BATCH],
             expert_actions: labels,
+            aux_targets: Vec::new(),
         };
         learn(
             &mut net,
@@ -253,6 +255,7 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
                 0,
                 &px[b * per_px..(b + 1) * per_px],
                 &pr[b * per_pr..(b + 1) * per_pr],
+                &[],
                 [target[b], 0.0, 0.0, 0.0],
                 [0.0; 4],
             );
@@ -262,14 +265,15 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
     let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
     let mut errors = Vec::with_capacity(steps);
     for _ in 0..steps {
-        let (px, pr, labels) = dataset.sample(&mut draw, BAR_BATCH);
+        let b = dataset.sample(&mut draw, BAR_BATCH);
         imitate(
             &mut net,
             &mut opt,
             config,
-            &px,
-            &pr,
-            &labels,
+            &b.pixels,
+            &b.proprio,
+            &b.labels,
+            &b.aux,
             config.dagger_imitation_coef,
             BAR_BATCH,
         );
@@ -287,6 +291,87 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
 
 /// Samples in the bar task's fixed dataset.
 const REPLAY_SAMPLES: usize = 256;
+
+/// The auxiliary head on the bar task: DAgger's dataset holds bar images whose first
+/// auxiliary target is the bar's centre (the rest 0; with `bar_in_targets` false all are 0),
+/// the imitation loss is off (its weight 0), so only the auxiliary loss can teach anything.
+/// Returns, after every step of [`imitate`], the squared error of the head's first output
+/// against the bar's centre on fresh images.
+fn aux_head_on_the_bar(config: &TrainConfig, steps: usize, bar_in_targets: bool) -> Vec<f32> {
+    let outputs = AUX_STATE_ENTRIES.len();
+    let mut net = Network::new(net_config(config), config.seed);
+    assert_eq!(net.aux.as_ref().map(|l| l.out_dim), Some(outputs));
+    let Optimizer::Rmsprop(mut opt) = Optimizer::new(config, &net) else {
+        panic!("the auxiliary head is trained by RMSprop")
+    };
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
+    while dataset.len() < REPLAY_SAMPLES {
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
+        for b in 0..BAR_BATCH {
+            let mut aux = vec![0.0; outputs];
+            if bar_in_targets {
+                aux[0] = target[b];
+            }
+            dataset.push(
+                0,
+                &px[b * per_px..(b + 1) * per_px],
+                &pr[b * per_pr..(b + 1) * per_pr],
+                &aux,
+                [0.0; 4],
+                [0.0; 4],
+            );
+        }
+        dataset.end_episode(0, Rng::new(0));
+    }
+    let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut errors = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let b = dataset.sample(&mut draw, BAR_BATCH);
+        assert_eq!(b.aux.len(), BAR_BATCH * outputs);
+        imitate(
+            &mut net, &mut opt, config, &b.pixels, &b.proprio, &b.labels, &b.aux, 0.0, BAR_BATCH,
+        );
+        let (px, pr, target) = bar_batch(&mut task_rng);
+        let f = net.forward(&px, &pr, BAR_BATCH);
+        errors.push(
+            (0..BAR_BATCH)
+                .map(|b| (f.aux[b * outputs] - target[b]).powi(2))
+                .sum::<f32>()
+                / BAR_BATCH as f32,
+        );
+    }
+    errors
+}
+
+/// The auxiliary head learns where the bar is from its targets alone, and with targets that do
+/// not hold the bar it stays at the blind error (≈ Var(x) ≈ 0.33).
+#[test]
+fn the_auxiliary_head_learns_where_the_bar_is_and_nothing_without_it_in_its_targets() {
+    let config = TrainConfig {
+        aux_state_coef: 1.0,
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::A2c)
+    };
+    let steps = 400;
+    let errors = aux_head_on_the_bar(&config, steps, true);
+    let (first, last) = (
+        errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
+        tail_mean(&errors),
+    );
+    eprintln!("auxiliary head: squared error {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {steps} steps");
+    assert!(
+        last < IMITATION_PASS,
+        "auxiliary head: squared error of the last {BAR_TAIL} steps {last:.3} ≥ {IMITATION_PASS} (first {first:.3})"
+    );
+    let blind = tail_mean(&aux_head_on_the_bar(&config, 60, false));
+    eprintln!("  without the bar in its targets: {blind:.3}");
+    assert!(
+        blind > 0.2,
+        "without the bar in its targets the error fell to {blind:.3}"
+    );
+}
 
 /// Imitation learns the bar and nothing without its loss: `imitate(config, n)` gives the
 /// squared errors of `n` steps. With the loss the last steps' error must be under
@@ -553,6 +638,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             advantages: adv,
             returns: ret,
             expert_actions: Vec::new(),
+            aux_targets: Vec::new(),
         };
         let report = learn(
             &mut net,
