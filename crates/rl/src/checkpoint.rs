@@ -134,6 +134,9 @@ struct StateJson {
 struct DatasetEpisodeJson {
     worker: usize,
     rng_at_reset: Rng,
+    /// The episode's steps (each with its action and label). The name is from before the
+    /// dataset could be thinned, when every step was a sample; with `dagger_replay_keep_*`
+    /// the samples are fewer and follow from the config.
     samples: usize,
 }
 
@@ -859,6 +862,7 @@ mod tests {
             m.imitation_mse,
             m.expert_action_prob,
             m.imitation_replay_mse,
+            m.aux_mse,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -1002,7 +1006,10 @@ mod tests {
         assert!(!d.finished.is_empty(), "episodes ended within the run");
         assert!(d.len() <= 900 + 2 * 500, "{}", d.len());
         let e = &d.finished[0];
-        assert_eq!(e.len(), 7 + (e.steps() - 1) / 3, "{} steps", e.steps());
+        // The first 10 steps, then every 3rd counted from the reset (12, 15, …).
+        let want = (0..e.steps()).filter(|&t| t < 10 || t % 3 == 0).count();
+        assert_eq!(e.len(), want, "{} steps", e.steps());
+        assert!(e.steps() > 12 && e.len() < e.steps(), "{} steps", e.steps());
         // β = 1 and DART's noise: the executed torques are the labels perturbed (clamped), the
         // gripper's command is the label's.
         let e = d
