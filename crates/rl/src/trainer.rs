@@ -53,9 +53,10 @@ pub fn aux_state_indices() -> Vec<usize> {
         .collect()
 }
 
-/// The auxiliary head's targets of one state vector.
-pub fn aux_targets(state: &[f32; STATE_DIM]) -> Vec<f32> {
-    aux_state_indices().into_iter().map(|i| state[i]).collect()
+/// The auxiliary head's targets of one state vector: its entries at `indices`
+/// ([`aux_state_indices`]).
+pub fn aux_targets(state: &[f32; STATE_DIM], indices: &[usize]) -> Vec<f32> {
+    indices.iter().map(|&i| state[i]).collect()
 }
 
 /// Which learner updates the network.
@@ -1066,10 +1067,19 @@ impl Trainer {
         let mut expert_all: Vec<f32> = Vec::new();
         let aux_on = self.config.aux_state_coef > 0.0;
         let mut aux_all: Vec<f32> = Vec::new();
+        // Looked up once per rollout, not per state.
+        let aux_idx = if aux_on {
+            aux_state_indices()
+        } else {
+            Vec::new()
+        };
         for t in 0..steps {
             // The auxiliary head's targets: this step's states, before they move on.
             let aux_now: Vec<Vec<f32>> = if aux_on {
-                self.state.iter().map(aux_targets).collect()
+                self.state
+                    .iter()
+                    .map(|st| aux_targets(st, &aux_idx))
+                    .collect()
             } else {
                 vec![Vec::new(); n]
             };
@@ -1352,7 +1362,7 @@ mod tests {
         for (i, v) in state.iter_mut().enumerate() {
             *v = i as f32;
         }
-        let t = aux_targets(&state);
+        let t = aux_targets(&state, &idx);
         for (name, v) in AUX_STATE_ENTRIES.iter().zip(&t) {
             assert_eq!(corvid_env::STATE_NAMES[*v as usize], *name);
         }

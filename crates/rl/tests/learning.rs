@@ -246,22 +246,7 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
         panic!("the dataset's steps are RMSprop's")
     };
     let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
-    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
-    while dataset.len() < REPLAY_SAMPLES {
-        let (px, pr, target) = bar_batch(&mut task_rng);
-        let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
-        for b in 0..BAR_BATCH {
-            dataset.push(
-                0,
-                &px[b * per_px..(b + 1) * per_px],
-                &pr[b * per_pr..(b + 1) * per_pr],
-                &[],
-                [target[b], 0.0, 0.0, 0.0],
-                [0.0; 4],
-            );
-        }
-        dataset.end_episode(0, Rng::new(0));
-    }
+    let dataset = bar_dataset(&mut task_rng, |x| ([x, 0.0, 0.0, 0.0], Vec::new()));
     let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
     let mut errors = Vec::with_capacity(steps);
     for _ in 0..steps {
@@ -279,18 +264,48 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
         );
         let (px, pr, target) = bar_batch(&mut task_rng);
         let f = net.forward(&px, &pr, BAR_BATCH);
-        errors.push(
-            (0..BAR_BATCH)
-                .map(|b| (f.mean[b * ACTION_DIM] - target[b]).powi(2))
-                .sum::<f32>()
-                / BAR_BATCH as f32,
-        );
+        errors.push(bar_error(&f.mean, ACTION_DIM, &target));
     }
     errors
 }
 
 /// Samples in the bar task's fixed dataset.
 const REPLAY_SAMPLES: usize = 256;
+
+/// A fixed dataset of [`REPLAY_SAMPLES`] bar images, each with the label and the auxiliary
+/// targets that `sample_of` makes from its bar's centre.
+fn bar_dataset(
+    task_rng: &mut Rng,
+    sample_of: impl Fn(f32) -> ([f32; 4], Vec<f32>),
+) -> DaggerDataset {
+    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
+    while dataset.len() < REPLAY_SAMPLES {
+        let (px, pr, target) = bar_batch(task_rng);
+        let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
+        for b in 0..BAR_BATCH {
+            let (label, aux) = sample_of(target[b]);
+            dataset.push(
+                0,
+                &px[b * per_px..(b + 1) * per_px],
+                &pr[b * per_pr..(b + 1) * per_pr],
+                &aux,
+                label,
+                [0.0; 4],
+            );
+        }
+        dataset.end_episode(0, Rng::new(0));
+    }
+    dataset
+}
+
+/// The batch's mean of (values[b · stride] − target[b])²: the error of one output against the
+/// bar's centre.
+fn bar_error(values: &[f32], stride: usize, target: &[f32]) -> f32 {
+    (0..BAR_BATCH)
+        .map(|b| (values[b * stride] - target[b]).powi(2))
+        .sum::<f32>()
+        / BAR_BATCH as f32
+}
 
 /// The auxiliary head on the bar task: DAgger's dataset holds bar images whose first
 /// auxiliary target is the bar's centre (the rest 0; with `bar_in_targets` false all are 0),
@@ -305,26 +320,13 @@ fn aux_head_on_the_bar(config: &TrainConfig, steps: usize, bar_in_targets: bool)
         panic!("the auxiliary head is trained by RMSprop")
     };
     let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
-    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
-    while dataset.len() < REPLAY_SAMPLES {
-        let (px, pr, target) = bar_batch(&mut task_rng);
-        let (per_px, per_pr) = (px.len() / BAR_BATCH, pr.len() / BAR_BATCH);
-        for b in 0..BAR_BATCH {
-            let mut aux = vec![0.0; outputs];
-            if bar_in_targets {
-                aux[0] = target[b];
-            }
-            dataset.push(
-                0,
-                &px[b * per_px..(b + 1) * per_px],
-                &pr[b * per_pr..(b + 1) * per_pr],
-                &aux,
-                [0.0; 4],
-                [0.0; 4],
-            );
+    let dataset = bar_dataset(&mut task_rng, |x| {
+        let mut aux = vec![0.0; outputs];
+        if bar_in_targets {
+            aux[0] = x;
         }
-        dataset.end_episode(0, Rng::new(0));
-    }
+        ([0.0; 4], aux)
+    });
     let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
     let mut errors = Vec::with_capacity(steps);
     for _ in 0..steps {
@@ -335,12 +337,7 @@ fn aux_head_on_the_bar(config: &TrainConfig, steps: usize, bar_in_targets: bool)
         );
         let (px, pr, target) = bar_batch(&mut task_rng);
         let f = net.forward(&px, &pr, BAR_BATCH);
-        errors.push(
-            (0..BAR_BATCH)
-                .map(|b| (f.aux[b * outputs] - target[b]).powi(2))
-                .sum::<f32>()
-                / BAR_BATCH as f32,
-        );
+        errors.push(bar_error(&f.aux, outputs, &target));
     }
     errors
 }
