@@ -750,11 +750,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             stack: PAPER_STACK,
             shaping_scale_m: cfg.reward_shaping_scale_m,
             start: cfg.start_settings(),
-            aux_entries: if cfg.aux_state_coef > 0.0 {
-                crate::trainer::aux_state_indices()
-            } else {
-                Vec::new()
-            },
+            aux: cfg.aux_targets(),
         };
         d.resimulate(&envs)
             .map_err(|e| corrupt(&state_path, format!("re-simulating DAgger's dataset: {e}")))?;
@@ -991,8 +987,10 @@ mod tests {
             dagger_replay_keep_first: 10,
             dagger_replay_keep_every: 3,
             // The auxiliary head: its parameters and optimiser state travel, and the
-            // dataset's re-simulated targets are the targets.
+            // dataset's re-simulated targets are the targets (the pinch set: its relative
+            // entries are computed from the replayed state too).
             aux_state_coef: 0.5,
+            aux_state_targets: crate::trainer::AuxTargetSet::SceneAndPinch,
             ..Default::default()
         };
         let dir = std::env::temp_dir().join(format!("corvid-ckpt-dataset-{}", std::process::id()));
@@ -1061,6 +1059,7 @@ mod tests {
             TrainConfig {
                 learner: crate::trainer::Learner::Acktr,
                 aux_state_coef: 0.0,
+                aux_state_targets: crate::trainer::AuxTargetSet::Scene,
                 ..cfg.clone()
             },
             TrainConfig {

@@ -144,8 +144,8 @@ pub struct ReplayEnvs {
     pub shaping_scale_m: f32,
     /// The env's start settings.
     pub start: StartSettings,
-    /// The state entries that are the samples' auxiliary targets (empty: none).
-    pub aux_entries: Vec<usize>,
+    /// The samples' auxiliary targets (None: none).
+    pub aux: Option<crate::aux_state::AuxTargets>,
 }
 
 /// Samples drawn from the dataset, each field concatenated over them.
@@ -319,9 +319,9 @@ impl DaggerDataset {
             e.aux = e
                 .kept
                 .iter()
-                .flat_map(|&t| {
-                    let state = &obs[t].state;
-                    envs.aux_entries.iter().map(move |&i| state[i])
+                .flat_map(|&t| match &envs.aux {
+                    Some(m) => m.targets(&obs[t].state),
+                    None => Vec::new(),
                 })
                 .collect();
             Ok(())

@@ -4,6 +4,7 @@
 //! ([`learn`]), the training loop over ReachDrag ([`trainer`]), checkpoints and TensorBoard.
 #![warn(missing_docs)]
 
+pub mod aux_state;
 pub mod checkpoint;
 pub mod curriculum;
 pub mod dagger;

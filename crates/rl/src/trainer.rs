@@ -25,39 +25,7 @@ use crate::network::{Forward, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
 
-/// The privileged state entries the auxiliary head predicts (`TrainConfig::aux_state_coef`),
-/// by name in [`corvid_env::STATE_NAMES`]: where the tool lies and how it is turned, its
-/// handle, and the object. All are of order 1 in their units (m in a 1.15 m arena, cos/sin), so
-/// they are used unscaled.
-pub const AUX_STATE_ENTRIES: [&str; 8] = [
-    "tool_x_m",
-    "tool_y_m",
-    "tool_cos",
-    "tool_sin",
-    "handle_x_m",
-    "handle_y_m",
-    "object_x_m",
-    "object_y_m",
-];
-
-/// The indices of [`AUX_STATE_ENTRIES`] in the env's state vector.
-pub fn aux_state_indices() -> Vec<usize> {
-    AUX_STATE_ENTRIES
-        .iter()
-        .map(|name| {
-            corvid_env::STATE_NAMES
-                .iter()
-                .position(|n| n == name)
-                .expect("AUX_STATE_ENTRIES are names of STATE_NAMES") // tested
-        })
-        .collect()
-}
-
-/// The auxiliary head's targets of one state vector: its entries at `indices`
-/// ([`aux_state_indices`]).
-pub fn aux_targets(state: &[f32; STATE_DIM], indices: &[usize]) -> Vec<f32> {
-    indices.iter().map(|&i| state[i]).collect()
-}
+pub use crate::aux_state::{AuxTargetSet, AuxTargets, AUX_STATE_ENTRIES};
 
 /// Which learner updates the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -213,6 +181,12 @@ pub struct TrainConfig {
     /// block for the head). `metrics.csv` logs `aux_mse`.
     #[serde(default)]
     pub aux_state_coef: f32,
+    /// Which targets the auxiliary head predicts (`"scene"`, the default: the tool's pose, its
+    /// handle and the object; `"scene_and_pinch"`: those and the pinch point, the handle
+    /// relative to the pinch in dm and the tool's angle relative to the gripper's heading as
+    /// cos/sin, `crate::aux_state`). Only with `aux_state_coef` > 0.
+    #[serde(default)]
+    pub aux_state_targets: AuxTargetSet,
     /// Scale the rewards the learner sees by the running standard deviation of each worker's
     /// discounted return, clipped to ±10 (Gymnasium's `NormalizeReward`, the reference's
     /// `VecNormalize`). Off in the paper's config; metrics always report the raw rewards.
@@ -450,6 +424,7 @@ impl Default for TrainConfig {
             kfac_value_own_trust_region: false,
             critic_sees_state: false,
             aux_state_coef: 0.0,
+            aux_state_targets: AuxTargetSet::Scene,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
             start_arm_behind_handle_m: None,
@@ -591,6 +566,12 @@ impl TrainConfig {
                 "aux_state_coef must be a number ≥ 0 (0 = off), got {aux}"
             ));
         }
+        if aux == 0.0 && self.aux_state_targets != AuxTargetSet::Scene {
+            return Err(
+                "aux_state_targets chooses the auxiliary head's targets; set aux_state_coef > 0"
+                    .into(),
+            );
+        }
         if aux > 0.0 && self.learner != Learner::A2c {
             return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
         }
@@ -667,6 +648,11 @@ impl TrainConfig {
         }
     }
 
+    /// The auxiliary head's target map (None without `aux_state_coef`).
+    pub fn aux_targets(&self) -> Option<AuxTargets> {
+        (self.aux_state_coef > 0.0).then(|| AuxTargets::new(self.aux_state_targets))
+    }
+
     /// The network's settings.
     pub fn net_config(&self) -> NetConfig {
         NetConfig {
@@ -675,7 +661,7 @@ impl TrainConfig {
             init: self.init,
             critic_sees_state: self.critic_sees_state,
             aux_outputs: if self.aux_state_coef > 0.0 {
-                AUX_STATE_ENTRIES.len()
+                self.aux_state_targets.len()
             } else {
                 0
             },
@@ -1065,23 +1051,14 @@ impl Trainer {
         let dagger = self.config.dagger();
         let beta = self.config.dagger_beta(self.updates_done);
         let mut expert_all: Vec<f32> = Vec::new();
-        let aux_on = self.config.aux_state_coef > 0.0;
         let mut aux_all: Vec<f32> = Vec::new();
         // Looked up once per rollout, not per state.
-        let aux_idx = if aux_on {
-            aux_state_indices()
-        } else {
-            Vec::new()
-        };
+        let aux_map = self.config.aux_targets();
         for t in 0..steps {
             // The auxiliary head's targets: this step's states, before they move on.
-            let aux_now: Vec<Vec<f32>> = if aux_on {
-                self.state
-                    .iter()
-                    .map(|st| aux_targets(st, &aux_idx))
-                    .collect()
-            } else {
-                vec![Vec::new(); n]
+            let aux_now: Vec<Vec<f32>> = match &aux_map {
+                Some(m) => self.state.iter().map(|st| m.targets(st)).collect(),
+                None => vec![Vec::new(); n],
             };
             aux_all.extend(aux_now.iter().flatten());
             let raw: Vec<f32> = self.proprio.iter().flatten().copied().collect();
@@ -1355,24 +1332,28 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_auxiliary_targets_are_named_entries_of_the_state() {
-        let idx = aux_state_indices();
-        assert_eq!(idx.len(), AUX_STATE_ENTRIES.len());
-        let mut state = [0.0; STATE_DIM];
-        for (i, v) in state.iter_mut().enumerate() {
-            *v = i as f32;
-        }
-        let t = aux_targets(&state, &idx);
-        for (name, v) in AUX_STATE_ENTRIES.iter().zip(&t) {
-            assert_eq!(corvid_env::STATE_NAMES[*v as usize], *name);
-        }
+    fn the_auxiliary_head_has_one_output_per_target_and_is_opt_in() {
         let on = TrainConfig {
             aux_state_coef: 0.1,
             learner: Learner::A2c,
             ..Default::default()
         };
         assert_eq!(on.net_config().aux_outputs, AUX_STATE_ENTRIES.len());
+        let pinch = TrainConfig {
+            aux_state_targets: AuxTargetSet::SceneAndPinch,
+            ..on.clone()
+        };
+        assert!(pinch.validate().is_ok());
+        assert_eq!(pinch.net_config().aux_outputs, 14);
+        assert_eq!(pinch.aux_targets().unwrap().len(), 14);
         assert_eq!(TrainConfig::default().net_config().aux_outputs, 0);
+        assert!(TrainConfig::default().aux_targets().is_none());
+        let stray = TrainConfig {
+            aux_state_targets: AuxTargetSet::SceneAndPinch,
+            learner: Learner::A2c,
+            ..Default::default()
+        };
+        assert!(stray.validate().unwrap_err().contains("aux_state_coef"));
     }
 
     #[test]

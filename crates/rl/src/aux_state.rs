@@ -1,0 +1,195 @@
+//! The auxiliary head's targets (`TrainConfig::aux_state_coef`): privileged state the trunk is
+//! asked to encode, as a training aid. The policy never reads them.
+//!
+//! Two sets. [`AuxTargetSet::Scene`] is where things lie in the arena (the tool's pose, its
+//! handle, the object). [`AuxTargetSet::SceneAndPinch`] adds the quantities the scripted
+//! expert's correction depends on near the grasp: the pinch point, the handle *relative to* the
+//! pinch (in dm, since the whole grasp happens within a few cm) and the tool's angle relative to
+//! the gripper's heading. A student that encodes only absolute positions has to subtract two
+//! of them to the centimetre to act on the gap; the relative set asks for the gap itself.
+
+use corvid_env::{STATE_DIM, STATE_NAMES};
+use serde::{Deserialize, Serialize};
+
+/// The scene entries, by name in [`corvid_env::STATE_NAMES`]. All are of order 1 in their
+/// units (m in a 1.15 m arena, cos/sin), so they are used unscaled.
+pub const AUX_STATE_ENTRIES: [&str; 8] = [
+    "tool_x_m",
+    "tool_y_m",
+    "tool_cos",
+    "tool_sin",
+    "handle_x_m",
+    "handle_y_m",
+    "object_x_m",
+    "object_y_m",
+];
+
+/// The targets [`AuxTargetSet::SceneAndPinch`] adds after the scene's, in this order.
+pub const AUX_PINCH_ENTRIES: [&str; 6] = [
+    "pinch_x_m",
+    "pinch_y_m",
+    "handle_minus_pinch_x_dm",
+    "handle_minus_pinch_y_dm",
+    "cos_tool_minus_heading",
+    "sin_tool_minus_heading",
+];
+
+/// The handle-to-pinch offset is given in dm (×10 on metres), so that a 2 cm gap is a target of
+/// 0.2, the order of the scene's.
+const RELATIVE_SCALE: f32 = 10.0;
+
+/// Which targets the auxiliary head predicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AuxTargetSet {
+    /// [`AUX_STATE_ENTRIES`] (8).
+    #[default]
+    Scene,
+    /// [`AUX_STATE_ENTRIES`] then [`AUX_PINCH_ENTRIES`] (14).
+    SceneAndPinch,
+}
+
+impl AuxTargetSet {
+    /// The names of its targets, in the head's output order.
+    pub fn names(self) -> Vec<&'static str> {
+        let mut names = AUX_STATE_ENTRIES.to_vec();
+        if self == AuxTargetSet::SceneAndPinch {
+            names.extend(AUX_PINCH_ENTRIES);
+        }
+        names
+    }
+
+    /// How many outputs the head has.
+    pub fn len(self) -> usize {
+        self.names().len()
+    }
+}
+
+/// The indices of the pinch set's inputs in the state vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PinchIndices {
+    pinch: [usize; 2],
+    handle: [usize; 2],
+    joints: [usize; 3],
+    tool_cos_sin: [usize; 2],
+}
+
+/// A target set with its state indices looked up once: maps a state vector to the head's
+/// targets.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AuxTargets {
+    scene: Vec<usize>,
+    pinch: Option<PinchIndices>,
+}
+
+fn index(name: &str) -> usize {
+    STATE_NAMES
+        .iter()
+        .position(|n| *n == name)
+        .unwrap_or_else(|| panic!("{name} is not in STATE_NAMES")) // constant names, tested
+}
+
+impl AuxTargets {
+    /// The map for `set`.
+    pub fn new(set: AuxTargetSet) -> AuxTargets {
+        let pinch = (set == AuxTargetSet::SceneAndPinch).then(|| PinchIndices {
+            pinch: [index("pinch_x_m"), index("pinch_y_m")],
+            handle: [index("handle_x_m"), index("handle_y_m")],
+            joints: [index("j1_rad"), index("j2_rad"), index("j3_rad")],
+            tool_cos_sin: [index("tool_cos"), index("tool_sin")],
+        });
+        AuxTargets {
+            scene: AUX_STATE_ENTRIES.iter().map(|n| index(n)).collect(),
+            pinch,
+        }
+    }
+
+    /// How many targets one state gives.
+    pub fn len(&self) -> usize {
+        self.scene.len() + if self.pinch.is_some() { 6 } else { 0 }
+    }
+
+    /// Always false: every set has targets.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Appends the targets of one state vector to `out`.
+    pub fn push(&self, state: &[f32; STATE_DIM], out: &mut Vec<f32>) {
+        out.extend(self.scene.iter().map(|&i| state[i]));
+        if let Some(p) = &self.pinch {
+            let (px, py) = (state[p.pinch[0]], state[p.pinch[1]]);
+            out.push(px);
+            out.push(py);
+            out.push(RELATIVE_SCALE * (state[p.handle[0]] - px));
+            out.push(RELATIVE_SCALE * (state[p.handle[1]] - py));
+            // The gripper's heading is the sum of the joint angles (up to a constant, which a
+            // linear head absorbs as a fixed rotation of cos/sin).
+            let heading: f32 = p.joints.iter().map(|&i| state[i]).sum();
+            let (hs, hc) = heading.sin_cos();
+            let (tc, ts) = (state[p.tool_cos_sin[0]], state[p.tool_cos_sin[1]]);
+            out.push(tc * hc + ts * hs); // cos(tool − heading)
+            out.push(ts * hc - tc * hs); // sin(tool − heading)
+        }
+    }
+
+    /// The targets of one state vector.
+    pub fn targets(&self, state: &[f32; STATE_DIM]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.len());
+        self.push(state, &mut out);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn numbered_state() -> [f32; STATE_DIM] {
+        let mut state = [0.0; STATE_DIM];
+        for (i, v) in state.iter_mut().enumerate() {
+            *v = i as f32;
+        }
+        state
+    }
+
+    #[test]
+    fn the_scene_targets_are_named_entries_of_the_state() {
+        let t = AuxTargets::new(AuxTargetSet::Scene).targets(&numbered_state());
+        assert_eq!(t.len(), AuxTargetSet::Scene.len());
+        for (name, v) in AUX_STATE_ENTRIES.iter().zip(&t) {
+            assert_eq!(STATE_NAMES[*v as usize], *name);
+        }
+    }
+
+    #[test]
+    fn the_pinch_targets_are_the_gap_and_the_relative_angle() {
+        let mut state = [0.0; STATE_DIM];
+        let set = |s: &mut [f32; STATE_DIM], name: &str, v: f32| s[index(name)] = v;
+        set(&mut state, "pinch_x_m", 0.30);
+        set(&mut state, "pinch_y_m", 0.50);
+        set(&mut state, "handle_x_m", 0.32);
+        set(&mut state, "handle_y_m", 0.47);
+        // Joints summing to 0.5 rad, the tool turned to 1.2 rad: 0.7 rad between them.
+        set(&mut state, "j1_rad", 0.2);
+        set(&mut state, "j2_rad", -0.1);
+        set(&mut state, "j3_rad", 0.4);
+        set(&mut state, "tool_cos", 1.2f32.cos());
+        set(&mut state, "tool_sin", 1.2f32.sin());
+        let m = AuxTargets::new(AuxTargetSet::SceneAndPinch);
+        let t = m.targets(&state);
+        assert_eq!(t.len(), 14);
+        assert_eq!(t.len(), m.len());
+        assert_eq!(AuxTargetSet::SceneAndPinch.names().len(), 14);
+        let rel = &t[8..];
+        let want = [0.30, 0.50, 0.2, -0.3, 0.7f32.cos(), 0.7f32.sin()];
+        for (name, (got, want)) in AUX_PINCH_ENTRIES.iter().zip(rel.iter().zip(want)) {
+            assert!((got - want).abs() < 1e-5, "{name}: {got} against {want}");
+        }
+        // The scene part is the scene set's.
+        assert_eq!(
+            &t[..8],
+            &AuxTargets::new(AuxTargetSet::Scene).targets(&state)[..]
+        );
+    }
+}
