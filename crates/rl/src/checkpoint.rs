@@ -307,6 +307,13 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
     w.f64("reward_norm.mean", &trainer.return_norm.mean);
     w.f64("reward_norm.var", &trainer.return_norm.var);
     w.f64("reward_norm.count", &[trainer.return_norm.count]);
+    if !trainer.action_noise.is_empty() {
+        w.f32(
+            "exploration.noise",
+            vec![n, crate::network::ACTION_DIM],
+            &trainer.action_noise,
+        );
+    }
     if let Some(d) = &trainer.dagger_dataset {
         let all: Vec<&DatasetEpisode> = d.finished.iter().chain(&d.current).collect();
         let actions: Vec<f32> = all
@@ -629,6 +636,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     r.f64_into("reward_norm.var", &mut t.return_norm.var)?;
     r.f64_into("reward_norm.count", &mut count)?;
     t.return_norm.count = count[0];
+    if !t.action_noise.is_empty() {
+        r.f32_into("exploration.noise", &mut t.action_noise)?;
+    }
     let mut logs = Vec::with_capacity(json.envs.len());
     for (i, e) in json.envs.iter().enumerate() {
         let flat = r.f32_any(&format!("env.{i}.actions"))?;
@@ -891,6 +901,15 @@ mod tests {
                 "acktr-asymmetric-critic",
                 TrainConfig {
                     critic_sees_state: true,
+                    ..small(Learner::Acktr)
+                },
+            ),
+            (
+                // Each worker's exploration noise must travel (a fresh draw would change the
+                // actions).
+                "acktr-correlated-noise",
+                TrainConfig {
+                    action_noise_correlation: 0.9,
                     ..small(Learner::Acktr)
                 },
             ),

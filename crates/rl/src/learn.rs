@@ -87,6 +87,10 @@ pub struct Batch {
     /// The auxiliary head's targets, `[batch, aux_outputs]` (empty without
     /// `aux_state_coef`).
     pub aux_targets: Vec<f32>,
+    /// Correlated exploration (`action_noise_correlation` ρ > 0): each sample's previous
+    /// standardised noise ε_{t−1}, `[batch, 4]`; its action is scored under the step's
+    /// conditional distribution ([`policy::ar1_condition`]). Empty with i.i.d. noise.
+    pub noise_prev: Vec<f32>,
 }
 
 /// What one learner step did.
@@ -174,11 +178,32 @@ pub fn learn(
         returns,
         expert_actions,
         aux_targets,
+        noise_prev,
     } = batch;
     let total = f.batch;
     let t_fb = std::time::Instant::now();
-    let logp = policy::log_prob(&f.mean, &f.std, &actions, ACTION_DIM);
-    let ent = policy::entropy(&f.std, ACTION_DIM);
+    // The distribution each action was drawn from: the policy's, or with correlated noise its
+    // conditional given the worker's previous noise; `chain` takes gradients with respect to
+    // it back to the network's μ and σ.
+    let rho = config.action_noise_correlation;
+    let correlated = rho > 0.0 && !noise_prev.is_empty();
+    let condition = |mean: &[f32], std: &[f32]| -> (Vec<f32>, Vec<f32>) {
+        if correlated {
+            policy::ar1_condition(mean, std, &noise_prev, rho)
+        } else {
+            (mean.to_vec(), std.to_vec())
+        }
+    };
+    let chain = |(dm, ds): (Vec<f32>, Vec<f32>)| -> (Vec<f32>, Vec<f32>) {
+        if correlated {
+            policy::ar1_chain_grads(dm, ds, &noise_prev, rho)
+        } else {
+            (dm, ds)
+        }
+    };
+    let (step_mean, step_std) = condition(&f.mean, &f.std);
+    let logp = policy::log_prob(&step_mean, &step_std, &actions, ACTION_DIM);
+    let ent = policy::entropy(&step_std, ACTION_DIM);
     let nf = total as f32;
     if config.normalize_advantages && advantages.len() > 1 {
         let m = mean(advantages.iter().copied());
@@ -208,7 +233,10 @@ pub fn learn(
             1.0
         };
         let w: Vec<f32> = advantages.iter().map(|a| -pg * a / nf).collect();
-        let (mut dm, mut ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+        let (mut dm, mut ds) = chain(policy::log_prob_grads(
+            &step_mean, &step_std, &actions, &w, ACTION_DIM,
+        ));
+        // The step's entropy is Σ ln(σ·√(1 − ρ²)) + const: d/dσ is 1/σ either way.
         for (d, s) in ds.iter_mut().zip(&f.std) {
             *d -= config.entropy_coef / (nf * s);
         }
@@ -252,7 +280,9 @@ pub fn learn(
             if update_index % config.kfac_stats_every.max(1) == 0 {
                 // Fisher pass: the taken actions (as the reference does) and a noisy value target.
                 let w = vec![-1.0 / nf; total];
-                let (dm, ds) = policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+                let (dm, ds) = chain(policy::log_prob_grads(
+                    &step_mean, &step_std, &actions, &w, ACTION_DIM,
+                ));
                 let dv: Vec<f32> = (0..total)
                     .map(|_| 2.0 * policy::standard_normal(rng) / nf)
                     .collect();
@@ -295,7 +325,8 @@ pub fn learn(
         if config.critic_sees_state {
             net.critic_from_state(&mut after, &critic_state);
         }
-        report.kl = gaussian_kl(&f.mean, &f.std, &after.mean, &after.std, ACTION_DIM) as f32;
+        let (after_mean, after_std) = condition(&after.mean, &after.std);
+        report.kl = gaussian_kl(&step_mean, &step_std, &after_mean, &after_std, ACTION_DIM) as f32;
         report.kl_value = 2.0
             * mean(
                 f.value

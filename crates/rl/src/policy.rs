@@ -54,6 +54,74 @@ pub fn log_prob_grads(
     (dm, ds)
 }
 
+/// Temporally correlated exploration (`TrainConfig::action_noise_correlation`, ρ): each
+/// worker's standardised noise follows an AR(1) process, ε_t = ρ·ε_{t−1} + √(1 − ρ²)·ξ_t with
+/// ξ_t ~ N(0, 1), and the action is a_t = μ_t + σ_t·ε_t. Marginally a_t ~ N(μ_t, σ_t²) as
+/// without it; given the worker's previous noise ε_{t−1} (part of the sampler's state, like
+/// gSDE's noise matrix), the step's distribution is N(μ_t + σ_t·ρ·ε_{t−1}, (σ_t·√(1 − ρ²))²).
+/// The learner scores each action under that conditional distribution: its log-probability
+/// and gradients are the plain Gaussian's at the conditioned mean and σ, chained back to the
+/// network's μ and σ ([`ar1_condition`], [`ar1_chain_grads`]). Scoring under the marginal
+/// instead would still be unbiased for μ but not for σ.
+pub fn ar1_innovation_scale(rho: f32) -> f32 {
+    (1.0 - rho * rho).max(0.0).sqrt()
+}
+
+/// Samples a_t = μ + σ·ε_t with ε_t = ρ·`prev` + √(1 − ρ²)·ξ; returns the actions and ε_t
+/// (the next step's `prev`). The draws are [`sample`]'s, in its order.
+pub fn sample_ar1(
+    mean: &[f32],
+    std: &[f32],
+    prev: &[f32],
+    rho: f32,
+    rng: &mut Rng,
+) -> (Vec<f32>, Vec<f32>) {
+    let c = ar1_innovation_scale(rho);
+    let noise: Vec<f32> = prev
+        .iter()
+        .map(|p| rho * p + c * standard_normal(rng))
+        .collect();
+    let actions = mean
+        .iter()
+        .zip(std)
+        .zip(&noise)
+        .map(|((m, s), e)| m + s * e)
+        .collect();
+    (actions, noise)
+}
+
+/// The conditional distribution of a step given the previous noise `prev`: mean μ + σ·ρ·prev
+/// and σ·√(1 − ρ²), per element.
+pub fn ar1_condition(mean: &[f32], std: &[f32], prev: &[f32], rho: f32) -> (Vec<f32>, Vec<f32>) {
+    let c = ar1_innovation_scale(rho);
+    let m = mean
+        .iter()
+        .zip(std)
+        .zip(prev)
+        .map(|((m, s), p)| m + s * rho * p)
+        .collect();
+    let s = std.iter().map(|s| s * c).collect();
+    (m, s)
+}
+
+/// Gradients with respect to the conditioned mean and σ ([`ar1_condition`]) brought back to
+/// the network's μ and σ: dμ = dμ', dσ = dμ'·ρ·prev + dσ'·√(1 − ρ²).
+pub fn ar1_chain_grads(
+    d_mean: Vec<f32>,
+    d_std: Vec<f32>,
+    prev: &[f32],
+    rho: f32,
+) -> (Vec<f32>, Vec<f32>) {
+    let c = ar1_innovation_scale(rho);
+    let ds = d_mean
+        .iter()
+        .zip(&d_std)
+        .zip(prev)
+        .map(|((dm, ds), p)| dm * rho * p + ds * c)
+        .collect();
+    (d_mean, ds)
+}
+
 /// Entropy per row: Σ ½·ln(2πe) + ln σ.
 pub fn entropy(std: &[f32], dim: usize) -> Vec<f32> {
     std.chunks_exact(dim)
@@ -92,5 +160,69 @@ mod tests {
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / xs.len() as f32;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05);
         assert!((entropy(&[1.0], 1)[0] - 1.418_938_5).abs() < 1e-5);
+    }
+
+    /// log π(a | prev) through the conditioned distribution, as a function of the network's
+    /// μ and σ.
+    fn ar1_log_prob(m: &[f32], s: &[f32], prev: &[f32], a: &[f32], rho: f32) -> f32 {
+        let (cm, cs) = ar1_condition(m, s, prev, rho);
+        log_prob(&cm, &cs, a, m.len())[0]
+    }
+
+    #[test]
+    fn correlated_noise_gradients_match_finite_differences_and_its_marginal_is_the_policy() {
+        let rho = 0.9;
+        let (m, s) = (vec![0.3f32, -0.2], vec![0.5f32, 0.8]);
+        let (prev, a) = (vec![1.1f32, -0.7], vec![0.9f32, -0.5]);
+        let (cm, cs) = ar1_condition(&m, &s, &prev, rho);
+        let (dm, ds) = log_prob_grads(&cm, &cs, &a, &[2.0], 2);
+        let (dm, ds) = ar1_chain_grads(dm, ds, &prev, rho);
+        let eps = 1e-3;
+        for k in 0..2 {
+            let bump = |v: &[f32], by: f32| {
+                let mut v = v.to_vec();
+                v[k] += by;
+                v
+            };
+            let num = 2.0
+                * (ar1_log_prob(&bump(&m, eps), &s, &prev, &a, rho)
+                    - ar1_log_prob(&bump(&m, -eps), &s, &prev, &a, rho))
+                / (2.0 * eps);
+            assert!((num - dm[k]).abs() < 1e-2, "dμ {num} vs {}", dm[k]);
+            let num = 2.0
+                * (ar1_log_prob(&m, &bump(&s, eps), &prev, &a, rho)
+                    - ar1_log_prob(&m, &bump(&s, -eps), &prev, &a, rho))
+                / (2.0 * eps);
+            assert!((num - ds[k]).abs() < 1e-2, "dσ {num} vs {}", ds[k]);
+        }
+        // A long chain from a stationary start: each step's noise is N(0, 1) and the lag-one
+        // correlation is ρ.
+        let mut rng = Rng::new(4);
+        let mut prev = vec![standard_normal(&mut rng)];
+        let (mut sum, mut sq, mut lag) = (0.0f64, 0.0f64, 0.0f64);
+        let n = 40_000;
+        for _ in 0..n {
+            let (a, e) = sample_ar1(&[0.0], &[1.0], &prev, rho, &mut rng);
+            assert_eq!(a, e, "μ 0, σ 1: the action is the noise");
+            sum += e[0] as f64;
+            sq += (e[0] as f64).powi(2);
+            lag += (e[0] * prev[0]) as f64;
+            prev = e;
+        }
+        let (mean, var) = (sum / n as f64, sq / n as f64);
+        assert!(mean.abs() < 0.1 && (var - 1.0).abs() < 0.1, "{mean} {var}");
+        assert!(
+            (lag / n as f64 - rho as f64).abs() < 0.05,
+            "{}",
+            lag / n as f64
+        );
+        // ρ = 0 is the i.i.d. policy, draw for draw.
+        let (mut r1, mut r2) = (Rng::new(5), Rng::new(5));
+        let (a, _) = sample_ar1(&m, &s, &prev_zero(2), 0.0, &mut r1);
+        assert_eq!(a, sample(&m, &s, &mut r2));
+    }
+
+    fn prev_zero(n: usize) -> Vec<f32> {
+        vec![0.0; n]
     }
 }

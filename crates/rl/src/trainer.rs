@@ -163,6 +163,17 @@ pub struct TrainConfig {
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
+    /// An exploration aid, not the paper's (0 = off, the paper's i.i.d. Gaussian noise):
+    /// temporally correlated action noise. Each worker's standardised noise follows
+    /// ε_t = ρ·ε_{t−1} + √(1 − ρ²)·ξ_t and the action is μ + σ·ε_t, so each step is still
+    /// N(μ, σ²) marginally but the noise drifts over ≈ 1/(1 − ρ) steps, the kind of exploration
+    /// that reaches and grasps the handle where white noise does not (`corvid probe grasp
+    /// --policy correlated`, ENV_NOTES). The learner scores each action under its conditional
+    /// distribution given the previous noise (`policy::ar1_condition`), so the policy gradient
+    /// stays exact; the value function does not see the noise. A fresh stationary draw starts
+    /// each episode. Checkpoints carry the noise. Evaluation's sampled actions stay i.i.d.
+    #[serde(default)]
+    pub action_noise_correlation: f32,
     /// Leaky ReLU on the value output (the paper).
     pub value_output_leaky: bool,
     /// A training aid, not the paper's (off): an asymmetric critic (Pinto et al. 2018). The
@@ -433,6 +444,7 @@ impl Default for TrainConfig {
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
+            action_noise_correlation: 0.0,
             value_output_leaky: true,
             normalize_rewards: false,
             normalize_advantages: false,
@@ -559,6 +571,12 @@ impl TrainConfig {
         }
         if noise > 0.0 && !self.dagger() {
             return Err("dagger_teacher_action_noise: the noise is on DAgger's expert actions; set dagger_imitation_coef > 0".into());
+        }
+        let rho = self.action_noise_correlation;
+        if !(rho.is_finite() && (0.0..1.0).contains(&rho)) {
+            return Err(format!(
+                "action_noise_correlation must be a number in [0, 1) (0 = i.i.d., the paper's), got {rho}"
+            ));
         }
         let aux = self.aux_state_coef;
         if !(aux.is_finite() && aux >= 0.0) {
@@ -839,6 +857,9 @@ pub struct Trainer {
     pub(crate) teachers: Vec<Teacher>,
     /// DAgger's aggregated dataset (with `dagger_replay_capacity`).
     pub dagger_dataset: Option<DaggerDataset>,
+    /// Correlated exploration: each worker's standardised noise of its last step, `[n, 4]`
+    /// (empty without `action_noise_correlation`).
+    pub(crate) action_noise: Vec<f32>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -852,6 +873,8 @@ struct Rollout {
     expert_actions: Vec<f32>,
     /// The auxiliary head's targets, step-major (empty without `aux_state_coef`).
     aux_targets: Vec<f32>,
+    /// Each action's previous standardised noise, step-major (empty with i.i.d. noise).
+    noise_prev: Vec<f32>,
     /// Per env, its `num_steps` transitions.
     transitions: Vec<Vec<Transition>>,
     finished: Vec<Finished>,
@@ -917,6 +940,7 @@ impl Trainer {
         let config_replay = config.dagger_replay_capacity;
         let config_keep = config.dagger_replay_keep();
         let config_teacher = config.dagger_teacher();
+        let config_rho = config.action_noise_correlation;
         let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
         Ok(Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
@@ -944,6 +968,15 @@ impl Trainer {
             teachers: vec![Teacher::new(config_teacher); n],
             dagger_dataset: (config_replay > 0)
                 .then(|| DaggerDataset::new(config_replay, config_keep, rngs_at_reset)),
+            action_noise: if config_rho > 0.0 {
+                // Its own generator, so the run's main stream is drawn as without it.
+                let mut rng = Rng::new(config_seed ^ 0xA4_0153);
+                (0..n * ACTION_DIM)
+                    .map(|_| policy::standard_normal(&mut rng))
+                    .collect()
+            } else {
+                Vec::new()
+            },
         })
     }
 
@@ -972,6 +1005,7 @@ impl Trainer {
             returns,
             expert_actions: rollout.expert_actions,
             aux_targets: rollout.aux_targets,
+            noise_prev: rollout.noise_prev,
         };
         let report = learn::learn(
             &mut self.net,
@@ -1052,6 +1086,8 @@ impl Trainer {
         let beta = self.config.dagger_beta(self.updates_done);
         let mut expert_all: Vec<f32> = Vec::new();
         let mut aux_all: Vec<f32> = Vec::new();
+        let rho = self.config.action_noise_correlation;
+        let mut noise_prev_all: Vec<f32> = Vec::new();
         // Looked up once per rollout, not per state.
         let aux_map = self.config.aux_targets();
         for t in 0..steps {
@@ -1077,7 +1113,14 @@ impl Trainer {
                 self.net.critic_from_state(&mut f, &cs);
                 critic_state_all.extend_from_slice(&cs);
             }
-            let mut actions = policy::sample(&f.mean, &f.std, &mut self.rng);
+            let mut actions = if rho > 0.0 {
+                let (a, noise) =
+                    policy::sample_ar1(&f.mean, &f.std, &self.action_noise, rho, &mut self.rng);
+                noise_prev_all.extend_from_slice(&std::mem::replace(&mut self.action_noise, noise));
+                a
+            } else {
+                policy::sample(&f.mean, &f.std, &mut self.rng)
+            };
             if dagger {
                 // Each worker's expert labels the state the worker is in (and keeps track of
                 // its episode); with probability β the expert's action is the one executed.
@@ -1176,6 +1219,12 @@ impl Trainer {
                     self.episode_grasped[i] = false;
                     self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
+                    if rho > 0.0 {
+                        // A new episode starts its noise from the stationary N(0, 1).
+                        for e in &mut self.action_noise[i * ACTION_DIM..(i + 1) * ACTION_DIM] {
+                            *e = policy::standard_normal(&mut self.rng);
+                        }
+                    }
                     if dagger {
                         self.teachers[i] = Teacher::new(self.config.dagger_teacher());
                     }
@@ -1200,6 +1249,7 @@ impl Trainer {
             actions: actions_all,
             expert_actions: expert_all,
             aux_targets: aux_all,
+            noise_prev: noise_prev_all,
             transitions: trans,
             finished,
         })

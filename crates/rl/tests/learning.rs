@@ -62,9 +62,30 @@ fn bar_batch(rng: &mut Rng) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
     (px, vec![0.0; BAR_BATCH * PROPRIO_IN], target)
 }
 
-/// Trains on the bar task for `updates` updates; returns each update's mean reward and the
-/// learner's report of the last one.
-fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
+/// How the bar task's actions are drawn and what the learner is told of their noise.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum BarNoise {
+    /// i.i.d. N(μ, σ²), the paper's.
+    Iid,
+    /// Correlated (`action_noise_correlation`): each batch slot is a worker whose noise
+    /// follows the AR(1) process across updates, and the learner gets each action's previous
+    /// noise.
+    Correlated,
+    /// Drawn as `Correlated`, but the learner is handed each action's *current* noise as its
+    /// previous one (an off-by-one in the rollout's bookkeeping).
+    CorrelatedOffByOne,
+}
+
+/// Trains on the bar task for `updates` updates with actions drawn as `noise` says; returns
+/// each update's mean reward and measured KL.
+fn train_bar_with(config: &TrainConfig, updates: usize, noise: BarNoise) -> (Vec<f32>, Vec<f32>) {
+    let rho = config.action_noise_correlation;
+    let mut noise_state: Vec<f32> = {
+        let mut rng = Rng::new(config.seed ^ 0xA4);
+        (0..BAR_BATCH * ACTION_DIM)
+            .map(|_| policy::standard_normal(&mut rng))
+            .collect()
+    };
     let mut net = Network::new(net_config(config), config.seed);
     let mut opt = Optimizer::new(config, &net);
     let mut learn_rng = Rng::new(config.seed ^ 0xC0FFEE);
@@ -75,7 +96,18 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
     for u in 0..updates {
         let (px, pr, target) = bar_batch(&mut task_rng);
         let f = net.forward(&px, &pr, BAR_BATCH);
-        let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+        let (actions, noise_prev) = match noise {
+            BarNoise::Iid => (policy::sample(&f.mean, &f.std, &mut task_rng), Vec::new()),
+            _ => {
+                let (a, next) =
+                    policy::sample_ar1(&f.mean, &f.std, &noise_state, rho, &mut task_rng);
+                let prev = std::mem::replace(&mut noise_state, next);
+                match noise {
+                    BarNoise::CorrelatedOffByOne => (a, noise_state.clone()),
+                    _ => (a, prev),
+                }
+            }
+        };
         // One-step episodes: the return is the reward, the advantage r − v.
         let reward: Vec<f32> = (0..BAR_BATCH)
             .map(|b| -(actions[b * ACTION_DIM] - target[b]).powi(2))
@@ -91,6 +123,7 @@ fn train_bar(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             returns: reward,
             expert_actions: Vec::new(),
             aux_targets: Vec::new(),
+            noise_prev,
         };
         let report = learn(
             &mut net,
@@ -147,7 +180,20 @@ fn bar_config(learner: Learner) -> TrainConfig {
 }
 
 fn assert_learns_bar(name: &str, config: TrainConfig, updates: usize) {
-    let (rewards, kls) = train_bar(&config, updates);
+    let (first, last, _) = bar_scores(name, &config, updates, BarNoise::Iid);
+    assert!(
+        last > BAR_PASS,
+        "{name}: mean reward of the last {BAR_TAIL} updates {last:.3} ≤ {BAR_PASS} (first {first:.3})"
+    );
+}
+
+fn bar_scores(
+    name: &str,
+    config: &TrainConfig,
+    updates: usize,
+    noise: BarNoise,
+) -> (f32, f32, f32) {
+    let (rewards, kls) = train_bar_with(config, updates, noise);
     let (first, last) = (
         rewards[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
         tail_mean(&rewards),
@@ -156,10 +202,7 @@ fn assert_learns_bar(name: &str, config: TrainConfig, updates: usize) {
         "{name}: mean reward {first:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL}) in {updates} updates; median KL {:.2e}",
         median(&kls)
     );
-    assert!(
-        last > BAR_PASS,
-        "{name}: mean reward of the last {BAR_TAIL} updates {last:.3} ≤ {BAR_PASS} (first {first:.3})"
-    );
+    (first, last, median(&kls))
 }
 
 #[test]
@@ -176,6 +219,48 @@ fn acktr_fast_learns_where_the_bar_is() {
         ..bar_config(Learner::Acktr)
     };
     assert_learns_bar("ACKTR fast", config, 220);
+}
+
+/// Correlated exploration (`action_noise_correlation` ρ = 0.9): each batch slot is a worker
+/// whose noise drifts across updates, and the learner scores each action under its conditional
+/// distribution given the worker's previous noise. It must learn the bar as the i.i.d. learner
+/// does, and its trust region must hold: the real KL of its steps near the i.i.d. learner's.
+/// The control hands the learner each action's current noise as the previous one (an
+/// off-by-one in the rollout's bookkeeping): its Fisher then describes the wrong distribution
+/// and its steps overshoot the trust region. Measured (seed 3, 220 updates, beside a training
+/// run): right −0.424 → −0.019, median KL 1.6e-2 (the i.i.d. learner's 1.6e-2); off by one
+/// −0.350 → −0.011 but median KL 1.0e-1. A learner that scores the correlated actions as
+/// i.i.d. also learns this bandit (−0.238 → −0.007, KL 1.6e-2): in a one-step task the marginal
+/// score is unbiased, so the bandit cannot tell it apart. About 45 s alone.
+#[test]
+fn correlated_exploration_scored_right_learns_the_bar_within_its_trust_region() {
+    let var = |k: &str, d: f32| {
+        std::env::var(format!("CORVID_BAR_{k}"))
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let config = TrainConfig {
+        action_noise_correlation: var("RHO", 0.9),
+        ..bar_config(Learner::Acktr)
+    };
+    let updates = var("UPDATES", 220.0) as usize;
+    let (first, right, kl_right) =
+        bar_scores("ACKTR, correlated", &config, updates, BarNoise::Correlated);
+    assert!(
+        right > BAR_PASS,
+        "correlated: mean reward of the last {BAR_TAIL} updates {right:.3} ≤ {BAR_PASS} (first {first:.3})"
+    );
+    let (_, _, kl_off) = bar_scores(
+        "ACKTR, correlated, off by one",
+        &config,
+        updates,
+        BarNoise::CorrelatedOffByOne,
+    );
+    assert!(
+        kl_right < 0.04 && kl_off > 3.0 * kl_right,
+        "median real KL: right {kl_right:.2e} (the i.i.d. learner's ≈ 1.6e-2), off by one {kl_off:.2e}"
+    );
 }
 
 #[test]
@@ -222,6 +307,7 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
             advantages: vec![0.0; BAR_BATCH],
             expert_actions: labels,
             aux_targets: Vec::new(),
+            noise_prev: Vec::new(),
         };
         learn(
             &mut net,
@@ -636,6 +722,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             returns: ret,
             expert_actions: Vec::new(),
             aux_targets: Vec::new(),
+            noise_prev: Vec::new(),
         };
         let report = learn(
             &mut net,
