@@ -60,7 +60,7 @@ impl AuxTargetSet {
     }
 
     /// How many outputs the head has.
-    pub fn len(self) -> usize {
+    pub fn outputs(self) -> usize {
         self.names().len()
     }
 }
@@ -156,7 +156,7 @@ mod tests {
     #[test]
     fn the_scene_targets_are_named_entries_of_the_state() {
         let t = AuxTargets::new(AuxTargetSet::Scene).targets(&numbered_state());
-        assert_eq!(t.len(), AuxTargetSet::Scene.len());
+        assert_eq!(t.len(), AuxTargetSet::Scene.outputs());
         for (name, v) in AUX_STATE_ENTRIES.iter().zip(&t) {
             assert_eq!(STATE_NAMES[*v as usize], *name);
         }

@@ -679,7 +679,7 @@ impl TrainConfig {
             init: self.init,
             critic_sees_state: self.critic_sees_state,
             aux_outputs: if self.aux_state_coef > 0.0 {
-                self.aux_state_targets.len()
+                self.aux_state_targets.outputs()
             } else {
                 0
             },
