@@ -40,6 +40,10 @@ pub enum Agent<'a> {
         norm: &'a RunningNorm,
         /// Mean or sampled actions.
         mode: ActionMode,
+        /// With sampled actions, the training's `action_noise_correlation` ρ: the noise of
+        /// each episode follows the same AR(1) process as in training, from a stationary
+        /// draw (0: i.i.d., the paper's).
+        noise_correlation: f32,
     },
 }
 
@@ -165,16 +169,42 @@ pub fn run_episode_from(
     let mut expert = Expert::new();
     // The sampling stream is the episode's own, so episodes run in any order give the same.
     let mut rng = Rng::new(seed ^ 0x005E_ED0F_AC71);
+    let mut noise: Vec<f32> = match agent {
+        Agent::Network {
+            mode: ActionMode::Sample,
+            noise_correlation,
+            ..
+        } if *noise_correlation > 0.0 => {
+            (0..4).map(|_| policy::standard_normal(&mut rng)).collect()
+        }
+        _ => Vec::new(),
+    };
     loop {
         let expert_turn = matches!(agent, Agent::Expert) || info.step < handover;
         let action: [f32; 4] = match agent {
             _ if expert_turn => expert.act(&info, &shape),
             Agent::Expert => unreachable!("the expert always acts itself"),
-            Agent::Network { net, norm, mode } => {
+            Agent::Network {
+                net,
+                norm,
+                mode,
+                noise_correlation,
+            } => {
                 let pr = norm.normalize(&stacked.proprio);
                 let f = net.forward(&stacked.pixels, &pr, 1);
                 let a = match mode {
                     ActionMode::Mean => f.mean.clone(),
+                    ActionMode::Sample if *noise_correlation > 0.0 => {
+                        let (a, next) = policy::sample_ar1(
+                            &f.mean,
+                            &f.std,
+                            &noise,
+                            *noise_correlation,
+                            &mut rng,
+                        );
+                        noise = next;
+                        a
+                    }
                     ActionMode::Sample => policy::sample(&f.mean, &f.std, &mut rng),
                 };
                 [a[0], a[1], a[2], a[3]]
@@ -354,6 +384,35 @@ mod tests {
     }
 
     #[test]
+    fn sampled_actions_explore_with_the_runs_correlated_noise() {
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let actions = |rho: f32| -> Vec<[f32; 4]> {
+            let agent = Agent::Network {
+                net: &net,
+                norm: &norm,
+                mode: ActionMode::Sample,
+                noise_correlation: rho,
+            };
+            let tool = ToolChoice::Fixed(ToolKind::I);
+            let (trace, _) = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap();
+            trace.steps.iter().take(200).map(|s| s.action).collect()
+        };
+        let lag_one = |a: &[[f32; 4]]| -> f32 {
+            // Of the claw's command, whose mean barely moves: its noise's lag-one correlation.
+            let x: Vec<f32> = a.iter().map(|a| a[3]).collect();
+            let m = x.iter().sum::<f32>() / x.len() as f32;
+            let var: f32 = x.iter().map(|v| (v - m).powi(2)).sum();
+            let cov: f32 = x.windows(2).map(|w| (w[0] - m) * (w[1] - m)).sum();
+            cov / var
+        };
+        let (iid, corr) = (actions(0.0), actions(0.95));
+        assert_eq!(corr, actions(0.95), "seeded per episode");
+        assert!(lag_one(&iid).abs() < 0.25, "i.i.d.: {}", lag_one(&iid));
+        assert!(lag_one(&corr) > 0.7, "ρ 0.95: {}", lag_one(&corr));
+    }
+
+    #[test]
     fn a_handover_starts_at_the_handle_and_is_deterministic() {
         let net = Network::new(NetConfig::default(), 3);
         let norm = RunningNorm::new(PROPRIO_IN);
@@ -361,6 +420,7 @@ mod tests {
             net: &net,
             norm: &norm,
             mode: ActionMode::Mean,
+            noise_correlation: 0.0,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)

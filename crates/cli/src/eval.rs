@@ -74,6 +74,8 @@ pub(crate) fn cmd_eval(
                 net: &loaded.1,
                 norm: &loaded.2,
                 mode,
+                // Sampled actions explore as the run did.
+                noise_correlation: loaded.0.action_noise_correlation,
             },
             dir.display().to_string(),
         )
@@ -88,6 +90,10 @@ pub(crate) fn cmd_eval(
         "policy": if use_expert { "expert" } else { policy },
         "seed": seed,
         "expert_handover_max_rewind": expert_handover,
+        "noise_correlation": match &agent {
+            Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
+            _ => 0.0,
+        },
         "start": start,
         "episodes_handed_over": handed_over,
         "tools": table,

@@ -19,11 +19,13 @@ pub(crate) fn cmd_probe_grasp(
     }
     let report = if policy == "network" {
         let dir = resolve_checkpoint(checkpoint.context("--policy network needs --checkpoint")?)?;
-        let (_, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+        let (config, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+        // It explores as its run does: correlated noise if the run's is.
         let agent = Agent::Network {
             net: &net,
             norm: &norm,
             mode: ActionMode::Sample,
+            noise_correlation: config.action_noise_correlation,
         };
         probe_network(&agent, episodes, seed, start)?
     } else {
