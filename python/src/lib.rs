@@ -176,8 +176,9 @@ impl RustEnv {
     /// spread of the tool's angle around the radial direction (rad; π or more = v0's uniform
     /// angle), the handle's distance from the base [min, max] (m), and the distance behind the
     /// handle at which the open gripper starts aligned with it (m; `None` = v0's upright arm),
-    /// the claws' length and largest opening (m; `None` = v0's).
-    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None))]
+    /// the claws' length and largest opening and the built-in tools' bar width (m; `None` =
+    /// v0's).
+    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None))]
     fn set_start_settings(
         &mut self,
         tool_angle_spread_rad: f32,
@@ -185,6 +186,7 @@ impl RustEnv {
         arm_behind_handle_m: Option<f32>,
         claw_length_m: Option<f32>,
         claw_max_opening_m: Option<f32>,
+        handle_width_m: Option<f32>,
     ) -> PyResult<()> {
         let start = corvid_env::start::StartSettings {
             tool_angle_spread_rad,
@@ -192,6 +194,7 @@ impl RustEnv {
             arm_behind_handle_m,
             claw_length_m,
             claw_max_opening_m,
+            handle_width_m,
         };
         self.env.set_start_settings(start).map_err(err)?;
         self.replay.start = (!start.is_v0()).then_some(start);

@@ -152,6 +152,24 @@ def test_a_gripper_variant_draws_its_claws_and_rejects_bad_geometry():
         corvid.ReachDragEnv(start={"claw_max_opening_m": 0.01})
 
 
+def test_a_narrower_handle_is_drawn_narrower_and_survives_pickling():
+    narrow = {"handle_width_m": 0.017}
+    v0 = corvid.ReachDragEnv(tool="T", render_mode="rgb_array")
+    var = corvid.ReachDragEnv(tool="T", render_mode="rgb_array", start=narrow)
+    v0.reset(seed=3)
+    var.reset(seed=3)
+    assert not np.array_equal(v0.render(), var.render())
+    for a in actions(20, seed=2):
+        var.step(a)
+    import pickle
+
+    twin = pickle.loads(pickle.dumps(var))
+    for a in actions(20, seed=5):
+        assert np.array_equal(var.step(a)[0]["pixels"], twin.step(a)[0]["pixels"])
+    with pytest.raises(ValueError, match="handle_width_m"):
+        corvid.ReachDragEnv(start={"handle_width_m": 0.01})
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]

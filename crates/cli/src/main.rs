@@ -254,6 +254,10 @@ struct StartArgs {
     /// (m, 0.035 to 0.06); v0's 0.035 by default.
     #[arg(long)]
     claw_opening: Option<f32>,
+    /// Tool variant: the width of the built-in tools' bars, the handle's included (m, 0.017
+    /// to 0.025); v0's 0.025 by default.
+    #[arg(long)]
+    handle_width: Option<f32>,
 }
 
 impl StartArgs {
@@ -269,8 +273,9 @@ impl StartArgs {
         s.arm_behind_handle_m = self.arm_behind_handle;
         s.claw_length_m = self.claw_length;
         s.claw_max_opening_m = self.claw_opening;
+        s.handle_width_m = self.handle_width;
         s.validate().context(
-            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening",
+            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening / --handle-width",
         )?;
         Ok(s)
     }

@@ -296,13 +296,25 @@ impl Env {
             }
             self.tool_choice = tool;
         }
+        let built_in = |k: ToolKind| match self.start.handle_width_m {
+            Some(w) => k.shape_with_bar_width(w),
+            None => k.shape(),
+        };
         let (kind, shape) = match &self.tool_choice {
-            ToolChoice::Fixed(k) => (Some(*k), k.shape()),
+            ToolChoice::Fixed(k) => (Some(*k), built_in(*k)),
             ToolChoice::Random => {
                 let k = ToolKind::ALL[self.rng.below(4) as usize];
-                (Some(k), k.shape())
+                (Some(k), built_in(k))
             }
-            ToolChoice::Custom(s) => (None, s.clone()),
+            ToolChoice::Custom(s) => {
+                if self.start.handle_width_m.is_some() {
+                    return Err(EnvError::BadSetting(format!(
+                        "handle_width_m sets the built-in tools' width; the custom tool `{}` brings its own",
+                        s.name
+                    )));
+                }
+                (None, s.clone())
+            }
         };
         let placement = sampler::sample_with(&mut self.rng, &shape, &self.start)
             .ok_or_else(|| EnvError::NoPlacement(shape.name.clone()))?;

@@ -653,19 +653,20 @@ impl Expert {
         let sign = if pts.object[0] < BASE_X_M { 1.0 } else { -1.0 };
         let (left, right) = shape.lateral_extent();
         let toward = if sign > 0.0 { left } else { right };
-        let hooked = toward > TOOL_BAR_WIDTH_M;
+        let bar_width = shape.handle_width_m();
+        let hooked = toward > bar_width;
         let reach = shape.reach_beyond_handle();
         let (wall_margin, wall_guard) = if hooked {
             (WALL_MARGIN_M, WALL_GUARD_M)
         } else {
             (
-                toward.max(TOOL_BAR_WIDTH_M / 2.0) + BAR_WALL_MARGIN_M,
+                toward.max(bar_width / 2.0) + BAR_WALL_MARGIN_M,
                 BAR_WALL_GUARD_M,
             )
         };
         // Radius of the pinch during the sweep: for a hook, the hook's inner face just past the
         // object; for a straight bar, the object at `BAR_OBJECT_FRACTION` of the bar.
-        let hook_inner = reach - TOOL_BAR_WIDTH_M;
+        let hook_inner = reach - bar_width;
         let sweep_radius = |rho_obj: f32, bearing: f32| {
             let bar = rho_obj - BAR_OBJECT_FRACTION * reach;
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
@@ -678,8 +679,7 @@ impl Expert {
             };
             r.clamp(RETRACT_RADIUS_M, ARM_REACH_M - 0.01)
         };
-        let start_gap =
-            (toward.max(TOOL_BAR_WIDTH_M / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
+        let start_gap = (toward.max(bar_width / 2.0) + OBJECT_RADIUS_M + CLEARANCE_M) / rho_o;
         // Once per episode: counter-clockwise sweeps (left of the base) raise the bearing
         // towards j1's upper limit, so keep j1 below the wrist's bearing (j2 ≥ 0), clockwise
         // ones the other way — unless only the other side can carry the tool through.
@@ -717,7 +717,7 @@ impl Expert {
         // Physically held: both claws on the tool, closed to about its width. (req2 can fail
         // while the tool is still held, when it has crept forward more than half a claw
         // length; letting go then would only cost a regrasp.)
-        let half_bar = TOOL_BAR_WIDTH_M / 2.0;
+        let half_bar = bar_width / 2.0;
         let held = info.contacts.claws_tool()
             && (half_bar - 0.004..half_bar + 0.012).contains(&s.claw_opening);
         self.ungrasped_steps = if holding_phase && !held {
@@ -929,7 +929,7 @@ impl Expert {
                 // never grows, and is drawn in slowly); a straight bar follows the object out.
                 let sg = self.sweep_sign;
                 let hook = hooked && self.sweep_radius.is_none_or(|_| self.sweep_hooked);
-                let contact = (TOOL_BAR_WIDTH_M / 2.0 + OBJECT_RADIUS_M) / rho_o;
+                let contact = (bar_width / 2.0 + OBJECT_RADIUS_M) / rho_o;
                 let limit = phi_o - sg * (contact - SWEEP_LEAD_RAD);
                 let next = self.sweep_bearing + sg * SWEEP_RATE * STEP_DT_S;
                 self.sweep_bearing = if sg > 0.0 {

@@ -182,5 +182,8 @@ mod tests {
         assert!(CLOSE_THRESHOLD_M < closed_on_bar && closed_on_bar < OPEN_THRESHOLD_M);
         assert!(OPEN_THRESHOLD_M < open);
         const { assert!(TOOL_BAR_WIDTH_M / 2.0 < CLAW_MAX_OPENING_M) };
+        // The narrowest handle variant still reads as a grasp when the claws close on it.
+        let on_narrowest = crate::start::MIN_HANDLE_WIDTH_M + CLAW_THICKNESS_M;
+        assert!(CLOSE_THRESHOLD_M < on_narrowest, "{on_narrowest}");
     }
 }

@@ -266,6 +266,7 @@ mod tests {
             },
             StartSettings {
                 claw_max_opening_m: Some(0.07),
+                handle_width_m: None,
                 ..StartSettings::V0
             },
         ] {

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::params::{
     ARM_REACH_M, CLAW_LENGTH_M, CLAW_MAX_OPENING_M, CLAW_THICKNESS_M, HANDLE_MAX_RADIUS_M,
     HANDLE_MIN_RADIUS_M, J3_TO_PINCH_M, LINK3_TO_PALM_M, PALM_DEPTH_M, PALM_WIDTH_M,
+    TOOL_BAR_WIDTH_M,
 };
 use crate::EnvError;
 
@@ -45,6 +46,13 @@ pub struct StartSettings {
     /// clearance each side of the 2.5 cm bar).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub claw_max_opening_m: Option<f32>,
+    /// Tool variant: the width of the built-in tools' bars, the handle's included (m,
+    /// [`MIN_HANDLE_WIDTH_M`] to v0's 2.5 cm; `None` = v0's). A narrower handle leaves the open
+    /// claws more clearance each side. The stem's length, the handle point and the tips' lengths
+    /// stay v0's. Custom tool shapes bring their own widths, and this setting is an error with
+    /// them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub handle_width_m: Option<f32>,
 }
 
 /// The longest claws of a variant (m). Their tips reach `MAX_CLAW_LENGTH_M / 2` beyond the
@@ -53,6 +61,11 @@ pub struct StartSettings {
 pub const MAX_CLAW_LENGTH_M: f32 = 0.09;
 /// The widest opening of a variant (m): 4.75 cm of clearance each side of the bar.
 pub const MAX_CLAW_OPENING_M: f32 = 0.06;
+
+/// The narrowest handle (m): a claw closed on a narrower bar would fall below req2's close
+/// threshold on the claw gap (`CLOSE_THRESHOLD_M`), so the grasp could not be told apart from
+/// closed empty claws.
+pub const MIN_HANDLE_WIDTH_M: f32 = 0.017;
 
 /// The gripper's geometry: v0's ([`Gripper::V0`]) unless a variant sets it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -130,6 +143,7 @@ impl StartSettings {
         arm_behind_handle_m: None,
         claw_length_m: None,
         claw_max_opening_m: None,
+        handle_width_m: None,
     };
 
     /// The gripper these settings build.
@@ -147,6 +161,7 @@ impl StartSettings {
             && self.handle_radius_m == Self::V0.handle_radius_m
             && self.arm_behind_handle_m.is_none()
             && self.gripper() == Gripper::V0
+            && self.handle_width_m.is_none()
     }
 
     /// Whether the tool's angle is uniform, drawn as v0 draws it.
@@ -182,6 +197,13 @@ impl StartSettings {
             if !(CLAW_LENGTH_M..=MAX_CLAW_LENGTH_M).contains(&l) {
                 return Err(EnvError::BadSetting(format!(
                     "claw_length_m must be in [{CLAW_LENGTH_M}, {MAX_CLAW_LENGTH_M}] m, got {l}"
+                )));
+            }
+        }
+        if let Some(w) = self.handle_width_m {
+            if !(MIN_HANDLE_WIDTH_M..=TOOL_BAR_WIDTH_M).contains(&w) {
+                return Err(EnvError::BadSetting(format!(
+                    "handle_width_m must be in [{MIN_HANDLE_WIDTH_M}, {TOOL_BAR_WIDTH_M}] m, got {w}"
                 )));
             }
         }

@@ -48,7 +48,13 @@ impl ToolKind {
 
     /// The built-in shape of this variant.
     pub fn shape(self) -> ToolShape {
-        let w = TOOL_BAR_WIDTH_M;
+        self.shape_with_bar_width(TOOL_BAR_WIDTH_M)
+    }
+
+    /// The built-in shape with bars (the stem, the handle with it, and the T's crossbar or the
+    /// L's tip) `w` wide instead of v0's 2.5 cm (`StartSettings::handle_width_m`). The stem's
+    /// length, the handle point and the tips' lengths are v0's.
+    pub fn shape_with_bar_width(self, w: f32) -> ToolShape {
         let stem_len = 0.26;
         let stem = Rect {
             cx: stem_len / 2.0,
@@ -185,6 +191,12 @@ impl ToolShape {
             return bad("end_effector must be finite");
         }
         Ok(())
+    }
+
+    /// The handle's width across the stem (m): the first rectangle's, which holds the handle
+    /// point (v0's built-in tools: 2.5 cm).
+    pub fn handle_width_m(&self) -> f32 {
+        2.0 * self.rects[0].hy
     }
 
     /// Whether a tool-frame point lies inside one of the rectangles.

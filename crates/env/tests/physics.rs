@@ -119,6 +119,7 @@ fn object_starts_beyond_a_variant_grippers_reach_but_within_the_tools() {
     let widest = StartSettings {
         claw_length_m: Some(MAX_CLAW_LENGTH_M),
         claw_max_opening_m: Some(MAX_CLAW_OPENING_M),
+        handle_width_m: None,
         ..StartSettings::V0
     };
     let g = widest.gripper();
@@ -143,6 +144,7 @@ fn a_variant_gripper_keeps_the_pinch_point_and_opens_as_wide_as_set() {
     let start = StartSettings {
         claw_length_m: Some(0.08),
         claw_max_opening_m: Some(0.05),
+        handle_width_m: None,
         ..StartSettings::V0
     };
     let mut rng = Rng::new(3);
@@ -198,5 +200,64 @@ fn object_starts_beyond_the_grippers_reach_but_within_the_tools() {
                 "object out of the tool's reach"
             );
         }
+    }
+}
+
+#[test]
+fn a_narrower_handle_narrows_every_bar_and_the_expert_still_grasps_it() {
+    use corvid_env::expert::Expert;
+    use corvid_env::start::MIN_HANDLE_WIDTH_M;
+    use corvid_env::{Env, ToolChoice};
+    let w = MIN_HANDLE_WIDTH_M;
+    let start = StartSettings {
+        handle_width_m: Some(w),
+        ..StartSettings::V0
+    };
+    for kind in ToolKind::ALL {
+        let shape = kind.shape_with_bar_width(w);
+        assert!((shape.handle_width_m() - w).abs() < 1e-7);
+        assert_eq!(kind.shape_with_bar_width(TOOL_BAR_WIDTH_M), kind.shape());
+        // Every rectangle is a bar of that width (its narrow side), the handle point v0's.
+        assert!(shape
+            .rects
+            .iter()
+            .all(|r| (r.hx.min(r.hy) - w / 2.0).abs() < 1e-7));
+        assert_eq!(shape.handle, kind.shape().handle);
+        let mut env = Env::new(ToolChoice::Fixed(kind));
+        env.set_start_settings(start).unwrap();
+        let mut grasped = 0;
+        for seed in 0..4 {
+            let (_, mut info) = env.reset(Some(seed), None).unwrap();
+            assert_eq!(env.tool_shape(), Some(&shape));
+            let mut expert = Expert::new();
+            loop {
+                let step = env.step(&expert.act(&info, &shape)).unwrap();
+                info = step.info;
+                if info.req.grasp_tool {
+                    grasped += 1;
+                    break;
+                }
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+        }
+        assert!(grasped >= 3, "{kind:?}: the expert grasped {grasped} of 4");
+    }
+    // A custom tool brings its own width; out of range is an error too.
+    let mut env = Env::new(ToolChoice::Custom(ToolKind::I.shape()));
+    env.set_start_settings(start).unwrap();
+    let err = env.reset(Some(0), None).unwrap_err().to_string();
+    assert!(err.contains("handle_width_m"), "{err}");
+    for bad in [0.01, 0.03, f32::NAN] {
+        let s = StartSettings {
+            handle_width_m: Some(bad),
+            ..StartSettings::V0
+        };
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("handle_width_m"));
     }
 }

@@ -153,6 +153,10 @@ pub struct TrainConfig {
     /// v0's 3.5 cm).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_claw_max_opening_m: Option<f32>,
+    /// A tool variant (`StartSettings::handle_width_m`; absent for v0's 2.5 cm): the width of
+    /// the built-in tools' bars, the handle's included (m, 0.017–0.025).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_handle_width_m: Option<f32>,
     /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
     /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
     /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
@@ -441,6 +445,7 @@ impl Default for TrainConfig {
             start_arm_behind_handle_m: None,
             env_claw_length_m: None,
             env_claw_max_opening_m: None,
+            env_handle_width_m: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
@@ -694,6 +699,7 @@ impl TrainConfig {
             arm_behind_handle_m: self.start_arm_behind_handle_m,
             claw_length_m: self.env_claw_length_m,
             claw_max_opening_m: self.env_claw_max_opening_m,
+            handle_width_m: self.env_handle_width_m,
         }
     }
 

@@ -127,8 +127,9 @@ class ReachDragEnv(gymnasium.Env):
             v0's uniform angle), ``handle_radius_m`` ((min, max) distance of the handle from the
             arm's base, within v0's 0.16–0.31 m), ``arm_behind_handle_m`` (start the open
             gripper aligned with the handle this far behind it), ``claw_length_m`` (0.06–0.09 m;
-            req1's radius is half of it) and ``claw_max_opening_m`` (0.035–0.06 m, each claw's
-            inner face from the centre line). See ``docs/ENV_NOTES.md``.
+            req1's radius is half of it), ``claw_max_opening_m`` (0.035–0.06 m, each claw's
+            inner face from the centre line) and ``handle_width_m`` (0.017–0.025 m, the built-in
+            tools' bar width). See ``docs/ENV_NOTES.md``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -162,6 +163,7 @@ class ReachDragEnv(gymnasium.Env):
                 "arm_behind_handle_m",
                 "claw_length_m",
                 "claw_max_opening_m",
+                "handle_width_m",
             }
             unknown = set(start) - known
             if unknown:
@@ -177,6 +179,7 @@ class ReachDragEnv(gymnasium.Env):
                 opt("arm_behind_handle_m"),
                 opt("claw_length_m"),
                 opt("claw_max_opening_m"),
+                opt("handle_width_m"),
             )
         self._seeded = False
 
