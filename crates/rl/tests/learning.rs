@@ -231,7 +231,9 @@ fn acktr_fast_learns_where_the_bar_is() {
 /// run): right −0.424 → −0.019, median KL 1.6e-2 (the i.i.d. learner's 1.6e-2); off by one
 /// −0.350 → −0.011 but median KL 1.0e-1. A learner that scores the correlated actions as
 /// i.i.d. also learns this bandit (−0.238 → −0.007, KL 1.6e-2): in a one-step task the marginal
-/// score is unbiased, so the bandit cannot tell it apart. About 45 s alone.
+/// score is unbiased, so the bandit cannot tell it apart. Seeds 7 and 11 (`CORVID_LEARNING_SEED`):
+/// right −0.085 and −0.036, KL 7.1e-3 and 2.4e-2; off by one KL 1.2e-1 and 9.1e-2 (17× and
+/// 3.8×). About 45 s alone.
 #[test]
 fn correlated_exploration_scored_right_learns_the_bar_within_its_trust_region() {
     let var = |k: &str, d: f32| {
