@@ -601,9 +601,13 @@ fn draw_target(pixels: &mut [u8], target: [f32; 2], renderer: &Renderer) {
 }
 
 /// Trains on the reach task; returns the success rate of each update's finished episodes
-/// (NaN when none finished) and each update's measured KL.
-fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
+/// (NaN when none finished) and each update's measured KL. The actions are drawn with
+/// correlated noise of `sample_rho` (0: i.i.d.), each env's noise drawn stationary at each
+/// episode's start; the learner is told each action's previous noise when
+/// `config.action_noise_correlation` > 0, and scores the actions as i.i.d. otherwise.
+fn train_reach_with(config: &TrainConfig, updates: usize, sample_rho: f32) -> (Vec<f32>, Vec<f32>) {
     let renderer = Renderer::new(1);
+    let mut noise: Vec<f32> = vec![0.0; REACH_ENVS * ACTION_DIM];
     let mut venv = VecEnv::new(
         vec![ToolChoice::Fixed(corvid_env::ToolKind::T); REACH_ENVS],
         PAPER_STACK,
@@ -624,6 +628,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
     for u in 0..updates {
         let n = REACH_ENVS;
         let (mut pr_all, mut act_all) = (Vec::new(), Vec::new());
+        let mut prev_all: Vec<f32> = Vec::new();
         let mut passes: Vec<Forward> = Vec::new();
         let mut trans: Vec<Vec<Transition>> = vec![Vec::new(); n];
         let mut finished: Vec<bool> = Vec::new();
@@ -646,13 +651,28 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
                 t_in_episode = 0;
                 dist = vec![f32::NAN; n];
                 closest = vec![f32::INFINITY; n];
+                if sample_rho > 0.0 {
+                    for e in &mut noise {
+                        *e = policy::standard_normal(&mut task_rng);
+                    }
+                }
             }
             let raw: Vec<f32> = obs.iter().flat_map(|o| o.1.iter().copied()).collect();
             norm.update(&raw);
             let px: Vec<u8> = obs.iter().flat_map(|o| o.0.iter().copied()).collect();
             let pr = norm.normalize(&raw);
             let f = net.forward(&px, &pr, n);
-            let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+            let actions = if sample_rho > 0.0 {
+                let (a, next) =
+                    policy::sample_ar1(&f.mean, &f.std, &noise, sample_rho, &mut task_rng);
+                if config.action_noise_correlation > 0.0 {
+                    prev_all.extend_from_slice(&noise);
+                }
+                noise = next;
+                a
+            } else {
+                policy::sample(&f.mean, &f.std, &mut task_rng)
+            };
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
                 .map(|a| [a[0], a[1], a[2], a[3]])
@@ -724,7 +744,7 @@ fn train_reach(config: &TrainConfig, updates: usize) -> (Vec<f32>, Vec<f32>) {
             returns: ret,
             expert_actions: Vec::new(),
             aux_targets: Vec::new(),
-            noise_prev: Vec::new(),
+            noise_prev: prev_all,
         };
         let report = learn(
             &mut net,
@@ -803,10 +823,18 @@ fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
             .and_then(|v| v.parse().ok())
             .unwrap_or(d)
     };
-    let (succ, kls) = train_reach(
-        &reach_config(Learner::Acktr),
-        num("UPDATES", 480.0) as usize,
-    );
+    // CORVID_REACH_RHO draws the actions with correlated noise; CORVID_REACH_SCORE_IID=1 has
+    // the learner score them as i.i.d. (to compare the two scores on a sequential task).
+    let rho = num("RHO", 0.0);
+    let config = TrainConfig {
+        action_noise_correlation: if num("SCORE_IID", 0.0) > 0.0 {
+            0.0
+        } else {
+            rho
+        },
+        ..reach_config(Learner::Acktr)
+    };
+    let (succ, kls) = train_reach_with(&config, num("UPDATES", 480.0) as usize, rho);
     let done: Vec<f32> = succ.iter().copied().filter(|s| s.is_finite()).collect();
     let k = done.len() / 4;
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
