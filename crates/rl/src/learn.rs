@@ -91,6 +91,10 @@ pub struct Batch {
     /// standardised noise ε_{t−1}, `[batch, 4]`; its action is scored under the step's
     /// conditional distribution ([`policy::ar1_condition`]). Empty with i.i.d. noise.
     pub noise_prev: Vec<f32>,
+    /// With `noise_prev`: for each sample, 1 + the index of the sample whose action made its
+    /// previous noise (the same worker's step before, in the same episode and acted by the
+    /// policy), or 0 where none is in the batch ([`policy::ar1_link_grads`]). Empty: no links.
+    pub noise_links: Vec<u32>,
 }
 
 /// What one learner step did.
@@ -179,6 +183,7 @@ pub fn learn(
         expert_actions,
         aux_targets,
         noise_prev,
+        noise_links,
     } = batch;
     let total = f.batch;
     let t_fb = std::time::Instant::now();
@@ -194,12 +199,22 @@ pub fn learn(
             (mean.to_vec(), std.to_vec())
         }
     };
-    let chain = |(dm, ds): (Vec<f32>, Vec<f32>)| -> (Vec<f32>, Vec<f32>) {
-        if correlated {
-            policy::ar1_chain_grads(dm, ds, &noise_prev, rho)
-        } else {
-            (dm, ds)
+    let chain = |(dm, ds): (Vec<f32>, Vec<f32>), std: &[f32]| -> (Vec<f32>, Vec<f32>) {
+        if !correlated {
+            return (dm, ds);
         }
+        let (mut m, mut s) = policy::ar1_chain_grads(dm.clone(), ds, &noise_prev, rho);
+        policy::ar1_link_grads(
+            &dm,
+            std,
+            &noise_prev,
+            &noise_links,
+            rho,
+            ACTION_DIM,
+            &mut m,
+            &mut s,
+        );
+        (m, s)
     };
     let (step_mean, step_std) = condition(&f.mean, &f.std);
     let logp = policy::log_prob(&step_mean, &step_std, &actions, ACTION_DIM);
@@ -233,9 +248,10 @@ pub fn learn(
             1.0
         };
         let w: Vec<f32> = advantages.iter().map(|a| -pg * a / nf).collect();
-        let (mut dm, mut ds) = chain(policy::log_prob_grads(
-            &step_mean, &step_std, &actions, &w, ACTION_DIM,
-        ));
+        let (mut dm, mut ds) = chain(
+            policy::log_prob_grads(&step_mean, &step_std, &actions, &w, ACTION_DIM),
+            &f.std,
+        );
         // The step's entropy is Σ ln(σ·√(1 − ρ²)) + const: d/dσ is 1/σ either way.
         for (d, s) in ds.iter_mut().zip(&f.std) {
             *d -= config.entropy_coef / (nf * s);
@@ -280,9 +296,10 @@ pub fn learn(
             if update_index % config.kfac_stats_every.max(1) == 0 {
                 // Fisher pass: the taken actions (as the reference does) and a noisy value target.
                 let w = vec![-1.0 / nf; total];
-                let (dm, ds) = chain(policy::log_prob_grads(
-                    &step_mean, &step_std, &actions, &w, ACTION_DIM,
-                ));
+                let (dm, ds) = chain(
+                    policy::log_prob_grads(&step_mean, &step_std, &actions, &w, ACTION_DIM),
+                    &f.std,
+                );
                 let dv: Vec<f32> = (0..total)
                     .map(|_| 2.0 * policy::standard_normal(rng) / nf)
                     .collect();

@@ -122,6 +122,42 @@ pub fn ar1_chain_grads(
     (d_mean, ds)
 }
 
+/// The terms [`ar1_chain_grads`] leaves out: a step's previous noise is not the sampler's alone
+/// but ε_{t−1} = (a_{t−1} − μ_{t−1})/σ_{t−1}, a function of the previous step's μ and σ, so
+/// the log-probability of step t's action also depends on them. `d_cond_mean` is the gradient
+/// (weighted) with respect to each step's conditioned mean, as [`log_prob_grads`] gives it at
+/// [`ar1_condition`]'s mean and σ; `links[k]` is 1 + the index of the sample whose action made
+/// sample k's previous noise, or 0 where there is none in the batch (a fresh draw at a reset,
+/// the rollout's first step, or a step the policy did not act). Adds to `d_mean` and `d_std`
+/// of the linked samples: ∂ log p_t/∂ε_{t−1} = g_t·σ_t·ρ, times ∂ε_{t−1}/∂μ_{t−1} = −1/σ_{t−1}
+/// and ∂ε_{t−1}/∂σ_{t−1} = −ε_{t−1}/σ_{t−1}. With them the score is the whole action
+/// sequence's (for μ: (ξ_t − ρ·ξ_{t+1})/(σ·√(1 − ρ²)) per step, the AR(1) precision matrix's
+/// row), not only each step's given its past.
+#[allow(clippy::too_many_arguments)]
+pub fn ar1_link_grads(
+    d_cond_mean: &[f32],
+    std: &[f32],
+    prev: &[f32],
+    links: &[u32],
+    rho: f32,
+    dim: usize,
+    d_mean: &mut [f32],
+    d_std: &mut [f32],
+) {
+    for (k, &link) in links.iter().enumerate() {
+        if link == 0 {
+            continue;
+        }
+        let j = link as usize - 1;
+        for d in 0..dim {
+            let (kd, jd) = (k * dim + d, j * dim + d);
+            let g = d_cond_mean[kd] * std[kd] * rho;
+            d_mean[jd] -= g / std[jd];
+            d_std[jd] -= g * prev[kd] / std[jd];
+        }
+    }
+}
+
 /// Entropy per row: Σ ½·ln(2πe) + ln σ.
 pub fn entropy(std: &[f32], dim: usize) -> Vec<f32> {
     std.chunks_exact(dim)
@@ -220,6 +256,37 @@ mod tests {
         let (mut r1, mut r2) = (Rng::new(5), Rng::new(5));
         let (a, _) = sample_ar1(&m, &s, &prev_zero(2), 0.0, &mut r1);
         assert_eq!(a, sample(&m, &s, &mut r2));
+    }
+
+    #[test]
+    fn the_linked_gradients_are_the_whole_sequences_score() {
+        // Two steps of one worker, one dimension: log p(a0, a1) with ε0 = (a0 − μ0)/σ0 the
+        // previous noise of step 1 and ε_{−1} a fresh draw.
+        let rho = 0.8;
+        let (a, eps_start) = ([0.7f32, -0.2], 0.4f32);
+        let joint = |m: [f32; 2], s: [f32; 2]| -> f32 {
+            let prev = [eps_start, (a[0] - m[0]) / s[0]];
+            let (cm, cs) = ar1_condition(&m, &s, &prev, rho);
+            log_prob(&cm, &cs, &a, 1).iter().sum()
+        };
+        let (m, s) = ([0.1f32, 0.3], [0.6f32, 0.9]);
+        let prev = [eps_start, (a[0] - m[0]) / s[0]];
+        let (cm, cs) = ar1_condition(&m, &s, &prev, rho);
+        let (dmc, dsc) = log_prob_grads(&cm, &cs, &a, &[1.0, 1.0], 1);
+        let (mut dm, mut ds) = ar1_chain_grads(dmc.clone(), dsc, &prev, rho);
+        ar1_link_grads(&dmc, &s, &prev, &[0, 1], rho, 1, &mut dm, &mut ds);
+        let eps = 1e-3;
+        for k in 0..2 {
+            let (mut mp, mut mn, mut sp, mut sn) = (m, m, s, s);
+            mp[k] += eps;
+            mn[k] -= eps;
+            sp[k] += eps;
+            sn[k] -= eps;
+            let num_m = (joint(mp, s) - joint(mn, s)) / (2.0 * eps);
+            let num_s = (joint(m, sp) - joint(m, sn)) / (2.0 * eps);
+            assert!((num_m - dm[k]).abs() < 1e-2, "dμ{k}: {num_m} vs {}", dm[k]);
+            assert!((num_s - ds[k]).abs() < 1e-2, "dσ{k}: {num_s} vs {}", ds[k]);
+        }
     }
 
     fn prev_zero(n: usize) -> Vec<f32> {

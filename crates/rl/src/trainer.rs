@@ -881,6 +881,8 @@ struct Rollout {
     aux_targets: Vec<f32>,
     /// Each action's previous standardised noise, step-major (empty with i.i.d. noise).
     noise_prev: Vec<f32>,
+    /// Which sample's action made each one's previous noise (`Batch::noise_links`).
+    noise_links: Vec<u32>,
     /// Per env, its `num_steps` transitions.
     transitions: Vec<Vec<Transition>>,
     finished: Vec<Finished>,
@@ -1012,6 +1014,7 @@ impl Trainer {
             expert_actions: rollout.expert_actions,
             aux_targets: rollout.aux_targets,
             noise_prev: rollout.noise_prev,
+            noise_links: rollout.noise_links,
         };
         let report = learn::learn(
             &mut self.net,
@@ -1094,6 +1097,11 @@ impl Trainer {
         let mut aux_all: Vec<f32> = Vec::new();
         let rho = self.config.action_noise_correlation;
         let mut noise_prev_all: Vec<f32> = Vec::new();
+        // For each sample, 1 + the index of the sample whose action made its previous noise.
+        let mut noise_links: Vec<u32> = Vec::new();
+        // Each worker's last sample in this rollout whose action the policy drew, while its
+        // episode and noise go on.
+        let mut noise_from: Vec<Option<usize>> = vec![None; n];
         // Looked up once per rollout, not per state.
         let aux_map = self.config.aux_targets();
         for t in 0..steps {
@@ -1123,6 +1131,10 @@ impl Trainer {
                 let (a, noise) =
                     policy::sample_ar1(&f.mean, &f.std, &self.action_noise, rho, &mut self.rng);
                 noise_prev_all.extend_from_slice(&std::mem::replace(&mut self.action_noise, noise));
+                for (i, from) in noise_from.iter_mut().enumerate() {
+                    noise_links.push(from.map_or(0, |j| j as u32 + 1));
+                    *from = Some(t * n + i);
+                }
                 a
             } else {
                 policy::sample(&f.mean, &f.std, &mut self.rng)
@@ -1139,6 +1151,9 @@ impl Trainer {
                         self.teachers[i].label(info, shape, self.config.dagger_label_smoothing);
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
+                        // The executed action is not the policy's: the next step's noise is
+                        // not a function of this step's μ and σ.
+                        noise_from[i] = None;
                         let a = &mut actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
                         a.copy_from_slice(&label);
                         let sd = self.config.dagger_teacher_action_noise;
@@ -1226,6 +1241,7 @@ impl Trainer {
                     self.episode_reached[i] = false;
                     self.tools[i] = self.venv.envs()[i].info().and_then(|inf| inf.tool);
                     if rho > 0.0 {
+                        noise_from[i] = None;
                         // A new episode starts its noise from the stationary N(0, 1).
                         for e in &mut self.action_noise[i * ACTION_DIM..(i + 1) * ACTION_DIM] {
                             *e = policy::standard_normal(&mut self.rng);
@@ -1256,6 +1272,7 @@ impl Trainer {
             expert_actions: expert_all,
             aux_targets: aux_all,
             noise_prev: noise_prev_all,
+            noise_links,
             transitions: trans,
             finished,
         })
@@ -1410,6 +1427,43 @@ mod tests {
             ..Default::default()
         };
         assert!(stray.validate().unwrap_err().contains("aux_state_coef"));
+    }
+
+    #[test]
+    fn correlated_noise_links_each_step_to_the_policys_step_before_it() {
+        let cfg = TrainConfig {
+            num_steps: 5,
+            workers: vec!["T".into(), "I".into()],
+            action_noise_correlation: 0.9,
+            ..Default::default()
+        };
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        let noise_before = t.action_noise.clone();
+        let r = t.rollout().unwrap();
+        let n = 2;
+        assert_eq!(r.noise_prev.len(), 5 * n * ACTION_DIM);
+        // The first step conditions on the noise the trainer held; each later one on the
+        // step before's, and links to it (no episode ends within 5 steps).
+        assert_eq!(&r.noise_prev[..n * ACTION_DIM], &noise_before[..]);
+        let want: Vec<u32> = (0..5 * n)
+            .map(|k| if k < n { 0 } else { (k - n) as u32 + 1 })
+            .collect();
+        assert_eq!(r.noise_links, want);
+        // Each step's noise is the AR(1) continuation: a = μ + σ·ε, ε the next step's previous.
+        let (a, m, sd) = (&r.actions, &r.forward.mean, &r.forward.std);
+        for k in 0..4 * n * ACTION_DIM {
+            let eps = (a[k] - m[k]) / sd[k];
+            assert!((eps - r.noise_prev[k + n * ACTION_DIM]).abs() < 1e-4);
+        }
+        // Where the expert acts (DAgger, β = 1) there is nothing to link to.
+        let dagger = TrainConfig {
+            dagger_imitation_coef: 1.0,
+            learner: Learner::A2c,
+            ..cfg
+        };
+        let mut t = Trainer::new(dagger).unwrap();
+        let r = t.rollout().unwrap();
+        assert!(r.noise_links.iter().all(|&l| l == 0));
     }
 
     #[test]

@@ -124,6 +124,7 @@ fn train_bar_with(config: &TrainConfig, updates: usize, noise: BarNoise) -> (Vec
             expert_actions: Vec::new(),
             aux_targets: Vec::new(),
             noise_prev,
+            noise_links: Vec::new(),
         };
         let report = learn(
             &mut net,
@@ -310,6 +311,7 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
             expert_actions: labels,
             aux_targets: Vec::new(),
             noise_prev: Vec::new(),
+            noise_links: Vec::new(),
         };
         learn(
             &mut net,
@@ -744,6 +746,14 @@ fn train_reach_with(config: &TrainConfig, updates: usize, sample_rho: f32) -> (V
             returns: ret,
             expert_actions: Vec::new(),
             aux_targets: Vec::new(),
+            // Each env's step before, within the update (episodes reset only between updates).
+            noise_links: if prev_all.is_empty() {
+                Vec::new()
+            } else {
+                (0..n * steps)
+                    .map(|k| if k < n { 0 } else { (k - n) as u32 + 1 })
+                    .collect()
+            },
             noise_prev: prev_all,
         };
         let report = learn(
