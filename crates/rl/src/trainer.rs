@@ -172,10 +172,15 @@ pub struct TrainConfig {
     /// ε_t = ρ·ε_{t−1} + √(1 − ρ²)·ξ_t and the action is μ + σ·ε_t, so each step is still
     /// N(μ, σ²) marginally but the noise drifts over ≈ 1/(1 − ρ) steps, the kind of exploration
     /// that reaches and grasps the handle where white noise does not (`corvid probe grasp
-    /// --policy correlated`, ENV_NOTES). The learner scores each action under its conditional
-    /// distribution given the previous noise (`policy::ar1_condition`), so the policy gradient
-    /// stays exact; the value function does not see the noise. A fresh stationary draw starts
-    /// each episode. Checkpoints carry the noise. Evaluation's sampled actions stay i.i.d.
+    /// --policy correlated`, ENV_NOTES). The learner scores the whole action sequence: each
+    /// action under its conditional distribution given the previous noise
+    /// (`policy::ar1_condition`), and that previous noise as (a − μ)/σ of the step before
+    /// (`policy::ar1_link_grads`), so the score-function gradient stays unbiased; the value
+    /// function does not see the noise. A fresh stationary draw starts each episode.
+    /// Checkpoints carry the noise; evaluation's sampled actions use it too. Caveat (measured
+    /// on the reach learning test, LEARNER_NOTES session 13): K-FAC's Fisher treats the samples
+    /// as independent, and consecutive samples' scores are strongly anti-correlated here, so it
+    /// overestimates the curvature and ACKTR's steps are smaller than with i.i.d. noise.
     #[serde(default)]
     pub action_noise_correlation: f32,
     /// Leaky ReLU on the value output (the paper).
