@@ -5,9 +5,10 @@
 
 use std::time::Instant;
 
+use crate::layers::Conv2d;
 use crate::linalg::{gram, matmul, matmul_tn_rows, Mat};
-use crate::network::{NetConfig, Network, IMAGE_HW, PROPRIO_IN, TRUNK_OUT};
-use crate::patch_gram::{patch_gram, PatchGrid};
+use crate::network::{NetConfig, Network, IMAGE_HW, PROPRIO_IN, STACK, TRUNK_OUT};
+use crate::patch_gram::{frame_stream_gram, patch_gram, FrameStream, PatchGrid};
 
 /// How a product is computed (each maps to one function of [`crate::linalg`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,6 +23,10 @@ pub enum Kind {
     /// [`patch_gram`] (kernel twice the stride); counted as the Gram's work, so its GFLOP/s is
     /// an effective rate that can pass the peak.
     TiledGram(PatchGrid),
+    /// The same from the frames and tiles that a rollout's consecutive stacks share, by
+    /// [`frame_stream_gram`], on `k / positions` samples of `stride` workers' frame streams;
+    /// an effective rate too.
+    FrameStreamGram(PatchGrid, FrameStream),
 }
 
 /// One product of the learner.
@@ -46,7 +51,7 @@ impl Case {
     /// triangle, the work that is needed).
     pub fn flops(&self) -> f64 {
         match self.kind {
-            Kind::Gram | Kind::TiledGram(_) => {
+            Kind::Gram | Kind::TiledGram(_) | Kind::FrameStreamGram(..) => {
                 self.k as f64 * self.m as f64 * (self.m as f64 + 1.0)
             }
             _ => 2.0 * self.m as f64 * self.n as f64 * self.k as f64,
@@ -170,12 +175,28 @@ pub fn learner_cases(rollout_batch: usize, update_batch: usize) -> Vec<Case> {
         if grid.tiles_apply() {
             cases.push(Case {
                 name: format!("conv{l}.factor_a.tiled"),
-                what: "K-FAC's A from the shared tiles (what the learner runs; effective rate)",
+                what: "K-FAC's A from the shared tiles (what the learner runs outside a rollout's frame stream; effective rate)",
                 m: p,
                 n: p,
                 k: update_batch * s,
                 kind: Kind::TiledGram(grid),
             });
+            if i == 0 {
+                cases.push(Case {
+                    name: format!("conv{l}.factor_a.frames"),
+                    what: "K-FAC's A from the frames and tiles a rollout's stacks share (what the learner runs on a rollout; effective rate)",
+                    m: p,
+                    n: p,
+                    k: update_batch * s,
+                    kind: Kind::FrameStreamGram(
+                        grid,
+                        FrameStream {
+                            slots: STACK,
+                            stride: rollout_batch,
+                        },
+                    ),
+                });
+            }
         }
         hw = (ho, wo);
     }
@@ -230,6 +251,40 @@ pub fn time_case(case: &Case, reps: usize) -> Timing {
             let mut out = vec![0.0; m * m];
             let batch = k / (grid.out_h * grid.out_w);
             Box::new(move || patch_gram(&mut out, &x, batch, grid, 1.0))
+        }
+        Kind::FrameStreamGram(grid, stream) => {
+            // `stream.stride` workers' streams of distinct frames, stacked, step-major.
+            let batch = k / (grid.out_h * grid.out_w);
+            let (h, w) = (
+                (grid.out_h - 1) * grid.stride + grid.k,
+                (grid.out_w - 1) * grid.stride + grid.k,
+            );
+            let frame = grid.in_c / stream.slots * h * w;
+            let steps = batch.div_ceil(stream.stride);
+            let frames = fill((steps + stream.slots) * stream.stride * frame, 6);
+            let mut planar = vec![0.0f32; batch * grid.in_c * h * w];
+            for (sample, stack) in planar.chunks_exact_mut(grid.in_c * h * w).enumerate() {
+                let (t, worker) = (sample / stream.stride, sample % stream.stride);
+                for (slot, plane) in stack.chunks_exact_mut(frame).enumerate() {
+                    let at = ((t + slot) * stream.stride + worker) * frame;
+                    plane.copy_from_slice(&frames[at..at + frame]);
+                }
+            }
+            let conv = Conv2d::new(
+                grid.in_c,
+                1,
+                grid.k,
+                grid.stride,
+                &mut corvid_env::rng::Rng::new(0),
+            );
+            let mut x = vec![0.0; k * m];
+            conv.im2col_planar_into(&planar, batch, h, w, &mut x);
+            let mut out = vec![0.0; m * m];
+            Box::new(move || {
+                if !frame_stream_gram(&mut out, &x, batch, grid, stream, 1.0) {
+                    patch_gram(&mut out, &x, batch, grid, 1.0);
+                }
+            })
         }
         Kind::TransposedRows => {
             let (a, b) = (fill(k * m, 4), fill(k * n, 5));

@@ -28,7 +28,7 @@ use corvid_env::rng::Rng;
 
 use crate::linalg::{gram, matmul, Mat as MatView};
 use crate::network::{Grads, Network};
-use crate::patch_gram::{patch_gram, PatchGrid};
+use crate::patch_gram::{frame_stream_gram, patch_gram, FrameStream, PatchGrid};
 
 /// One layer's input to the factor statistics ([`Kfac::update_stats`]).
 #[derive(Debug, Clone, Copy)]
@@ -42,6 +42,9 @@ pub struct StatInput<'a> {
     /// A conv's patch layout, when the exact A may be built from the tiles its patches share
     /// ([`patch_gram`]: kernels of twice the stride, conv1 and conv2 of the paper's network).
     pub patch_grid: Option<PatchGrid>,
+    /// With `patch_grid`: how the samples' stacked frames continue one another (conv1 of a
+    /// rollout), so that the exact A may share them too ([`frame_stream_gram`]).
+    pub frame_stream: Option<FrameStream>,
 }
 
 /// K-FAC's settings (the paper's values by default).
@@ -425,9 +428,15 @@ impl Kfac {
                     let a = match input.patch_grid.filter(|g| g.tiles_apply()) {
                         Some(grid) if picked.len() == rows => {
                             // Exact statistics of a conv whose patches share tiles: the same
-                            // XᵀX with ≈ 1.9× fewer multiply-adds.
+                            // XᵀX with ≈ 1.9× fewer multiply-adds, ≈ 0.6× fewer again where
+                            // the samples are a rollout's stacks of frames.
                             let mut a = vec![0.0; in_dim * in_dim];
-                            patch_gram(&mut a, x, batch, grid, a_scale);
+                            let shared = input.frame_stream.is_some_and(|stream| {
+                                frame_stream_gram(&mut a, x, batch, grid, stream, a_scale)
+                            });
+                            if !shared {
+                                patch_gram(&mut a, x, batch, grid, a_scale);
+                            }
                             a
                         }
                         _ => covariance(&xs, picked.len(), in_dim, a_scale),
@@ -812,6 +821,7 @@ mod tests {
             positions: s,
             // Kernels of twice the stride (conv1, conv2) take the tiled product.
             patch_grid: Some(conv.patch_grid(h, w)),
+            frame_stream: None,
         };
         kfac.update_stats(&[input], &grads, batch);
         // Brute force: loop over samples and positions, straight from the definitions; the

@@ -95,6 +95,11 @@ pub struct Batch {
     /// previous noise (the same worker's step before, in the same episode and acted by the
     /// policy), or 0 where none is in the batch ([`policy::ar1_link_grads`]). Empty: no links.
     pub noise_links: Vec<u32>,
+    /// Where the samples are a rollout, step-major: the samples between one worker's
+    /// consecutive steps (the number of workers). K-FAC's exact conv1 factor then computes the
+    /// products of the frames consecutive stacks share once ([`crate::patch_gram::frame_stream_gram`]:
+    /// the same factor up to rounding, fewer multiply-adds). None: no such order.
+    pub frame_stride: Option<usize>,
 }
 
 /// What one learner step did.
@@ -184,6 +189,7 @@ pub fn learn(
         aux_targets,
         noise_prev,
         noise_links,
+        frame_stride,
     } = batch;
     let total = f.batch;
     let t_fb = std::time::Instant::now();
@@ -307,7 +313,7 @@ pub fn learn(
                 let fisher: Grads = net.backward_layer_outputs(&f, &dm, &ds, &dv);
                 report.phases_ms[1] = t.elapsed().as_secs_f32() * 1e3;
                 let t = std::time::Instant::now();
-                let inputs = net.layer_inputs(&f);
+                let inputs = net.layer_inputs(&f, frame_stride);
                 kfac.update_stats(&inputs, &fisher, total);
                 report.phases_ms[2] = t.elapsed().as_secs_f32() * 1e3;
             }

@@ -12,6 +12,7 @@
 
 use crate::kfac::StatInput;
 use crate::layers::{self, Conv2d, Linear, ParamGrads};
+use crate::patch_gram::FrameStream;
 use corvid_env::rng::Rng;
 
 /// Stacked frames per observation.
@@ -396,8 +397,14 @@ impl Network {
 
     /// The K-FAC layers in order: each one's name, input rows as used by its GEMM and positions
     /// per sample. Conv inputs are the im2col patches `[batch·positions, in_c·k·k]`, with their
-    /// layout (for the tiled factor of conv1 and conv2).
-    pub fn layer_inputs<'f>(&self, f: &'f Forward) -> Vec<StatInput<'f>> {
+    /// layout (for the tiled factor of conv1 and conv2). `frame_stride`: where the batch is a
+    /// step-major rollout, the number of workers, so that conv1's factor may share the frames
+    /// consecutive stacks have in common ([`crate::patch_gram::frame_stream_gram`]).
+    pub fn layer_inputs<'f>(
+        &self,
+        f: &'f Forward,
+        frame_stride: Option<usize>,
+    ) -> Vec<StatInput<'f>> {
         let convs = [&self.conv1, &self.conv2, &self.conv3];
         let conv = |i: usize, layer: &'static str| {
             let (h, w) = f.conv_in_hw[i];
@@ -407,6 +414,11 @@ impl Network {
                 x: &f.patches[i][..],
                 positions: grid.out_h * grid.out_w,
                 patch_grid: Some(grid),
+                // Only conv1 sees the frames themselves.
+                frame_stream: frame_stride.filter(|_| i == 0).map(|stride| FrameStream {
+                    slots: STACK,
+                    stride,
+                }),
             }
         };
         let dense = |layer: &'static str, x: &'f [f32]| StatInput {
@@ -414,6 +426,7 @@ impl Network {
             x,
             positions: 1,
             patch_grid: None,
+            frame_stream: None,
         };
         vec![
             conv(0, "trunk.conv1"),

@@ -1020,6 +1020,7 @@ impl Trainer {
             aux_targets: rollout.aux_targets,
             noise_prev: rollout.noise_prev,
             noise_links: rollout.noise_links,
+            frame_stride: Some(self.venv.len()),
         };
         let report = learn::learn(
             &mut self.net,

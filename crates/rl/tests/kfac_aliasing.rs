@@ -87,7 +87,7 @@ fn conv_factors(
         net,
     );
     kfac.steps = draw; // the draws are seeded by the step count
-    kfac.update_stats(&net.layer_inputs(f), g, f.batch);
+    kfac.update_stats(&net.layer_inputs(f, None), g, f.batch);
     [
         "trunk.conv1.weight",
         "trunk.conv2.weight",

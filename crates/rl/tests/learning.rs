@@ -125,6 +125,7 @@ fn train_bar_with(config: &TrainConfig, updates: usize, noise: BarNoise) -> (Vec
             aux_targets: Vec::new(),
             noise_prev,
             noise_links: Vec::new(),
+            frame_stride: None,
         };
         let report = learn(
             &mut net,
@@ -312,6 +313,7 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
             aux_targets: Vec::new(),
             noise_prev: Vec::new(),
             noise_links: Vec::new(),
+            frame_stride: None,
         };
         learn(
             &mut net,
@@ -755,6 +757,8 @@ fn train_reach_with(config: &TrainConfig, updates: usize, sample_rho: f32) -> (V
                     .collect()
             },
             noise_prev: prev_all,
+            // Step-major, like the trainer's rollout.
+            frame_stride: Some(n),
         };
         let report = learn(
             &mut net,
