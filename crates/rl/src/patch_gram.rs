@@ -320,7 +320,7 @@ pub fn frame_stream_gram(
                 frames.push(Some((t, lag)));
                 n += 1;
             }
-            frames.extend(std::iter::repeat(None).take(lag));
+            frames.extend(std::iter::repeat_n(None, lag));
             segments.push((base, n));
             t += stream.stride;
         }
@@ -642,7 +642,8 @@ mod tests {
         // conv1 of the paper's network on 12 workers × 30 steps with resets (one at the first
         // step after the rollout's start, one mid-rollout, two close together), then a small
         // odd grid with 3 frames of 2 channels.
-        let cases: [(
+        // (channels, kernel, stride, height, width, slots, resets as (worker, step)).
+        type Case = (
             usize,
             usize,
             usize,
@@ -650,7 +651,8 @@ mod tests {
             usize,
             usize,
             Vec<(usize, usize)>,
-        ); 2] = [
+        );
+        let cases: [Case; 2] = [
             (
                 12,
                 8,
