@@ -302,10 +302,23 @@ pub fn learn(
             if update_index % config.kfac_stats_every.max(1) == 0 {
                 // Fisher pass: the taken actions (as the reference does) and a noisy value target.
                 let w = vec![-1.0 / nf; total];
-                let (dm, ds) = chain(
-                    policy::log_prob_grads(&step_mean, &step_std, &actions, &w, ACTION_DIM),
-                    &f.std,
-                );
+                let (dm, ds) = if correlated && config.kfac_sequence_fisher {
+                    // The sequence's Fisher for a smoothly changing policy: the taken actions
+                    // scored under the marginal N(μ, σ) (each (a − μ)/σ is N(0, 1)), the
+                    // mean's score scaled so its square carries (1 − ρ)/(1 + ρ).
+                    let (mut dm, ds) =
+                        policy::log_prob_grads(&f.mean, &f.std, &actions, &w, ACTION_DIM);
+                    let k = ((1.0 - rho) / (1.0 + rho)).sqrt();
+                    for d in &mut dm {
+                        *d *= k;
+                    }
+                    (dm, ds)
+                } else {
+                    chain(
+                        policy::log_prob_grads(&step_mean, &step_std, &actions, &w, ACTION_DIM),
+                        &f.std,
+                    )
+                };
                 let dv: Vec<f32> = (0..total)
                     .map(|_| 2.0 * policy::standard_normal(rng) / nf)
                     .collect();
@@ -348,7 +361,27 @@ pub fn learn(
         if config.critic_sees_state {
             net.critic_from_state(&mut after, &critic_state);
         }
-        let (after_mean, after_std) = condition(&after.mean, &after.std);
+        let (after_mean, after_std) = if correlated && config.kfac_sequence_fisher {
+            // The sequence's KL by its chain rule: each step's previous noise is the step
+            // before's (a − μ)/σ under the new parameters where that step is in the batch.
+            let mut prev = noise_prev.clone();
+            for (i, &link) in noise_links.iter().enumerate() {
+                if link > 0 {
+                    let j = link as usize - 1;
+                    for d in 0..ACTION_DIM {
+                        let (a, m, s) = (
+                            actions[j * ACTION_DIM + d],
+                            after.mean[j * ACTION_DIM + d],
+                            after.std[j * ACTION_DIM + d],
+                        );
+                        prev[i * ACTION_DIM + d] = (a - m) / s;
+                    }
+                }
+            }
+            policy::ar1_condition(&after.mean, &after.std, &prev, rho)
+        } else {
+            condition(&after.mean, &after.std)
+        };
         report.kl = gaussian_kl(&step_mean, &step_std, &after_mean, &after_std, ACTION_DIM) as f32;
         report.kl_value = 2.0
             * mean(

@@ -183,6 +183,16 @@ pub struct TrainConfig {
     /// overestimates the curvature and ACKTR's steps are smaller than with i.i.d. noise.
     #[serde(default)]
     pub action_noise_correlation: f32,
+    /// With `action_noise_correlation` ρ > 0 and ACKTR: K-FAC's Fisher of the whole action
+    /// sequence, not of each step's conditional score taken as independent (the caveat above).
+    /// For a policy whose mean and σ change smoothly from step to step (the network's
+    /// do: consecutive observations differ by one frame) the sequence's Fisher is the i.i.d.
+    /// one with the mean's part scaled by (1 − ρ)/(1 + ρ) and the σ's unchanged; the Fisher
+    /// pass scores the taken actions under the marginal N(μ, σ) so, and the measured KL is the
+    /// sequence's (each step's previous noise recomputed from the step before under the new
+    /// parameters). Off by default (the runs before it).
+    #[serde(default)]
+    pub kfac_sequence_fisher: bool,
     /// Leaky ReLU on the value output (the paper).
     pub value_output_leaky: bool,
     /// A training aid, not the paper's (off): an asymmetric critic (Pinto et al. 2018). The
@@ -455,6 +465,7 @@ impl Default for TrainConfig {
             a2c_lr: 7e-4,
             state_independent_std: false,
             action_noise_correlation: 0.0,
+            kfac_sequence_fisher: false,
             value_output_leaky: true,
             normalize_rewards: false,
             normalize_advantages: false,
@@ -587,6 +598,9 @@ impl TrainConfig {
             return Err(format!(
                 "action_noise_correlation must be a number in [0, 1) (0 = i.i.d., the paper's), got {rho}"
             ));
+        }
+        if self.kfac_sequence_fisher && (rho == 0.0 || self.learner != Learner::Acktr) {
+            return Err("kfac_sequence_fisher is K-FAC's Fisher under correlated noise: it needs learner = \"acktr\" and action_noise_correlation > 0".into());
         }
         let aux = self.aux_state_coef;
         if !(aux.is_finite() && aux >= 0.0) {
@@ -994,8 +1008,9 @@ impl Trainer {
     }
 
     fn batch_inputs(&self, pixels: &[Vec<u8>], proprio: &[Vec<f32>]) -> (Vec<u8>, Vec<f32>) {
-        let px: Vec<u8> = pixels.iter().flatten().copied().collect();
-        let pr: Vec<f32> = proprio.iter().flatten().copied().collect();
+        // Whole-slice copies: flattening byte by byte cost ~3 % of an update (perf).
+        let px: Vec<u8> = pixels.concat();
+        let pr: Vec<f32> = proprio.concat();
         (px, self.norm.normalize(&pr))
     }
 

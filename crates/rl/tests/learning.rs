@@ -777,8 +777,8 @@ fn train_reach_with(config: &TrainConfig, updates: usize, sample_rho: f32) -> (V
         });
         if std::env::var("CORVID_TRACE_LEARNING").is_ok() && !finished.is_empty() {
             eprintln!(
-                "  u {u:3} success {:.2} kl {:.2e} kl_pred {:.2e} entropy {:.3}",
-                successes[u], report.kl, report.kl_predicted, report.entropy
+                "  u {u:3} success {:.2} kl {:.2e} kl_pred {:.2e} scale {:.3} entropy {:.3}",
+                successes[u], report.kl, report.kl_predicted, report.kl_scale, report.entropy
             );
         }
     }
@@ -840,12 +840,10 @@ fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
     // CORVID_REACH_RHO draws the actions with correlated noise; CORVID_REACH_SCORE_IID=1 has
     // the learner score them as i.i.d. (to compare the two scores on a sequential task).
     let rho = num("RHO", 0.0);
+    let scored_iid = num("SCORE_IID", 0.0) > 0.0;
     let config = TrainConfig {
-        action_noise_correlation: if num("SCORE_IID", 0.0) > 0.0 {
-            0.0
-        } else {
-            rho
-        },
+        action_noise_correlation: if scored_iid { 0.0 } else { rho },
+        kfac_sequence_fisher: rho > 0.0 && !scored_iid && num("SEQUENCE_FISHER", 0.0) > 0.0,
         ..reach_config(Learner::Acktr)
     };
     let (succ, kls) = train_reach_with(&config, num("UPDATES", 480.0) as usize, rho);
