@@ -844,7 +844,12 @@ fn acktr_exact_learns_to_reach_a_target_drawn_in_the_image() {
     let config = TrainConfig {
         action_noise_correlation: if scored_iid { 0.0 } else { rho },
         kfac_sequence_fisher: rho > 0.0 && !scored_iid && num("SEQUENCE_FISHER", 0.0) > 0.0,
-        ..reach_config(Learner::Acktr)
+        // CORVID_REACH_A2C=1: the same task with A2C (RMSprop, no Fisher), to explore.
+        ..reach_config(if num("A2C", 0.0) > 0.0 {
+            Learner::A2c
+        } else {
+            Learner::Acktr
+        })
     };
     let (succ, kls) = train_reach_with(&config, num("UPDATES", 480.0) as usize, rho);
     let done: Vec<f32> = succ.iter().copied().filter(|s| s.is_finite()).collect();
