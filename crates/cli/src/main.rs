@@ -644,7 +644,22 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Keeps freed memory in the process for reuse. An update allocates and frees tens of MB of
+/// buffers (forward passes, patch matrices, factor tiles); with glibc's defaults blocks above
+/// its dynamic mmap threshold go back to the kernel when freed and come back as fresh zeroed
+/// pages, ≈ 1.5 M page faults in a `corvid bench train` run (perf stat; 140 k with this).
+/// The cost is that the process keeps its peak heap. Changes no result.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes malloc's tunables; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
