@@ -48,6 +48,17 @@ impl PatchGrid {
         self.in_c * self.k * self.k
     }
 
+    /// Panics unless `patches` is `batch` samples of this grid and `out` is patch_len².
+    fn assert_shapes(&self, out: &[f32], patches: &[f32], batch: usize) {
+        let p = self.patch_len();
+        assert_eq!(
+            patches.len(),
+            batch * self.out_h * self.out_w * p,
+            "patches do not match their grid"
+        ); // caller bug
+        assert_eq!(out.len(), p * p, "output is not patch_len × patch_len"); // caller bug
+    }
+
     /// Entries of a tile.
     fn tile_len(&self) -> usize {
         self.in_c * self.stride * self.stride
@@ -69,12 +80,7 @@ pub fn patch_gram(out: &mut [f32], patches: &[f32], batch: usize, grid: PatchGri
     assert!(grid.tiles_apply(), "the tiled product needs k = 2·stride"); // caller bug
     let (p, tl, s) = (grid.patch_len(), grid.tile_len(), grid.stride);
     let (oh, ow) = (grid.out_h, grid.out_w);
-    assert_eq!(
-        patches.len(),
-        batch * oh * ow * p,
-        "patches do not match their grid"
-    ); // caller bug
-    assert_eq!(out.len(), p * p, "output is not patch_len × patch_len"); // caller bug
+    grid.assert_shapes(out, patches, batch);
     out.fill(0.0);
     if batch == 0 {
         return;
@@ -253,12 +259,7 @@ pub fn frame_stream_gram(
     }
     let (p, s, k) = (grid.patch_len(), grid.stride, grid.k);
     let (oh, ow) = (grid.out_h, grid.out_w);
-    assert_eq!(
-        patches.len(),
-        batch * oh * ow * p,
-        "patches do not match their grid"
-    ); // caller bug
-    assert_eq!(out.len(), p * p, "output is not patch_len × patch_len"); // caller bug
+    grid.assert_shapes(out, patches, batch);
     let cf = grid.in_c / slots; // channels of one frame
     let tl = cf * s * s; // entries of one frame's tile
     let lag = slots - 1;
@@ -546,14 +547,7 @@ mod tests {
         gram(&mut want, &patches, batch * oh * ow, p, 0.25);
         let mut got = vec![f32::NAN; p * p];
         patch_gram(&mut got, &patches, batch, grid, 0.25);
-        for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-            assert!(
-                (g - w).abs() <= 1e-4 * w.abs().max(1.0),
-                "entry {i} (row {}, column {}): {g} vs {w}",
-                i / p,
-                i % p
-            );
-        }
+        assert_close(&got, &want, p, 1e-4);
     }
 
     #[test]
@@ -626,10 +620,11 @@ mod tests {
         patches
     }
 
-    fn assert_close(got: &[f32], want: &[f32], p: usize) {
+    /// Each entry within `tol` of `want`'s, relative (absolute below 1).
+    fn assert_close(got: &[f32], want: &[f32], p: usize, tol: f32) {
         for (i, (g, w)) in got.iter().zip(want).enumerate() {
             assert!(
-                (g - w).abs() <= 2e-4 * w.abs().max(1.0),
+                (g - w).abs() <= tol * w.abs().max(1.0),
                 "entry {i} (row {}, column {}): {g} vs {w}",
                 i / p,
                 i % p
@@ -681,7 +676,7 @@ mod tests {
             assert!(frame_stream_gram(
                 &mut got, &patches, batch, grid, stream, 0.5
             ));
-            assert_close(&got, &want, p);
+            assert_close(&got, &want, p, 2e-4);
             // The same bits every time.
             let mut again = vec![0.0; p * p];
             assert!(frame_stream_gram(
