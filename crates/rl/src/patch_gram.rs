@@ -180,7 +180,11 @@ pub fn patch_gram(out: &mut [f32], patches: &[f32], batch: usize, grid: PatchGri
             // Block (q, q′) = Σ over the tiles τ of block q's positions, [a, a + oh) × [b, b + ow).
             block.fill(0.0);
             for ty in a..a + oh {
-                for g in [b, b + 1] {
+                // A grid one column wide has no inner segment.
+                for g in [b, b + 1]
+                    .into_iter()
+                    .filter(|&g| segments[g].1 > segments[g].0)
+                {
                     let m = product(o, ty, g).expect("each needed product was computed");
                     for (acc, v) in block.iter_mut().zip(m) {
                         *acc += v;
@@ -461,7 +465,8 @@ pub fn frame_stream_gram(
             let sum = |class: Option<usize>| {
                 let mut acc = vec![0.0f32; tl * cols];
                 for ty in a..a + oh {
-                    for g in [b, b + 1] {
+                    // A grid one column wide has no inner segment.
+                    for g in [b, b + 1].into_iter().filter(|&g| segs[g].1 > segs[g].0) {
                         let m = &products[index[&(class, o, ty, g)]];
                         for (x, v) in acc.iter_mut().zip(m) {
                             *x += v;
@@ -557,6 +562,9 @@ mod tests {
         check(32, 4, 2, 12, 11, 5);
         check(2, 2, 1, 5, 4, 2);
         check(3, 4, 2, 4, 9, 1);
+        // One output column, and one output row.
+        check(2, 2, 1, 3, 2, 3);
+        check(2, 4, 2, 4, 9, 2);
     }
 
     #[test]
@@ -647,7 +655,7 @@ mod tests {
             usize,
             Vec<(usize, usize)>,
         );
-        let cases: [Case; 2] = [
+        let cases: [Case; 3] = [
             (
                 12,
                 8,
@@ -658,10 +666,12 @@ mod tests {
                 vec![(0, 1), (3, 17), (5, 28), (5, 29), (11, 2)],
             ),
             (6, 4, 2, 9, 11, 3, vec![(1, 1), (1, 2), (2, 5)]),
+            // One output column (3 × 2 input, 2 × 2 kernel, stride 1).
+            (6, 2, 1, 3, 2, 3, vec![(0, 7)]),
         ];
         for (in_c, k, stride, h, w, slots, resets) in cases {
             let conv = Conv2d::new(in_c, 4, k, stride, &mut corvid_env::rng::Rng::new(1));
-            let (workers, steps) = if in_c == 12 { (12, 30) } else { (4, 30) };
+            let (workers, steps) = if in_c == 12 { (12, 30) } else { (4, 30) }; // batch 120: not a multiple of every stride checked below
             let patches = stream_patches(&conv, slots, workers, steps, h, w, &resets);
             let grid = conv.patch_grid(h, w);
             let p = grid.patch_len();
