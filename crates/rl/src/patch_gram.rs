@@ -59,6 +59,18 @@ impl PatchGrid {
         assert_eq!(out.len(), p * p, "output is not patch_len × patch_len"); // caller bug
     }
 
+    /// The tile at tile position `pos` (row-major over the (out_h + 1) × (out_w + 1) tile grid)
+    /// as (the output position of the patch it is read from, that patch's block row and
+    /// column). A patch at even output coordinates where there is one (the last one for the
+    /// grid's last tile), so that the four tiles of one patch come from the same cache lines.
+    fn tile_source(&self, pos: usize) -> (usize, usize, usize) {
+        let (oh, ow) = (self.out_h, self.out_w);
+        let (ty, tx) = (pos / (ow + 1), pos % (ow + 1));
+        let oy = if ty < oh { ty & !1 } else { oh - 1 };
+        let ox = if tx < ow { tx & !1 } else { ow - 1 };
+        (oy * ow + ox, ty - oy, tx - ox)
+    }
+
     /// Entries of a tile.
     fn tile_len(&self) -> usize {
         self.in_c * self.stride * self.stride
@@ -94,11 +106,9 @@ pub fn patch_gram(out: &mut [f32], patches: &[f32], batch: usize, grid: PatchGri
         .par_chunks_mut(tl * batch)
         .enumerate()
         .for_each(|(pos, rows)| {
-            let (ty, tx) = (pos / tw, pos % tw);
-            let (oy, a) = if ty < oh { (ty, 0) } else { (oh - 1, 1) };
-            let (ox, b) = if tx < ow { (tx, 0) } else { (ow - 1, 1) };
+            let (pp, a, b) = grid.tile_source(pos);
             for (sample, tile) in rows.chunks_exact_mut(tl).enumerate() {
-                let patch = &patches[((sample * oh + oy) * ow + ox) * p..][..p];
+                let patch = &patches[(sample * oh * ow + pp) * p..][..p];
                 for ci in 0..grid.in_c {
                     for ii in 0..s {
                         let src = (ci * grid.k + a * s + ii) * grid.k + b * s;
@@ -269,15 +279,6 @@ pub fn frame_stream_gram(
     let lag = slots - 1;
     let (th, tw) = (oh + 1, ow + 1);
     let positions = th * tw;
-    // Tile position → (the patch it is read from, that patch's block row and column): a patch
-    // at even output coordinates (the last one for the grid's last tile), so that the four
-    // tiles of one patch are read from the same cache lines.
-    let tile_source = |pos: usize| {
-        let (ty, tx) = (pos / tw, pos % tw);
-        let oy = if ty < oh { ty & !1 } else { oh - 1 };
-        let ox = if tx < ow { tx & !1 } else { ow - 1 };
-        (oy * ow + ox, ty - oy, tx - ox)
-    };
     // Does sample t continue sample t − stride (same frames, shifted by one)? The patches at
     // even output positions (and the last row and column) hold every tile between them, and in
     // a patch row slot f's channels are one run of columns, so each check is a comparison of
@@ -347,7 +348,7 @@ pub fn frame_stream_gram(
         .par_chunks_mut(nf * tl)
         .enumerate()
         .for_each(|(pos, rows)| {
-            let (pp, a, b) = tile_source(pos);
+            let (pp, a, b) = grid.tile_source(pos);
             for (frame, src) in frames.iter().enumerate() {
                 let Some((sample, slot)) = *src else { continue };
                 let patch = &patches[(sample * oh * ow + pp) * p..][..p];
