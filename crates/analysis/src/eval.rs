@@ -12,7 +12,7 @@ use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
 use corvid_env::trace::Trace;
-use corvid_env::{Env, EnvError, ToolChoice, ToolKind, ToolShape};
+use corvid_env::{Env, EnvError, ObsMode, ToolChoice, ToolKind, ToolShape};
 use corvid_rl::network::Network;
 use corvid_rl::normalizer::RunningNorm;
 use corvid_rl::policy;
@@ -38,6 +38,9 @@ pub enum Agent<'a> {
         net: &'a Network,
         /// The normaliser saved with it.
         norm: &'a RunningNorm,
+        /// A state policy's state normaliser (`actor_sees_state`; `None` for a pixel policy):
+        /// the episode then renders nothing and the policy reads the normalised state.
+        state_norm: Option<&'a RunningNorm>,
         /// Mean or sampled actions.
         mode: ActionMode,
         /// With sampled actions, the training's `action_noise_correlation` ρ: the noise of
@@ -162,6 +165,10 @@ pub fn run_episode_from(
     let mut env = Env::new(tool);
     env.set_start_settings(*start)?;
     env.set_recording(true);
+    let reads_state = matches!(agent, Agent::Network { net, .. } if net.config.actor_sees_state);
+    if reads_state {
+        env.set_obs_mode(ObsMode::State);
+    }
     let (obs, mut info) = env.reset(Some(seed), None)?;
     let shape = env.tool_shape().expect("reset made an episode").clone(); // reset succeeded
     let mut stack = FrameStack::new(PAPER_STACK);
@@ -187,11 +194,21 @@ pub fn run_episode_from(
             Agent::Network {
                 net,
                 norm,
+                state_norm,
                 mode,
                 noise_correlation,
             } => {
                 let pr = norm.normalize(&stacked.proprio);
-                let f = net.forward(&stacked.pixels, &pr, 1);
+                let mut f = net.forward(&stacked.pixels, &pr, 1);
+                if reads_state {
+                    let sn = state_norm.ok_or_else(|| {
+                        EnvError::BadSetting(
+                            "a state policy needs its state normaliser (checkpoint::load_state_norm)"
+                                .into(),
+                        )
+                    })?;
+                    net.critic_from_state(&mut f, &sn.normalize(&stacked.state));
+                }
                 let a = match mode {
                     ActionMode::Mean => f.mean.clone(),
                     ActionMode::Sample if *noise_correlation > 0.0 => {
@@ -391,6 +408,7 @@ mod tests {
             let agent = Agent::Network {
                 net: &net,
                 norm: &norm,
+                state_norm: None,
                 mode: ActionMode::Sample,
                 noise_correlation: rho,
             };
@@ -419,6 +437,7 @@ mod tests {
         let agent = Agent::Network {
             net: &net,
             norm: &norm,
+            state_norm: None,
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
         };
@@ -450,5 +469,33 @@ mod tests {
         // A rewind hands over earlier (drawn per seed, at most the maximum).
         let (_, earlier) = run_episode_from(&agent, tool, 4, Some(30), &StartSettings::V0).unwrap();
         assert!(earlier <= close && earlier + 30 >= close);
+    }
+
+    /// A state policy acts on the normalised state (nothing is rendered), the same episode
+    /// twice; without its state normaliser the episode is refused, not run blind.
+    #[test]
+    fn a_state_policy_acts_on_the_state() {
+        let config = NetConfig {
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..NetConfig::default()
+        };
+        let net = Network::new(config, 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let state_norm = RunningNorm::new(corvid_env::STATE_DIM);
+        let agent = |state_norm| Agent::Network {
+            net: &net,
+            norm: &norm,
+            state_norm,
+            mode: ActionMode::Sample,
+            noise_correlation: 0.0,
+        };
+        let tool = ToolChoice::Fixed(ToolKind::T);
+        let run = |a: &Agent| run_episode_from(a, tool.clone(), 2, None, &StartSettings::V0);
+        let (trace, _) = run(&agent(Some(&state_norm))).unwrap();
+        assert!(trace.steps.len() > 10);
+        assert_eq!(run(&agent(Some(&state_norm))).unwrap().0, trace);
+        let err = run(&agent(None)).unwrap_err().to_string();
+        assert!(err.contains("state normaliser"), "{err}");
     }
 }

@@ -61,7 +61,16 @@ pub(crate) fn cmd_eval(
         (Agent::Expert, "expert".to_string())
     } else {
         let dir = resolve_checkpoint(checkpoint.context("--checkpoint or --expert is needed")?)?;
-        loaded = corvid_rl::checkpoint::load_policy(&dir)?;
+        loaded = (
+            corvid_rl::checkpoint::load_policy(&dir)?,
+            corvid_rl::checkpoint::load_state_norm(&dir)?,
+        );
+        if loaded.1.is_some() {
+            eprintln!(
+                "note: a state policy (actor_sees_state): it reads the privileged state, so its results are a teacher's, not a pixel agent's"
+            );
+        }
+        let (loaded, state_norm) = (&loaded.0, loaded.1.as_ref());
         let trained = loaded.0.start_settings();
         if trained != *start {
             // Allowed (a variant-trained policy on v0, or the reverse), but never unnoticed.
@@ -73,6 +82,7 @@ pub(crate) fn cmd_eval(
             Agent::Network {
                 net: &loaded.1,
                 norm: &loaded.2,
+                state_norm,
                 mode,
                 // Sampled actions explore as the run did.
                 noise_correlation: loaded.0.action_noise_correlation,

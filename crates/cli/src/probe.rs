@@ -20,10 +20,12 @@ pub(crate) fn cmd_probe_grasp(
     let report = if policy == "network" {
         let dir = resolve_checkpoint(checkpoint.context("--policy network needs --checkpoint")?)?;
         let (config, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+        let state_norm = corvid_rl::checkpoint::load_state_norm(&dir)?;
         // It explores as its run does: correlated noise if the run's is.
         let agent = Agent::Network {
             net: &net,
             norm: &norm,
+            state_norm: state_norm.as_ref(),
             mode: ActionMode::Sample,
             noise_correlation: config.action_noise_correlation,
         };
@@ -104,6 +106,12 @@ pub(crate) fn cmd_probe_imitation(
     }
     let dir = resolve_checkpoint(checkpoint)?;
     let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+    if cfg.actor_sees_state {
+        bail!(
+            "{}: a state policy (actor_sees_state) is not a pixel student",
+            dir.display()
+        );
+    }
     let teacher = TeacherSpec::of_run(&cfg);
     let tools: Vec<ToolChoice> = ToolKind::ALL
         .iter()
@@ -172,6 +180,12 @@ pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool)
     let mode = action_mode(&a.policy)?;
     let dir = resolve_checkpoint(checkpoint)?;
     let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+    if cfg.actor_sees_state {
+        bail!(
+            "{}: a state policy (actor_sees_state) is not a pixel student",
+            dir.display()
+        );
+    }
     let start_net = match a.init.as_str() {
         "checkpoint" => net.clone(),
         "fresh" => corvid_rl::network::Network::new(cfg.net_config(), a.seed),

@@ -170,7 +170,7 @@ impl VecEnv {
     }
 
     /// Rebuilds envs from their logs (see [`EpisodeLog`]): each env gets the reward shaping
-    /// scale `shaping_scale_m` and the start settings `start`, is reset from its logged
+    /// scale `shaping_scale_m`, the start settings `start` and the observations `obs_mode`, is reset from its logged
     /// generator and replays its logged actions. Returns the envs with each one's current stacked observation and info. Fails if
     /// a log does not fit its env (an episode that ends during the replay, or a bad action).
     pub fn restore(
@@ -179,6 +179,7 @@ impl VecEnv {
         logs: Vec<EpisodeLog>,
         shaping_scale_m: f32,
         start: crate::start::StartSettings,
+        obs_mode: crate::ObsMode,
     ) -> Result<(VecEnv, Vec<(Stacked, Info)>), EnvError> {
         if logs.len() != tools.len() {
             return Err(EnvError::BadAction(format!(
@@ -190,6 +191,7 @@ impl VecEnv {
         let mut venv = VecEnv::new(tools, stack);
         venv.set_shaping_scale(shaping_scale_m)?;
         venv.set_start_settings(start)?;
+        venv.set_obs_mode(obs_mode);
         let current = venv
             .envs
             .par_iter_mut()

@@ -221,6 +221,7 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
         logs,
         corvid_env::task::K_W_M,
         Default::default(),
+        corvid_env::ObsMode::Pixels,
     )
     .unwrap();
     for (env, (_, info)) in venv.envs().iter().zip(&current) {
@@ -244,7 +245,8 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
         PAPER_STACK,
         bad,
         corvid_env::task::K_W_M,
-        Default::default()
+        Default::default(),
+        corvid_env::ObsMode::Pixels,
     )
     .is_err());
 }
@@ -372,6 +374,7 @@ fn expert_starts_hand_over_at_the_handle_deterministically() {
         venv.logs().to_vec(),
         corvid_env::task::K_W_M,
         Default::default(),
+        corvid_env::ObsMode::Pixels,
     )
     .unwrap();
     rebuilt.set_expert_starts(all).unwrap();

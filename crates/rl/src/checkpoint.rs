@@ -549,6 +549,30 @@ pub fn load_policy(
     Ok((cfg, net, norm))
 }
 
+/// Loads a state policy's state normaliser (`actor_sees_state`: it acts on the normalised
+/// state vector) from a checkpoint folder; `None` for a policy that reads pixels.
+pub fn load_state_norm(
+    dir: &Path,
+) -> Result<Option<crate::normalizer::RunningNorm>, CheckpointError> {
+    let json = read_state_json(dir)?;
+    if !json.config.actor_sees_state {
+        return Ok(None);
+    }
+    let path = dir.join("state.safetensors");
+    let bytes = read(&path)?;
+    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
+        return Err(corrupt(&path, "its digest does not match state.json"));
+    }
+    let r = TensorReader::new(&path, &bytes)?;
+    let mut norm = crate::normalizer::RunningNorm::new(corvid_env::STATE_DIM);
+    r.f64_into("critic_norm.mean", &mut norm.mean)?;
+    r.f64_into("critic_norm.var", &mut norm.var)?;
+    let mut count = [0.0];
+    r.f64_into("critic_norm.count", &mut count)?;
+    norm.count = count[0];
+    Ok(Some(norm))
+}
+
 fn fill_network(
     net: &mut crate::network::Network,
     path: &Path,
@@ -673,6 +697,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         logs,
         cfg.reward_shaping_scale_m,
         cfg.start_settings(),
+        cfg.obs_mode(),
     )
     .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
@@ -901,6 +926,16 @@ mod tests {
                 "acktr-asymmetric-critic",
                 TrainConfig {
                     critic_sees_state: true,
+                    ..small(Learner::Acktr)
+                },
+            ),
+            (
+                // A state policy: no trunk among the parameters or blocks, the envs render
+                // nothing, also after the replay.
+                "acktr-state-policy",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
                     ..small(Learner::Acktr)
                 },
             ),

@@ -299,6 +299,8 @@ impl Kfac {
     /// A fresh optimizer for `net`.
     pub fn new(config: KfacConfig, net: &Network) -> Kfac {
         let mut blocks = Vec::new();
+        // A state policy has no trunk among its parameters (`NetConfig::uses_trunk`).
+        let skip = if net.config.uses_trunk() { 0 } else { 4 };
         for (layer, out_dim, in_dim) in [
             ("trunk.conv1", net.conv1.out_c, net.conv1.patch_len()),
             ("trunk.conv2", net.conv2.out_c, net.conv2.patch_len()),
@@ -310,7 +312,10 @@ impl Kfac {
             ("value.fc1", net.v[0].out_dim, net.v[0].in_dim),
             ("value.fc2", net.v[1].out_dim, net.v[1].in_dim),
             ("value.fc3", net.v[2].out_dim, net.v[2].in_dim),
-        ] {
+        ]
+        .into_iter()
+        .skip(skip)
+        {
             blocks.push(Block {
                 param: format!("{layer}.weight"),
                 out_dim,

@@ -52,6 +52,13 @@ pub struct NetConfig {
     /// `aux_state_coef`), trained by their squared error as a training aid, so the trunk must
     /// encode them. The policy does not read it; at test time it is ignored.
     pub aux_outputs: usize,
+    /// A state policy (not the paper's; needs `critic_sees_state`): the policy head reads the
+    /// same normalised state vector as the asymmetric critic, given by
+    /// [`Network::critic_from_state`], instead of the trunk ⊕ proprio. Neither head then
+    /// reads the pixels, so the conv trunk and its FC are not run, have no parameters in
+    /// [`Network::params`] and no K-FAC blocks: a step costs the env's physics and two small
+    /// MLPs. For a privileged teacher (issue 12): such a policy does not count at test time.
+    pub actor_sees_state: bool,
 }
 
 /// Width of the asymmetric critic's input: the env's state vector.
@@ -117,7 +124,16 @@ impl Default for NetConfig {
             init: Init::Glorot,
             critic_sees_state: false,
             aux_outputs: 0,
+            actor_sees_state: false,
         }
+    }
+}
+
+impl NetConfig {
+    /// Whether either head reads the conv trunk (false for a state policy, whose forward pass
+    /// takes no pixels).
+    pub fn uses_trunk(&self) -> bool {
+        !self.actor_sees_state
     }
 }
 
@@ -251,6 +267,15 @@ impl Forward {
     }
 }
 
+/// What the policy head computed: its layers' inputs and tanh outputs, the actions' means and
+/// standard deviations `[batch, 4]`.
+struct PolicyHead {
+    pi_in: [Vec<f32>; 3],
+    pi_out: [Vec<f32>; 3],
+    mean: Vec<f32>,
+    std: Vec<f32>,
+}
+
 /// Gradients of every parameter, in the order and with the names of [`Network::params`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grads {
@@ -278,7 +303,15 @@ impl Network {
             conv3,
             fc: Linear::new(flat, TRUNK_OUT, &mut rng),
             pi: [
-                Linear::new(head, 64, &mut rng),
+                Linear::new(
+                    if config.actor_sees_state {
+                        CRITIC_STATE_IN
+                    } else {
+                        head
+                    },
+                    64,
+                    &mut rng,
+                ),
                 Linear::new(64, 64, &mut rng),
                 Linear::new(64, 2 * ACTION_DIM, &mut rng),
             ],
@@ -338,12 +371,15 @@ impl Network {
     /// Parameters by path, in a fixed order.
     pub fn params(&self) -> Vec<(String, &Vec<f32>)> {
         let mut out = Vec::new();
-        for (name, w, b) in [
+        let trunk = [
             ("trunk.conv1", &self.conv1.weight, &self.conv1.bias),
             ("trunk.conv2", &self.conv2.weight, &self.conv2.bias),
             ("trunk.conv3", &self.conv3.weight, &self.conv3.bias),
             ("trunk.fc", &self.fc.weight, &self.fc.bias),
-        ] {
+        ];
+        // A state policy's trunk is never run: it is not a parameter of the model.
+        let used = if self.config.uses_trunk() { 4 } else { 0 };
+        for (name, w, b) in trunk.into_iter().take(used) {
             out.push((format!("{name}.weight"), w));
             out.push((format!("{name}.bias"), b));
         }
@@ -428,18 +464,25 @@ impl Network {
             patch_grid: None,
             frame_stream: None,
         };
-        vec![
-            conv(0, "trunk.conv1"),
-            conv(1, "trunk.conv2"),
-            conv(2, "trunk.conv3"),
-            dense("trunk.fc", &f.flat[..]),
+        let mut inputs = if self.config.uses_trunk() {
+            vec![
+                conv(0, "trunk.conv1"),
+                conv(1, "trunk.conv2"),
+                conv(2, "trunk.conv3"),
+                dense("trunk.fc", &f.flat[..]),
+            ]
+        } else {
+            Vec::new()
+        };
+        inputs.extend([
             dense("policy.fc1", &f.pi_in[0][..]),
             dense("policy.fc2", &f.pi_in[1][..]),
             dense("policy.fc3", &f.pi_in[2][..]),
             dense("value.fc1", &f.v_in[0][..]),
             dense("value.fc2", &f.v_in[1][..]),
             dense("value.fc3", &f.v_in[2][..]),
-        ]
+        ]);
+        inputs
     }
 
     /// Number of scalar parameters.
@@ -456,6 +499,9 @@ impl Network {
 
     /// Rows × columns of conv1's patches for `batch` samples.
     pub fn conv1_patches_len(&self, batch: usize) -> usize {
+        if !self.config.uses_trunk() {
+            return 0; // a state policy reads no pixels
+        }
         let (ho, wo) = self.conv1.out_hw(IMAGE_HW.0, IMAGE_HW.1);
         batch * ho * wo * self.conv1.patch_len()
     }
@@ -527,6 +573,9 @@ impl Network {
             batch * PROPRIO_IN,
             "proprio does not match [batch, 32]"
         ); // caller bug
+        if !self.config.uses_trunk() {
+            return self.forward_without_trunk(conv1_in, batch);
+        }
         let mut hw = IMAGE_HW;
         let mut patches: [Vec<f32>; 3] = Default::default();
         let mut pre: [Vec<f32>; 3] = Default::default();
@@ -573,30 +622,12 @@ impl Network {
             head_in[b * head + TRUNK_OUT..(b + 1) * head]
                 .copy_from_slice(&proprio[b * PROPRIO_IN..(b + 1) * PROPRIO_IN]);
         }
-        // Policy head.
-        let mut pi_in: [Vec<f32>; 3] = Default::default();
-        let mut pi_out: [Vec<f32>; 3] = Default::default();
-        let mut a = head_in.clone();
-        for (i, l) in self.pi.iter().enumerate() {
-            pi_in[i] = a.clone();
-            a = layers::tanh(&l.forward(&a, batch));
-            pi_out[i] = a.clone();
-        }
-        let out = &pi_out[2];
-        let mut mean = vec![0.0; batch * ACTION_DIM];
-        let mut std = vec![0.0; batch * ACTION_DIM];
-        for b in 0..batch {
-            for j in 0..ACTION_DIM {
-                mean[b * ACTION_DIM + j] = out[b * 2 * ACTION_DIM + j];
-                std[b * ACTION_DIM + j] = if self.config.state_independent_std {
-                    self.log_std[j].exp()
-                } else {
-                    STD_MIN
-                        + (STD_MAX - STD_MIN) * (out[b * 2 * ACTION_DIM + ACTION_DIM + j] + 1.0)
-                            / 2.0
-                };
-            }
-        }
+        let PolicyHead {
+            pi_in,
+            pi_out,
+            mean,
+            std,
+        } = self.policy_head(head_in.clone(), batch);
         // Value head (an asymmetric critic's comes later, from the state).
         let (v_in, v_pre, value) = if self.config.critic_sees_state {
             (
@@ -631,6 +662,68 @@ impl Network {
         }
     }
 
+    /// A state policy's forward pass (`actor_sees_state`): no pixels, no trunk; both heads
+    /// wait for [`Network::critic_from_state`], so the actions' means and deviations and the
+    /// values are NaN until then.
+    fn forward_without_trunk(&self, conv1_in: Conv1Input, batch: usize) -> Forward {
+        let no_pixels = match conv1_in {
+            Conv1Input::Pixels(px, buf) => px.is_empty() && buf.is_none_or(|b| b.is_empty()),
+            Conv1Input::Patches(p) => p.is_empty(),
+        };
+        assert!(no_pixels, "a state policy reads no pixels"); // caller bug
+        let nan = |len: usize| vec![f32::NAN; len];
+        Forward {
+            batch,
+            patches: Default::default(),
+            conv_pre: Default::default(),
+            conv_in_hw: [(0, 0); 3],
+            flat: Vec::new(),
+            fc_pre: Vec::new(),
+            trunk: (Vec::new(), Vec::new()),
+            head_in: Vec::new(),
+            pi_in: Default::default(),
+            pi_out: Default::default(),
+            v_in: Default::default(),
+            v_pre: Default::default(),
+            mean: nan(batch * ACTION_DIM),
+            std: nan(batch * ACTION_DIM),
+            value: nan(batch),
+            aux: Vec::new(),
+        }
+    }
+
+    /// The policy head on its input `[batch, in]`.
+    fn policy_head(&self, mut a: Vec<f32>, batch: usize) -> PolicyHead {
+        let mut pi_in: [Vec<f32>; 3] = Default::default();
+        let mut pi_out: [Vec<f32>; 3] = Default::default();
+        for (i, l) in self.pi.iter().enumerate() {
+            pi_in[i] = a;
+            a = layers::tanh(&l.forward(&pi_in[i], batch));
+            pi_out[i] = a.clone();
+        }
+        let out = &pi_out[2];
+        let mut mean = vec![0.0; batch * ACTION_DIM];
+        let mut std = vec![0.0; batch * ACTION_DIM];
+        for b in 0..batch {
+            for j in 0..ACTION_DIM {
+                mean[b * ACTION_DIM + j] = out[b * 2 * ACTION_DIM + j];
+                std[b * ACTION_DIM + j] = if self.config.state_independent_std {
+                    self.log_std[j].exp()
+                } else {
+                    STD_MIN
+                        + (STD_MAX - STD_MIN) * (out[b * 2 * ACTION_DIM + ACTION_DIM + j] + 1.0)
+                            / 2.0
+                };
+            }
+        }
+        PolicyHead {
+            pi_in,
+            pi_out,
+            mean,
+            std,
+        }
+    }
+
     /// The value head on its input `[batch, in]`: the layers' inputs, pre-activations and the
     /// values.
     fn value_head(
@@ -655,7 +748,8 @@ impl Network {
 
     /// The asymmetric critic (`critic_sees_state`): fills `f`'s value head (its values and
     /// what the backward pass and K-FAC need) from the normalised state vectors
-    /// `[f.batch, CRITIC_STATE_IN]` of the same samples.
+    /// `[f.batch, CRITIC_STATE_IN]` of the same samples; for a state policy
+    /// (`actor_sees_state`) the policy head too.
     pub fn critic_from_state(&self, f: &mut Forward, state: &[f32]) {
         assert!(
             self.config.critic_sees_state,
@@ -668,6 +762,10 @@ impl Network {
         ); // caller bug
         let (v_in, v_pre, value) = self.value_head(state.to_vec(), f.batch);
         (f.v_in, f.v_pre, f.value) = (v_in, v_pre, value);
+        if self.config.actor_sees_state {
+            let head = self.policy_head(state.to_vec(), f.batch);
+            (f.pi_in, f.pi_out, f.mean, f.std) = (head.pi_in, head.pi_out, head.mean, head.std);
+        }
     }
 
     /// Gradients of a loss from its gradients with respect to the outputs.
@@ -764,6 +862,22 @@ impl Network {
             layer_out.push((format!("value.fc{}", i + 1), dz));
             d = dx;
         }
+        pi_grads.reverse();
+        v_grads.reverse();
+        if !self.config.uses_trunk() {
+            // A state policy: both heads read the state, and nothing lies below them.
+            return Self::collect_grads(
+                named,
+                pi_grads,
+                v_grads,
+                d_log_std,
+                None,
+                f,
+                d_std,
+                self.config,
+                layer_out,
+            );
+        }
         // Trunk: only the trunk part of the head input carries gradient into the network (and
         // none of an asymmetric critic's, whose input is the state).
         let from_value = !self.config.critic_sees_state;
@@ -829,8 +943,33 @@ impl Network {
         conv_grads.reverse();
         named.extend(conv_grads);
         named.push(("trunk.fc".into(), g_fc));
-        pi_grads.reverse();
-        v_grads.reverse();
+        Self::collect_grads(
+            named,
+            pi_grads,
+            v_grads,
+            d_log_std,
+            aux_grads,
+            f,
+            d_std,
+            self.config,
+            layer_out,
+        )
+    }
+
+    /// The gradients in [`Network::params`]'s order: `named` (the trunk's, if any), the heads',
+    /// the log-std's and the auxiliary head's; with K-FAC's per-sample log-σ statistics.
+    #[allow(clippy::too_many_arguments)]
+    fn collect_grads(
+        mut named: Vec<(String, ParamGrads)>,
+        pi_grads: Vec<(String, ParamGrads)>,
+        v_grads: Vec<(String, ParamGrads)>,
+        d_log_std: Vec<f32>,
+        aux_grads: Option<ParamGrads>,
+        f: &Forward,
+        d_std: &[f32],
+        config: NetConfig,
+        mut layer_out: Vec<(String, Vec<f32>)>,
+    ) -> Grads {
         named.extend(pi_grads);
         named.extend(v_grads);
         let mut flat: Vec<(String, Vec<f32>)> = Vec::new();
@@ -843,7 +982,7 @@ impl Network {
             flat.push(("aux.fc.weight".into(), g.weight));
             flat.push(("aux.fc.bias".into(), g.bias));
         }
-        if self.config.state_independent_std {
+        if config.state_independent_std {
             // Per-sample log-σ gradients: K-FAC's statistics for the log-std block.
             let per_sample: Vec<f32> = d_std.iter().zip(&f.std).map(|(d, s)| d * s).collect();
             layer_out.push(("policy.log_std".into(), per_sample));
@@ -953,8 +1092,10 @@ mod tests {
         let state: Vec<f32> = (0..batch * CRITIC_STATE_IN)
             .map(|_| rng.uniform(-1.0, 1.0))
             .collect();
+        // A state policy reads no pixels.
+        let px: &[u8] = if config.uses_trunk() { &pixels } else { &[] };
         let fwd = |n: &Network| {
-            let mut f = n.forward(&pixels, &proprio, batch);
+            let mut f = n.forward(px, &proprio, batch);
             if config.critic_sees_state {
                 n.critic_from_state(&mut f, &state);
             }
@@ -1077,6 +1218,7 @@ mod tests {
             init: Init::Orthogonal,
             critic_sees_state: false,
             aux_outputs: 0,
+            actor_sees_state: false,
         });
     }
 
@@ -1104,5 +1246,68 @@ mod tests {
             let zero = v.iter().all(|x| *x == 0.0);
             assert_eq!(zero, !name.starts_with("value."), "{name}");
         }
+    }
+
+    /// The state policy: both heads read the state; its gradients are right; the trunk is not
+    /// a parameter, has no K-FAC input and is never run (no pixels are read).
+    #[test]
+    fn whole_network_gradient_of_a_state_policy() {
+        let config = NetConfig {
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..NetConfig::default()
+        };
+        check_whole_network(config);
+        let net = Network::new(config, 5);
+        assert_eq!(net.pi[0].in_dim, CRITIC_STATE_IN);
+        let names: Vec<String> = net.params().into_iter().map(|(n, _)| n).collect();
+        assert_eq!(names[0], "policy.fc1.weight");
+        assert!(names.iter().all(|n| !n.starts_with("trunk.")));
+        assert_eq!(net.conv1_patches_len(12), 0);
+        let (_, proprio) = inputs(2, 6);
+        let mut f = net.forward(&[], &proprio, 2);
+        assert!(
+            f.mean.iter().chain(&f.value).all(|v| v.is_nan()),
+            "nothing before the state"
+        );
+        let state: Vec<f32> = (0..2 * CRITIC_STATE_IN)
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        net.critic_from_state(&mut f, &state);
+        assert!(f
+            .mean
+            .iter()
+            .chain(&f.std)
+            .chain(&f.value)
+            .all(|v| v.is_finite()));
+        // The policy's means depend on the state.
+        let mut other = f.clone();
+        net.critic_from_state(&mut other, &vec![0.0; 2 * CRITIC_STATE_IN]);
+        assert_ne!(other.mean, f.mean);
+        let g = net.backward(&f, &[0.1; 8], &[0.1; 8], &[1.0, -2.0]);
+        let gnames: Vec<&String> = g.named.iter().map(|(n, _)| n).collect();
+        assert_eq!(gnames, names.iter().collect::<Vec<_>>());
+        let layers: Vec<&str> = net
+            .layer_inputs(&f, Some(2))
+            .iter()
+            .map(|i| i.layer)
+            .collect();
+        assert_eq!(layers[0], "policy.fc1");
+        assert_eq!(layers.len(), 6);
+        let kfac = crate::kfac::Kfac::new(crate::kfac::KfacConfig::default(), &net);
+        assert!(kfac.blocks.iter().all(|b| !b.param.starts_with("trunk.")));
+        assert_eq!(kfac.blocks.len(), 12);
+    }
+
+    #[test]
+    #[should_panic(expected = "a state policy reads no pixels")]
+    fn a_state_policy_refuses_pixels() {
+        let config = NetConfig {
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..NetConfig::default()
+        };
+        let (pixels, proprio) = inputs(1, 6);
+        Network::new(config, 5).forward(&pixels, &proprio, 1);
     }
 }

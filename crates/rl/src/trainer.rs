@@ -13,7 +13,7 @@ use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
 use corvid_env::task;
 use corvid_env::vec_env::{ExpertStarts, VecEnv};
-use corvid_env::{EnvError, ToolChoice, ToolKind, STATE_DIM};
+use corvid_env::{EnvError, ObsMode, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
 use crate::dagger::{DaggerDataset, KeepSteps, Teacher};
@@ -201,6 +201,14 @@ pub struct TrainConfig {
     /// only pixels and proprioception, and the trained policy needs no state at test time.
     #[serde(default)]
     pub critic_sees_state: bool,
+    /// A privileged teacher, not the paper's (off; needs `critic_sees_state`): the policy too
+    /// reads the normalised state vector instead of pixels and proprioception, the envs render
+    /// nothing (`ObsMode::State`) and the conv trunk is not built into the model, so an update
+    /// costs the physics and two small MLPs. Such a policy needs the state at test time: it is
+    /// a teacher for the pixel policy (DAgger) or a measure of what RL can learn here, never
+    /// the study's result.
+    #[serde(default)]
+    pub actor_sees_state: bool,
     /// A training aid, not the paper's (0 = off): an auxiliary head on the trunk predicts the
     /// scene's privileged positions ([`AUX_STATE_ENTRIES`]: the tool's pose, its handle and
     /// the object, in metres and as cos/sin), and this weight times their mean squared error
@@ -453,6 +461,7 @@ impl Default for TrainConfig {
             log_std_bounded: false,
             kfac_value_own_trust_region: false,
             critic_sees_state: false,
+            actor_sees_state: false,
             aux_state_coef: 0.0,
             aux_state_targets: AuxTargetSet::Scene,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
@@ -565,6 +574,14 @@ impl TrainConfig {
             return Err(format!(
                 "dagger_expert_action_prob must be in [0, 1], got {beta}"
             ));
+        }
+        if self.actor_sees_state {
+            if !self.critic_sees_state {
+                return Err("actor_sees_state: a state policy needs critic_sees_state = true (both heads read the state)".into());
+            }
+            if self.dagger() || self.aux_state_coef > 0.0 {
+                return Err("actor_sees_state: a state policy reads no pixels; it does not combine with DAgger (dagger_imitation_coef) or the auxiliary head (aux_state_coef)".into());
+            }
         }
         if self.dagger() && (self.curriculum || self.expert_start_probability > 0.0) {
             return Err(
@@ -695,6 +712,15 @@ impl TrainConfig {
         (self.aux_state_coef > 0.0).then(|| AuxTargets::new(self.aux_state_targets))
     }
 
+    /// What the envs' observations carry: the state alone for a state policy, else pixels.
+    pub fn obs_mode(&self) -> ObsMode {
+        if self.actor_sees_state {
+            ObsMode::State
+        } else {
+            ObsMode::Pixels
+        }
+    }
+
     /// The network's settings.
     pub fn net_config(&self) -> NetConfig {
         NetConfig {
@@ -702,6 +728,7 @@ impl TrainConfig {
             value_output_leaky: self.value_output_leaky,
             init: self.init,
             critic_sees_state: self.critic_sees_state,
+            actor_sees_state: self.actor_sees_state,
             aux_outputs: if self.aux_state_coef > 0.0 {
                 self.aux_state_targets.outputs()
             } else {
@@ -953,6 +980,7 @@ impl Trainer {
         let mut venv = VecEnv::new(tools, PAPER_STACK);
         venv.set_shaping_scale(config.reward_shaping_scale_m)?;
         venv.set_start_settings(config.start_settings())?;
+        venv.set_obs_mode(config.obs_mode());
         let curriculum = config
             .curriculum
             .then(|| Curriculum::new(config.curriculum_config()));
@@ -1544,5 +1572,26 @@ mod tests {
             .unwrap_err();
             assert!(err.contains(wanted), "{noise} {coef}: {err}");
         }
+        // A state policy needs the state critic, and no pixel-only aids.
+        let lone = TrainConfig {
+            actor_sees_state: true,
+            ..Default::default()
+        };
+        assert!(lone.validate().unwrap_err().contains("critic_sees_state"));
+        let state = TrainConfig {
+            critic_sees_state: true,
+            ..lone
+        };
+        assert!(state.validate().is_ok());
+        assert_eq!(state.obs_mode(), ObsMode::State);
+        let with_dagger = TrainConfig {
+            learner: Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            ..state.clone()
+        };
+        assert!(with_dagger
+            .validate()
+            .unwrap_err()
+            .contains("actor_sees_state"));
     }
 }
