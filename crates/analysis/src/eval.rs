@@ -140,25 +140,76 @@ pub fn expert_close_step(
     Ok(expert::approach_actions(&mut env, info)?.map(|a| a.len() as u32))
 }
 
-/// [`run_episode`], optionally starting from an expert handover: with `Some(max_rewind)` the
+/// Where the scripted expert hands an evaluated episode over to the agent (not the paper's
+/// evaluation: a measure of what a policy does from the training aids' start states).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Handover {
+    /// 0 to `max_rewind` steps (drawn per seed) before the expert would close the claws on the
+    /// handle: the start states of `expert_start_probability`.
+    BeforeGrasp {
+        /// The longest rewind.
+        max_rewind: u32,
+    },
+    /// Exactly `steps` steps before the expert's own success in the same episode (the
+    /// reverse curriculum's start states at k = `steps`); no handover where the expert fails.
+    BeforeSuccess {
+        /// Steps before the expert's success.
+        steps: u32,
+    },
+}
+
+/// The step at which the scripted expert's own episode of `tool` from `seed` succeeds, or
+/// `None` if it does not within the episode.
+pub fn expert_success_step(
+    tool: ToolChoice,
+    seed: u64,
+    start: &StartSettings,
+) -> Result<Option<u32>, EnvError> {
+    let mut env = Env::new(tool);
+    env.set_start_settings(*start)?;
+    env.set_obs_mode(ObsMode::State);
+    let (_, mut info) = env.reset(Some(seed), None)?;
+    let shape = env.tool_shape().expect("reset made an episode").clone(); // reset succeeded
+    let mut expert = Expert::new();
+    loop {
+        let step = env.step(&expert.act(&info, &shape))?;
+        info = step.info;
+        if step.terminated {
+            return Ok(Some(info.step));
+        }
+        if step.truncated {
+            return Ok(None);
+        }
+    }
+}
+
+/// [`run_episode`], optionally starting from an expert handover (see [`Handover`]): with
+/// `Some(Handover::BeforeGrasp { max_rewind })` the
 /// scripted expert plays the episode's first steps and `agent` takes over 0 to `max_rewind`
 /// steps (drawn from the seed) before the expert would close the claws on the handle — the
-/// start states of the training aid `expert_start_probability`. The trace holds every step, the
-/// expert's too. Returns the trace and the number of steps the expert played (0 if the expert
-/// did not reach the handle, or without a handover). The tool lies as `start` says
+/// start states of the training aid `expert_start_probability`; with
+/// `Some(Handover::BeforeSuccess { steps })` the expert plays until `steps` steps before its
+/// own success. The trace holds every step, the expert's too. Returns the trace and the number
+/// of steps the expert played (0 if the expert did not reach the handle or does not succeed,
+/// or without a handover). The tool lies as `start` says
 /// (ReachDrag-v0's: [`StartSettings::V0`]).
 pub fn run_episode_from(
     agent: &Agent,
     tool: ToolChoice,
     seed: u64,
-    handover_max_rewind: Option<u32>,
+    handover: Option<Handover>,
     start: &StartSettings,
 ) -> Result<(Trace, u32), EnvError> {
-    let handover = match handover_max_rewind {
-        Some(max) => expert_close_step(tool.clone(), seed, start)?.map(|close| {
-            let rewind = Rng::new(seed ^ 0x4A2D_0FE2_u64).below(max as u64 + 1) as u32;
-            close.saturating_sub(rewind)
-        }),
+    let handover = match handover {
+        Some(Handover::BeforeGrasp { max_rewind }) => expert_close_step(tool.clone(), seed, start)?
+            .map(|close| {
+                let rewind = Rng::new(seed ^ 0x4A2D_0FE2_u64).below(max_rewind as u64 + 1) as u32;
+                close.saturating_sub(rewind)
+            }),
+        Some(Handover::BeforeSuccess { steps }) => {
+            expert_success_step(tool.clone(), seed, start)?.map(|s| s.saturating_sub(steps))
+        }
         None => None,
     }
     .unwrap_or(0);
@@ -252,7 +303,7 @@ pub fn evaluate_from(
     agent: &Agent,
     groups: &[ToolGroup],
     seed: u64,
-    handover_max_rewind: Option<u32>,
+    handover: Option<Handover>,
     start: &StartSettings,
 ) -> Result<Vec<Episode>, EnvError>
 where
@@ -270,8 +321,7 @@ where
     jobs.into_par_iter()
         .map(|(group, index, tool)| {
             let s = seed.wrapping_add(index as u64);
-            let (trace, expert_steps) =
-                run_episode_from(agent, tool, s, handover_max_rewind, start)?;
+            let (trace, expert_steps) = run_episode_from(agent, tool, s, handover, start)?;
             Ok(Episode {
                 trace,
                 group,
@@ -445,8 +495,14 @@ mod tests {
         let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)
             .unwrap()
             .expect("seed 4 is grasped");
-        let (trace, handed) =
-            run_episode_from(&agent, tool.clone(), 4, Some(0), &StartSettings::V0).unwrap();
+        let (trace, handed) = run_episode_from(
+            &agent,
+            tool.clone(),
+            4,
+            Some(Handover::BeforeGrasp { max_rewind: 0 }),
+            &StartSettings::V0,
+        )
+        .unwrap();
         // With no rewind the network takes over on the expert's closing step, at the handle.
         assert_eq!(handed, close);
         let at = &trace.steps[handed as usize - 1].info;
@@ -461,14 +517,71 @@ mod tests {
             );
         }
         assert_eq!(
-            run_episode_from(&agent, tool.clone(), 4, Some(0), &StartSettings::V0)
-                .unwrap()
-                .0,
+            run_episode_from(
+                &agent,
+                tool.clone(),
+                4,
+                Some(Handover::BeforeGrasp { max_rewind: 0 }),
+                &StartSettings::V0
+            )
+            .unwrap()
+            .0,
             trace
         );
         // A rewind hands over earlier (drawn per seed, at most the maximum).
-        let (_, earlier) = run_episode_from(&agent, tool, 4, Some(30), &StartSettings::V0).unwrap();
+        let (_, earlier) = run_episode_from(
+            &agent,
+            tool,
+            4,
+            Some(Handover::BeforeGrasp { max_rewind: 30 }),
+            &StartSettings::V0,
+        )
+        .unwrap();
         assert!(earlier <= close && earlier + 30 >= close);
+    }
+
+    /// A handover before the expert's success starts exactly K steps before it: the expert's
+    /// own steps until then, the agent's after; an episode the expert fails is not handed over.
+    #[test]
+    fn a_handover_before_success_is_k_steps_before_the_experts_success() {
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let agent = Agent::Network {
+            net: &net,
+            norm: &norm,
+            state_norm: None,
+            mode: ActionMode::Mean,
+            noise_correlation: 0.0,
+        };
+        let tool = ToolChoice::Fixed(ToolKind::T);
+        let success = expert_success_step(tool.clone(), 4, &StartSettings::V0)
+            .unwrap()
+            .expect("the expert solves seed 4");
+        let (expert_trace, _) =
+            run_episode_from(&Agent::Expert, tool.clone(), 4, None, &StartSettings::V0).unwrap();
+        assert_eq!(expert_trace.steps.len() as u32, success);
+        let before = Handover::BeforeSuccess { steps: 25 };
+        let (trace, handed) =
+            run_episode_from(&agent, tool.clone(), 4, Some(before), &StartSettings::V0).unwrap();
+        assert_eq!(handed, success - 25);
+        for k in 0..handed as usize {
+            assert_eq!(
+                trace.steps[k].action, expert_trace.steps[k].action,
+                "step {k}"
+            );
+        }
+        assert_ne!(
+            trace.steps[handed as usize].action,
+            expert_trace.steps[handed as usize].action
+        );
+        // Past the expert's whole episode: from the reset.
+        let all = Handover::BeforeSuccess { steps: success + 5 };
+        assert_eq!(
+            run_episode_from(&agent, tool, 4, Some(all), &StartSettings::V0)
+                .unwrap()
+                .1,
+            0
+        );
     }
 
     /// A state policy acts on the normalised state (nothing is rendered), the same episode

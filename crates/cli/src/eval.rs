@@ -25,14 +25,14 @@ pub(crate) fn cmd_eval(
     tool_files: &[PathBuf],
     policy: &str,
     seed: u64,
-    expert_handover: Option<u32>,
+    expert_handover: Option<corvid_analysis::eval::Handover>,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
 ) -> Result<()> {
     use corvid_analysis::eval::{self, ActionMode, Agent, ToolGroup};
     if expert_handover.is_some() && use_expert {
-        bail!("--expert-handover evaluates a checkpoint from the expert's states, not the expert");
+        bail!("--expert-handover and --handover-before-success evaluate a checkpoint from the expert's states, not the expert");
     }
     if episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -99,7 +99,9 @@ pub(crate) fn cmd_eval(
         "agent": source,
         "policy": if use_expert { "expert" } else { policy },
         "seed": seed,
-        "expert_handover_max_rewind": expert_handover,
+        // Before: "expert_handover_max_rewind": N. Now {"before_grasp": {"max_rewind": N}} or
+        // {"before_success": {"steps": K}}, or null.
+        "expert_handover": expert_handover,
         "noise_correlation": match &agent {
             Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
             _ => 0.0,

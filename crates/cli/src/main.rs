@@ -147,8 +147,13 @@ enum Command {
         /// `expert_start_probability` does: the scripted expert plays the approach and the
         /// evaluated agent takes over 0 to N steps (drawn per episode) before the expert would
         /// close the claws on the handle. Not the paper's evaluation.
-        #[arg(long, value_name = "N")]
+        #[arg(long, value_name = "N", conflicts_with = "handover_before_success")]
         expert_handover: Option<u32>,
+        /// Start every episode from the scripted expert's state K steps before its own success
+        /// in the same episode (the reverse curriculum's start states at k = K; an episode the
+        /// expert fails starts from the reset). Not the paper's evaluation.
+        #[arg(long, value_name = "K")]
+        handover_before_success: Option<u32>,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -523,6 +528,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             json,
             expert_handover,
+            handover_before_success,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -532,7 +538,15 @@ fn run(cli: Cli) -> Result<()> {
             &tool_file,
             &policy,
             seed,
-            expert_handover,
+            match (expert_handover, handover_before_success) {
+                (Some(max_rewind), _) => {
+                    Some(corvid_analysis::eval::Handover::BeforeGrasp { max_rewind })
+                }
+                (None, Some(steps)) => {
+                    Some(corvid_analysis::eval::Handover::BeforeSuccess { steps })
+                }
+                (None, None) => None,
+            },
             &start.settings()?,
             &out,
             json,

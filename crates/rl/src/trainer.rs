@@ -167,6 +167,11 @@ pub struct TrainConfig {
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
+    /// The state-independent log-std's starting value (natural log of σ; 0 = σ 1, the
+    /// reference's). Needs `state_independent_std`; with `log_std_bounded` it must lie in
+    /// [ln 0.05, 0].
+    #[serde(default)]
+    pub log_std_init: f32,
     /// An exploration aid, not the paper's (0 = off, the paper's i.i.d. Gaussian noise):
     /// temporally correlated action noise. Each worker's standardised noise follows
     /// ε_t = ρ·ε_{t−1} + √(1 − ρ²)·ξ_t and the action is μ + σ·ε_t, so each step is still
@@ -473,6 +478,7 @@ impl Default for TrainConfig {
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             state_independent_std: false,
+            log_std_init: 0.0,
             action_noise_correlation: 0.0,
             kfac_sequence_fisher: false,
             value_output_leaky: true,
@@ -655,6 +661,20 @@ impl TrainConfig {
                     self.dagger_replay_steps, self.dagger_replay_batch
                 ));
             }
+        }
+        let l0 = self.log_std_init;
+        if !l0.is_finite() {
+            return Err(format!("log_std_init must be a number, got {l0}"));
+        }
+        if l0 != 0.0 && !self.state_independent_std {
+            return Err("log_std_init: applies only to a state-independent log-std (set state_independent_std = true)".into());
+        }
+        if self.log_std_bounded
+            && !(crate::network::STD_MIN.ln()..=crate::network::STD_MAX.ln()).contains(&l0)
+        {
+            return Err(format!(
+                "log_std_init must lie in [ln 0.05, ln 1] = [-3.0, 0] with log_std_bounded, got {l0}"
+            ));
         }
         if !self.state_independent_std {
             for (name, on) in [
@@ -970,7 +990,8 @@ impl Trainer {
 
     /// A new run: network, optimizer, environments reset from the seed.
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
-        let net = Network::new(config.net_config(), config.seed);
+        let mut net = Network::new(config.net_config(), config.seed);
+        net.log_std.fill(config.log_std_init);
         let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
@@ -1571,6 +1592,25 @@ mod tests {
             .validate()
             .unwrap_err();
             assert!(err.contains(wanted), "{noise} {coef}: {err}");
+        }
+        // The log-std's start: only for a state-independent log-std, inside the bounds.
+        for (init, sis, bounded, ok) in [
+            (-1.2, true, true, true),
+            (-1.2, false, false, false),
+            (0.5, true, true, false),
+            (f32::NAN, true, false, false),
+        ] {
+            let c = TrainConfig {
+                log_std_init: init,
+                state_independent_std: sis,
+                log_std_bounded: bounded,
+                ..Default::default()
+            };
+            assert_eq!(c.validate().is_ok(), ok, "{init} {sis} {bounded}");
+            if ok {
+                let t = Trainer::new(c).unwrap();
+                assert!(t.net.log_std.iter().all(|l| *l == init));
+            }
         }
         // A state policy needs the state critic, and no pixel-only aids.
         let lone = TrainConfig {
