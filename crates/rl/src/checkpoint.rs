@@ -1020,6 +1020,77 @@ mod tests {
         let _ = fs::remove_dir_all(&dir);
     }
 
+    /// DAgger from a trained state policy: the labels are the teacher's mean actions at the
+    /// workers' states, the executed teacher steps (β = 1) are those labels, and a resumed run
+    /// reloads the teacher and continues exactly. A checkpoint of a pixel policy is refused.
+    #[test]
+    fn dagger_from_a_state_policy_teacher_labels_its_means_and_resumes_exactly() {
+        let root =
+            std::env::temp_dir().join(format!("corvid-state-teacher-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        let teacher_cfg = TrainConfig {
+            num_steps: 20,
+            workers: vec!["T".into(), "I".into()],
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..Default::default()
+        };
+        let mut teacher = Trainer::new(teacher_cfg).unwrap();
+        teacher.update().unwrap();
+        let teacher_dir = save(&teacher, &root.join("teacher")).unwrap();
+        let cfg = TrainConfig {
+            num_steps: 30,
+            workers: vec!["T".into(), "L_left".into()],
+            learner: crate::trainer::Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            dagger_expert_action_prob: 1.0,
+            dagger_teacher_checkpoint: Some(teacher_dir.display().to_string()),
+            ..Default::default()
+        };
+        let mut student = Trainer::new(cfg.clone()).unwrap();
+        let loaded = student
+            .state_teacher
+            .clone()
+            .expect("the teacher is loaded");
+        assert_eq!(loaded.net, teacher.net);
+        // Its labels are the teacher network's own means at the states.
+        let raw: Vec<f32> = student.state.iter().flatten().copied().collect();
+        let mut f = teacher
+            .net
+            .forward(&[], &vec![0.0; 2 * crate::network::PROPRIO_IN], 2);
+        teacher
+            .net
+            .critic_from_state(&mut f, &teacher.critic_norm.normalize(&raw));
+        let want: Vec<f32> = f.mean.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+        assert_eq!(loaded.labels(&student.state), want);
+        // β = 1: every executed action is the label.
+        let r = student.rollout().unwrap();
+        assert_eq!(r.actions, r.expert_actions);
+        // Resume: the teacher comes back from its path.
+        let dir = root.join("student");
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let want: Vec<_> = (0..4).map(|_| key(&straight.update().unwrap())).collect();
+        let mut first = Trainer::new(cfg).unwrap();
+        for _ in 0..2 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        let mut resumed = load(&saved).unwrap();
+        let got: Vec<_> = (0..2).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[2..], &got[..]);
+        // A pixel policy is no state teacher.
+        let pixel_dir = save(&straight, &root.join("pixel")).unwrap();
+        let err = Trainer::new(TrainConfig {
+            dagger_teacher_checkpoint: Some(pixel_dir.display().to_string()),
+            ..resumed.config.clone()
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("not a state policy"), "{err}");
+        let _ = fs::remove_dir_all(&root);
+    }
+
     #[test]
     fn a_resumed_dagger_run_with_a_dataset_continues_exactly() {
         // The expert steers every step, so episodes end within the run and the dataset both

@@ -52,6 +52,56 @@ impl Teacher {
     }
 }
 
+/// DAgger's teacher as a trained state policy (issue 12, item 2 b): a network of
+/// `actor_sees_state` from a checkpoint, frozen, with its state normaliser frozen as saved. It
+/// labels each state with its mean action clamped to [−1, 1]. Unlike the scripted expert it has
+/// no hidden set-point: its label is a function of the state the student is in.
+#[derive(Debug, Clone)]
+pub struct StatePolicyTeacher {
+    /// The teacher's network (`actor_sees_state`).
+    pub net: crate::network::Network,
+    /// Its state normaliser, as saved with it.
+    pub norm: crate::normalizer::RunningNorm,
+}
+
+impl StatePolicyTeacher {
+    /// Loads the teacher from a checkpoint folder or a run folder (its latest checkpoint).
+    pub fn load(path: &std::path::Path) -> Result<StatePolicyTeacher, String> {
+        let dir = if path.join("state.json").is_file() {
+            path.to_path_buf()
+        } else {
+            crate::checkpoint::latest(&path.join("checkpoints"))
+                .map_err(|e| format!("dagger_teacher_checkpoint {}: {e}", path.display()))?
+        };
+        let bad = |e: crate::checkpoint::CheckpointError| {
+            format!("dagger_teacher_checkpoint {}: {e}", dir.display())
+        };
+        let (cfg, net) = crate::checkpoint::load_network(&dir).map_err(bad)?;
+        if !cfg.actor_sees_state {
+            return Err(format!(
+                "dagger_teacher_checkpoint {}: not a state policy (its run has actor_sees_state = false)",
+                dir.display()
+            ));
+        }
+        let norm = crate::checkpoint::load_state_norm(&dir)
+            .map_err(bad)?
+            .expect("a state policy's checkpoint has its state normaliser"); // actor_sees_state
+        Ok(StatePolicyTeacher { net, norm })
+    }
+
+    /// The labels of the workers' states `[n]` (raw, as the env gives them): `[n, 4]`.
+    pub fn labels(&self, states: &[[f32; corvid_env::STATE_DIM]]) -> Vec<f32> {
+        let raw: Vec<f32> = states.iter().flatten().copied().collect();
+        let n = states.len();
+        let mut f = self
+            .net
+            .forward(&[], &vec![0.0; n * crate::network::PROPRIO_IN], n);
+        self.net
+            .critic_from_state(&mut f, &self.norm.normalize(&raw));
+        f.mean.iter().map(|v| v.clamp(-1.0, 1.0)).collect()
+    }
+}
+
 /// Which of an episode's steps keep their observation as a sample ([`DaggerDataset`]'s
 /// `keep`): the first `first` steps, then every `every`-th step counted from the reset. The
 /// states of one episode are alike (a student that hardly moves visits one small cluster of

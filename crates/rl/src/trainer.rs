@@ -16,7 +16,7 @@ use corvid_env::vec_env::{ExpertStarts, VecEnv};
 use corvid_env::{EnvError, ObsMode, ToolChoice, ToolKind, STATE_DIM};
 
 use crate::curriculum::Curriculum;
-use crate::dagger::{DaggerDataset, KeepSteps, Teacher};
+use crate::dagger::{DaggerDataset, KeepSteps, StatePolicyTeacher, Teacher};
 use crate::gae::{gae, Transition};
 use crate::kfac::StatSubsample;
 pub use crate::learn::Optimizer;
@@ -358,6 +358,15 @@ pub struct TrainConfig {
     /// Samples per step on the dataset (drawn uniformly, with replacement).
     #[serde(default = "dagger_default_replay_batch")]
     pub dagger_replay_batch: usize,
+    /// DAgger's teacher is a trained state policy (`actor_sees_state`) instead of the scripted
+    /// expert: a checkpoint folder, or a run folder (its latest checkpoint), relative to where
+    /// `corvid train` runs. It labels each state with its mean action ([`StatePolicyTeacher`]);
+    /// the executed teacher actions (β) are its labels. The scripted expert's own settings
+    /// (`dagger_label_smoothing`, `dagger_teacher_follows_arm_rad`,
+    /// `dagger_teacher_gain_scale`) do not apply. A resumed run reloads it from the same path:
+    /// keep that checkpoint as it is.
+    #[serde(default)]
+    pub dagger_teacher_checkpoint: Option<String>,
     /// The dataset keeps, of each episode, the observations of its first
     /// `dagger_replay_keep_first` steps and then of one step in `dagger_replay_keep_every`
     /// (1 = every step, as before), so the same capacity holds that many times more episodes
@@ -506,6 +515,7 @@ impl Default for TrainConfig {
             dagger_teacher_follows_arm_rad: 0.0,
             dagger_teacher_gain_scale: 1.0,
             dagger_teacher_action_noise: 0.0,
+            dagger_teacher_checkpoint: None,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
             dagger_replay_keep_every: 1,
@@ -580,6 +590,29 @@ impl TrainConfig {
             return Err(format!(
                 "dagger_expert_action_prob must be in [0, 1], got {beta}"
             ));
+        }
+        if let Some(path) = &self.dagger_teacher_checkpoint {
+            if !self.dagger() {
+                return Err(format!(
+                    "dagger_teacher_checkpoint {path:?}: the teacher is DAgger's; set dagger_imitation_coef > 0"
+                ));
+            }
+            let scripted = [
+                ("dagger_label_smoothing", self.dagger_label_smoothing != 1.0),
+                (
+                    "dagger_teacher_follows_arm_rad",
+                    self.dagger_teacher_follows_arm_rad != 0.0,
+                ),
+                (
+                    "dagger_teacher_gain_scale",
+                    self.dagger_teacher_gain_scale != 1.0,
+                ),
+            ];
+            if let Some((name, _)) = scripted.iter().find(|(_, set)| *set) {
+                return Err(format!(
+                    "{name}: a setting of the scripted expert; it does not apply to a dagger_teacher_checkpoint"
+                ));
+            }
         }
         if self.actor_sees_state {
             if !self.critic_sees_state {
@@ -927,6 +960,8 @@ pub struct Trainer {
     /// DAgger: each worker's teacher, following the worker's current episode (fresh at each
     /// reset; unused without DAgger).
     pub(crate) teachers: Vec<Teacher>,
+    /// DAgger's teacher when it is a trained state policy (`dagger_teacher_checkpoint`).
+    pub(crate) state_teacher: Option<StatePolicyTeacher>,
     /// DAgger's aggregated dataset (with `dagger_replay_capacity`).
     pub dagger_dataset: Option<DaggerDataset>,
     /// Correlated exploration: each worker's standardised noise of its last step, `[n, 4]`
@@ -935,14 +970,14 @@ pub struct Trainer {
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
-struct Rollout {
+pub(crate) struct Rollout {
     proprio: Vec<f32>,
     /// The asymmetric critic's normalised states, step-major (empty without it).
     critic_state: Vec<f32>,
     forward: Forward,
-    actions: Vec<f32>,
+    pub(crate) actions: Vec<f32>,
     /// DAgger's labels, step-major like `actions` (empty without DAgger).
-    expert_actions: Vec<f32>,
+    pub(crate) expert_actions: Vec<f32>,
     /// The auxiliary head's targets, step-major (empty without `aux_state_coef`).
     aux_targets: Vec<f32>,
     /// Each action's previous standardised noise, step-major (empty with i.i.d. noise).
@@ -992,6 +1027,12 @@ impl Trainer {
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
         let mut net = Network::new(config.net_config(), config.seed);
         net.log_std.fill(config.log_std_init);
+        let state_teacher = config
+            .dagger_teacher_checkpoint
+            .as_ref()
+            .map(|p| StatePolicyTeacher::load(std::path::Path::new(p)))
+            .transpose()
+            .map_err(EnvError::BadSetting)?;
         let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
@@ -1042,6 +1083,7 @@ impl Trainer {
             patch_buffer: Vec::new(),
             curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
+            state_teacher,
             dagger_dataset: (config_replay > 0)
                 .then(|| DaggerDataset::new(config_replay, config_keep, rngs_at_reset)),
             action_noise: if config_rho > 0.0 {
@@ -1145,7 +1187,7 @@ impl Trainer {
 
     /// Acts `num_steps` times in every env with the current policy, keeping what the learner
     /// needs (inputs, forward passes, actions, transitions) and the episodes that finished.
-    fn rollout(&mut self) -> Result<Rollout, EnvError> {
+    pub(crate) fn rollout(&mut self) -> Result<Rollout, EnvError> {
         let n = self.venv.len();
         let steps = self.config.num_steps;
         let mut actions_all: Vec<f32> = Vec::with_capacity(n * steps * ACTION_DIM);
@@ -1212,13 +1254,19 @@ impl Trainer {
             if dagger {
                 // Each worker's expert labels the state the worker is in (and keeps track of
                 // its episode); with probability β the expert's action is the one executed.
+                // A state-policy teacher labels all workers' states in one pass.
+                let policy_labels = self.state_teacher.as_ref().map(|t| t.labels(&self.state));
                 for i in 0..n {
-                    let env = &self.venv.envs()[i];
-                    let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
-                        unreachable!("workers are always mid-episode") // reset before the first rollout
+                    let label: [f32; 4] = match &policy_labels {
+                        Some(l) => [l[4 * i], l[4 * i + 1], l[4 * i + 2], l[4 * i + 3]],
+                        None => {
+                            let env = &self.venv.envs()[i];
+                            let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
+                                unreachable!("workers are always mid-episode") // reset before the first rollout
+                            };
+                            self.teachers[i].label(info, shape, self.config.dagger_label_smoothing)
+                        }
                     };
-                    let label =
-                        self.teachers[i].label(info, shape, self.config.dagger_label_smoothing);
                     expert_all.extend_from_slice(&label);
                     if beta > 0.0 && self.rng.unit() < beta {
                         // The executed action is not the policy's: the next step's noise is
@@ -1633,5 +1681,24 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("actor_sees_state"));
+        // A state-policy teacher is DAgger's, and the scripted expert's settings do not apply.
+        let teacher = TrainConfig {
+            dagger_teacher_checkpoint: Some("results/x".into()),
+            ..Default::default()
+        };
+        assert!(teacher
+            .validate()
+            .unwrap_err()
+            .contains("dagger_imitation_coef"));
+        let smoothed = TrainConfig {
+            learner: Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            dagger_label_smoothing: 0.3,
+            ..teacher
+        };
+        assert!(smoothed
+            .validate()
+            .unwrap_err()
+            .contains("dagger_label_smoothing"));
     }
 }
