@@ -275,7 +275,11 @@ pub fn run_episode_from(
                     }
                     ActionMode::Sample => policy::sample(&f.mean, &f.std, &mut rng),
                 };
-                [a[0], a[1], a[2], a[3]]
+                if net.config.joint_offset_actions {
+                    policy::pd_torques(&a, &stacked.state)
+                } else {
+                    [a[0], a[1], a[2], a[3]]
+                }
             }
         };
         let step = env.step(&action)?;
@@ -610,5 +614,28 @@ mod tests {
         assert_eq!(run(&agent(Some(&state_norm))).unwrap().0, trace);
         let err = run(&agent(None)).unwrap_err().to_string();
         assert!(err.contains("state normaliser"), "{err}");
+        // In the PD action mode the env gets the PD law's torques, not the raw outputs.
+        let pd = Network::new(
+            NetConfig {
+                joint_offset_actions: true,
+                ..config
+            },
+            3,
+        );
+        let pd_agent = Agent::Network {
+            net: &pd,
+            norm: &norm,
+            state_norm: Some(&state_norm),
+            mode: ActionMode::Mean,
+            noise_correlation: 0.0,
+        };
+        let (pd_trace, _) = run(&pd_agent).unwrap();
+        let first = pd_trace.steps[0].action;
+        let mut f = pd.forward(&[], &vec![0.0; PROPRIO_IN], 1);
+        let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+        env.set_obs_mode(ObsMode::State);
+        let (obs, _) = env.reset(Some(2), None).unwrap();
+        pd.critic_from_state(&mut f, &state_norm.normalize(&obs.state));
+        assert_eq!(first, policy::pd_torques(&f.mean, &obs.state));
     }
 }

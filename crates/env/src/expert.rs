@@ -26,9 +26,9 @@ use crate::tool::ToolShape;
 use crate::world::P2;
 
 /// Proportional gains of the joint PD law (N·m/rad).
-const KP: [f32; 3] = [30.0, 20.0, 6.0];
+pub const KP: [f32; 3] = [30.0, 20.0, 6.0];
 /// Derivative gains (N·m·s/rad), on top of the joints' own damping.
-const KD: [f32; 3] = [1.2, 0.6, 0.08];
+pub const KD: [f32; 3] = [1.2, 0.6, 0.08];
 /// Set-point speed limits: radius (m/s), bearing (rad/s), gripper angle (rad/s).
 const SPEED: [f32; 3] = [0.8, 2.5, 3.5];
 /// Set-point acceleration limits: radius (m/s²), bearing and gripper angle (rad/s²).

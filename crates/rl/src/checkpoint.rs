@@ -940,6 +940,16 @@ mod tests {
                 },
             ),
             (
+                // The PD action mode: the env's torques come from the policy's offsets.
+                "acktr-state-policy-pd",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    joint_offset_actions: true,
+                    ..small(Learner::Acktr)
+                },
+            ),
+            (
                 // Each worker's exploration noise must travel (a fresh draw would change the
                 // actions).
                 "acktr-correlated-noise",

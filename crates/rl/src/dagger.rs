@@ -89,7 +89,8 @@ impl StatePolicyTeacher {
         Ok(StatePolicyTeacher { net, norm })
     }
 
-    /// The labels of the workers' states `[n]` (raw, as the env gives them): `[n, 4]`.
+    /// The labels of the workers' states `[n]` (raw, as the env gives them): `[n, 4]` torque
+    /// commands (a PD-mode teacher's through [`crate::policy::pd_torques`]).
     pub fn labels(&self, states: &[[f32; corvid_env::STATE_DIM]]) -> Vec<f32> {
         let raw: Vec<f32> = states.iter().flatten().copied().collect();
         let n = states.len();
@@ -98,6 +99,15 @@ impl StatePolicyTeacher {
             .forward(&[], &vec![0.0; n * crate::network::PROPRIO_IN], n);
         self.net
             .critic_from_state(&mut f, &self.norm.normalize(&raw));
+        if self.net.config.joint_offset_actions {
+            // The torques the teacher commands: what the student's torque outputs must copy.
+            return f
+                .mean
+                .chunks_exact(4)
+                .zip(states)
+                .flat_map(|(a, st)| crate::policy::pd_torques(a, st))
+                .collect();
+        }
         f.mean.iter().map(|v| v.clamp(-1.0, 1.0)).collect()
     }
 }

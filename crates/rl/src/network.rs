@@ -59,6 +59,11 @@ pub struct NetConfig {
     /// [`Network::params`] and no K-FAC blocks: a step costs the env's physics and two small
     /// MLPs. For a privileged teacher (issue 12): such a policy does not count at test time.
     pub actor_sees_state: bool,
+    /// The PD action mode (not the paper's; a state policy's only): the policy's first three
+    /// outputs are joint set-point offsets, turned into the env's torque commands by the
+    /// expert's PD law ([`crate::policy::pd_torques`]) wherever the policy acts (training,
+    /// evaluation, DAgger's labels). The network itself is unchanged.
+    pub joint_offset_actions: bool,
 }
 
 /// Width of the asymmetric critic's input: the env's state vector.
@@ -125,6 +130,7 @@ impl Default for NetConfig {
             critic_sees_state: false,
             aux_outputs: 0,
             actor_sees_state: false,
+            joint_offset_actions: false,
         }
     }
 }
@@ -1219,6 +1225,7 @@ mod tests {
             critic_sees_state: false,
             aux_outputs: 0,
             actor_sees_state: false,
+            joint_offset_actions: false,
         });
     }
 

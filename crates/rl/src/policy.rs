@@ -12,6 +12,30 @@ pub fn standard_normal(rng: &mut Rng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
+/// The joint offset (rad) that an action of ±1 asks for in the PD action mode
+/// (`NetConfig::joint_offset_actions`). The expert's proportional gains saturate the joints'
+/// torques beyond ≈ 0.07, 0.075 and 0.13 rad, so ±0.1 rad spans the useful range.
+pub const PD_OFFSET_MAX_RAD: f32 = 0.1;
+
+/// The PD action mode (`NetConfig::joint_offset_actions`; not the paper's): the policy's
+/// first three outputs are set-point offsets of the joints from where they are, in units of
+/// [`PD_OFFSET_MAX_RAD`], and the env's torque commands are the scripted expert's PD law
+/// towards them, τ = K_P·offset − K_D·q̇, as a share of each joint's maximum torque, clamped to
+/// [−1, 1]. The gripper's command passes through. `state` is the env's raw state vector
+/// (`corvid_env::STATE_NAMES`: joint angles at 0–2, their rates at 4–6). At a zero action the
+/// joints are braked, where a torque of zero lets them coast.
+pub fn pd_torques(action: &[f32], state: &[f32; corvid_env::STATE_DIM]) -> [f32; 4] {
+    use corvid_env::expert::{KD, KP};
+    use corvid_env::params::MAX_JOINT_TORQUE_NM;
+    let mut out = [0.0; 4];
+    for i in 0..3 {
+        let tau = KP[i] * action[i] * PD_OFFSET_MAX_RAD - KD[i] * state[4 + i];
+        out[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
+    }
+    out[3] = action[3];
+    out
+}
+
 /// Samples `a = μ + σ·ε` for every row.
 pub fn sample(mean: &[f32], std: &[f32], rng: &mut Rng) -> Vec<f32> {
     mean.iter()
@@ -167,6 +191,27 @@ pub fn entropy(std: &[f32], dim: usize) -> Vec<f32> {
 
 #[cfg(test)]
 mod tests {
+    /// The PD action mode: a zero action brakes a moving joint, a full one asks for the joint's
+    /// whole torque, and the gripper's command passes through.
+    #[test]
+    fn pd_torques_brake_at_zero_and_saturate_at_full_action() {
+        let mut state = [0.0; corvid_env::STATE_DIM];
+        state[4] = 2.0; // j1 turning at 2 rad/s
+        state[6] = -3.0; // j3 the other way
+        let braked = pd_torques(&[0.0, 0.0, 0.0, 0.7], &state);
+        assert!(braked[0] < 0.0 && braked[2] > 0.0, "{braked:?}");
+        assert_eq!(braked[1], 0.0);
+        assert_eq!(braked[3], 0.7);
+        // Joints 1 and 2 saturate; the wrist's K_P·0.1 rad is 0.6 of its 0.8 N·m.
+        let full = pd_torques(&[1.0, -1.0, 1.0, -1.0], &[0.0; corvid_env::STATE_DIM]);
+        assert_eq!(full, [1.0, -1.0, 0.75, -1.0]);
+        // A small offset on a joint at rest: the proportional law, K_P·offset / τ_max.
+        let half = pd_torques(&[0.02, 0.0, 0.0, 0.0], &[0.0; corvid_env::STATE_DIM]);
+        let want = corvid_env::expert::KP[0] * 0.02 * PD_OFFSET_MAX_RAD
+            / corvid_env::params::MAX_JOINT_TORQUE_NM[0];
+        assert!((half[0] - want).abs() < 1e-6, "{} {want}", half[0]);
+    }
+
     use super::*;
 
     #[test]

@@ -214,6 +214,13 @@ pub struct TrainConfig {
     /// the study's result.
     #[serde(default)]
     pub actor_sees_state: bool,
+    /// The PD action mode for a state policy (off; needs `actor_sees_state`): the policy's
+    /// three joint outputs are set-point offsets (±1 = ±`policy::PD_OFFSET_MAX_RAD`) and the
+    /// env gets the scripted expert's PD torques towards them ([`policy::pd_torques`]), so a
+    /// zero action brakes the arm. The learner scores the policy's own outputs; DAgger's
+    /// labels from such a teacher are the torques it commands.
+    #[serde(default)]
+    pub joint_offset_actions: bool,
     /// A training aid, not the paper's (0 = off): an auxiliary head on the trunk predicts the
     /// scene's privileged positions ([`AUX_STATE_ENTRIES`]: the tool's pose, its handle and
     /// the object, in metres and as cos/sin), and this weight times their mean squared error
@@ -476,6 +483,7 @@ impl Default for TrainConfig {
             kfac_value_own_trust_region: false,
             critic_sees_state: false,
             actor_sees_state: false,
+            joint_offset_actions: false,
             aux_state_coef: 0.0,
             aux_state_targets: AuxTargetSet::Scene,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
@@ -613,6 +621,9 @@ impl TrainConfig {
                     "{name}: a setting of the scripted expert; it does not apply to a dagger_teacher_checkpoint"
                 ));
             }
+        }
+        if self.joint_offset_actions && !self.actor_sees_state {
+            return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
         }
         if self.actor_sees_state {
             if !self.critic_sees_state {
@@ -782,6 +793,7 @@ impl TrainConfig {
             init: self.init,
             critic_sees_state: self.critic_sees_state,
             actor_sees_state: self.actor_sees_state,
+            joint_offset_actions: self.joint_offset_actions,
             aux_outputs: if self.aux_state_coef > 0.0 {
                 self.aux_state_targets.outputs()
             } else {
@@ -1295,9 +1307,17 @@ impl Trainer {
                     }
                 }
             }
+            let pd = self.config.joint_offset_actions;
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
-                .map(|a| [a[0], a[1], a[2], a[3]])
+                .zip(&self.state)
+                .map(|(a, st)| {
+                    if pd {
+                        policy::pd_torques(a, st)
+                    } else {
+                        [a[0], a[1], a[2], a[3]]
+                    }
+                })
                 .collect();
             let out = self.venv.step(&acts)?;
             // Values of the final observations of truncated episodes, for the bootstrap.
@@ -1681,6 +1701,15 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("actor_sees_state"));
+        // The PD action mode is a state policy's.
+        let pd_pixels = TrainConfig {
+            joint_offset_actions: true,
+            ..Default::default()
+        };
+        assert!(pd_pixels
+            .validate()
+            .unwrap_err()
+            .contains("joint_offset_actions"));
         // A state-policy teacher is DAgger's, and the scripted expert's settings do not apply.
         let teacher = TrainConfig {
             dagger_teacher_checkpoint: Some("results/x".into()),
