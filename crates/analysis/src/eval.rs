@@ -631,7 +631,7 @@ mod tests {
         };
         let (pd_trace, _) = run(&pd_agent).unwrap();
         let first = pd_trace.steps[0].action;
-        let mut f = pd.forward(&[], &vec![0.0; PROPRIO_IN], 1);
+        let mut f = pd.forward(&[], &[0.0; PROPRIO_IN], 1);
         let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
         env.set_obs_mode(ObsMode::State);
         let (obs, _) = env.reset(Some(2), None).unwrap();
