@@ -4,16 +4,7 @@ use super::*;
 
 /// A checkpoint folder from a path that is one, or a run folder holding checkpoints.
 pub(crate) fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
-    if path.join("state.json").exists() {
-        return Ok(path.to_path_buf());
-    }
-    if path.join("checkpoints").exists() {
-        return Ok(corvid_rl::checkpoint::latest(path)?);
-    }
-    bail!(
-        "{}: neither a checkpoint folder (state.json) nor a run folder (checkpoints/)",
-        path.display()
-    )
+    Ok(corvid_rl::checkpoint::resolve(path)?)
 }
 
 #[allow(clippy::too_many_arguments)]

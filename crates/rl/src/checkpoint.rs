@@ -55,6 +55,9 @@ pub enum CheckpointError {
     /// There is no checkpoint to resume from.
     #[error("no checkpoint in {0} (the file checkpoints/latest is missing): nothing to resume")]
     Missing(PathBuf),
+    /// The path names neither a checkpoint folder nor a run folder.
+    #[error("{0}: neither a checkpoint folder (state.json) nor a run folder (checkpoints/)")]
+    NotACheckpoint(PathBuf),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -453,6 +456,19 @@ pub fn prune(run_dir: &Path, keep: usize) -> Result<usize, CheckpointError> {
     Ok(deleted)
 }
 
+/// A checkpoint folder from what a user names: the folder itself (it holds `state.json`), or a
+/// run folder (it holds `checkpoints/`), whose latest checkpoint it is. Anything else is an
+/// error naming the path.
+pub fn resolve(path: &Path) -> Result<PathBuf, CheckpointError> {
+    if path.join("state.json").is_file() {
+        return Ok(path.to_path_buf());
+    }
+    if path.join("checkpoints").is_dir() {
+        return latest(path);
+    }
+    Err(CheckpointError::NotACheckpoint(path.to_path_buf()))
+}
+
 /// The folder `checkpoints/latest` names in `run_dir`.
 pub fn latest(run_dir: &Path) -> Result<PathBuf, CheckpointError> {
     let root = run_dir.join("checkpoints");
@@ -534,19 +550,31 @@ pub fn load_policy(
 > {
     let (cfg, net) = load_network(dir)?;
     let json = read_state_json(dir)?;
+    let norm = read_norm(dir, &json, "normalizer", crate::network::PROPRIO_IN)?;
+    Ok((cfg, net, norm))
+}
+
+/// Reads the running normaliser saved under `prefix` (`{prefix}.mean`, `.var`, `.count`), of
+/// width `dim`, from a checkpoint folder's `state.safetensors`, after checking its digest.
+fn read_norm(
+    dir: &Path,
+    json: &StateJson,
+    prefix: &str,
+    dim: usize,
+) -> Result<crate::normalizer::RunningNorm, CheckpointError> {
     let path = dir.join("state.safetensors");
     let bytes = read(&path)?;
     if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
         return Err(corrupt(&path, "its digest does not match state.json"));
     }
     let r = TensorReader::new(&path, &bytes)?;
-    let mut norm = crate::normalizer::RunningNorm::new(crate::network::PROPRIO_IN);
-    r.f64_into("normalizer.mean", &mut norm.mean)?;
-    r.f64_into("normalizer.var", &mut norm.var)?;
+    let mut norm = crate::normalizer::RunningNorm::new(dim);
+    r.f64_into(&format!("{prefix}.mean"), &mut norm.mean)?;
+    r.f64_into(&format!("{prefix}.var"), &mut norm.var)?;
     let mut count = [0.0];
-    r.f64_into("normalizer.count", &mut count)?;
+    r.f64_into(&format!("{prefix}.count"), &mut count)?;
     norm.count = count[0];
-    Ok((cfg, net, norm))
+    Ok(norm)
 }
 
 /// Loads a state policy's state normaliser (`actor_sees_state`: it acts on the normalised
@@ -558,19 +586,7 @@ pub fn load_state_norm(
     if !json.config.actor_sees_state {
         return Ok(None);
     }
-    let path = dir.join("state.safetensors");
-    let bytes = read(&path)?;
-    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
-        return Err(corrupt(&path, "its digest does not match state.json"));
-    }
-    let r = TensorReader::new(&path, &bytes)?;
-    let mut norm = crate::normalizer::RunningNorm::new(corvid_env::STATE_DIM);
-    r.f64_into("critic_norm.mean", &mut norm.mean)?;
-    r.f64_into("critic_norm.var", &mut norm.var)?;
-    let mut count = [0.0];
-    r.f64_into("critic_norm.count", &mut count)?;
-    norm.count = count[0];
-    Ok(Some(norm))
+    read_norm(dir, &json, "critic_norm", corvid_env::STATE_DIM).map(Some)
 }
 
 fn fill_network(
@@ -1063,6 +1079,14 @@ mod tests {
             .clone()
             .expect("the teacher is loaded");
         assert_eq!(loaded.net, teacher.net);
+        // The run folder names the same teacher (its latest checkpoint); a folder that is
+        // neither is refused by name.
+        let from_run = crate::dagger::StatePolicyTeacher::load(&root.join("teacher")).unwrap();
+        assert_eq!(from_run.net, teacher.net);
+        let err = crate::dagger::StatePolicyTeacher::load(&root.join("nothing"))
+            .map(|_| ())
+            .expect_err("refused");
+        assert!(err.contains("neither a checkpoint folder"), "{err}");
         // Its labels are the teacher network's own means at the states.
         let raw: Vec<f32> = student.state.iter().flatten().copied().collect();
         let mut f = teacher

@@ -67,12 +67,8 @@ pub struct StatePolicyTeacher {
 impl StatePolicyTeacher {
     /// Loads the teacher from a checkpoint folder or a run folder (its latest checkpoint).
     pub fn load(path: &std::path::Path) -> Result<StatePolicyTeacher, String> {
-        let dir = if path.join("state.json").is_file() {
-            path.to_path_buf()
-        } else {
-            crate::checkpoint::latest(&path.join("checkpoints"))
-                .map_err(|e| format!("dagger_teacher_checkpoint {}: {e}", path.display()))?
-        };
+        let dir = crate::checkpoint::resolve(path)
+            .map_err(|e| format!("dagger_teacher_checkpoint {}: {e}", path.display()))?;
         let bad = |e: crate::checkpoint::CheckpointError| {
             format!("dagger_teacher_checkpoint {}: {e}", dir.display())
         };

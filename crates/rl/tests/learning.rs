@@ -18,7 +18,7 @@ use corvid_env::rng::Rng;
 use corvid_rl::dagger::{DaggerDataset, KeepSteps};
 use corvid_rl::kfac::StatSubsample;
 use corvid_rl::learn::{imitate, learn, Batch, Optimizer};
-use corvid_rl::network::{NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
+use corvid_rl::network::{Forward, NetConfig, Network, ACTION_DIM, IMAGE_HW, PROPRIO_IN, STACK};
 use corvid_rl::policy;
 use corvid_rl::trainer::{ImitationLoss, Learner, TrainConfig, AUX_STATE_ENTRIES};
 
@@ -108,25 +108,8 @@ fn train_bar_with(config: &TrainConfig, updates: usize, noise: BarNoise) -> (Vec
                 }
             }
         };
-        // One-step episodes: the return is the reward, the advantage r − v.
-        let reward: Vec<f32> = (0..BAR_BATCH)
-            .map(|b| -(actions[b * ACTION_DIM] - target[b]).powi(2))
-            .collect();
-        let advantages = reward.iter().zip(&f.value).map(|(r, v)| r - v).collect();
-        rewards.push(reward.iter().sum::<f32>() / BAR_BATCH as f32);
-        let batch = Batch {
-            critic_state: Vec::new(),
-            proprio: pr,
-            forward: f,
-            actions,
-            advantages,
-            returns: reward,
-            expert_actions: Vec::new(),
-            aux_targets: Vec::new(),
-            noise_prev,
-            noise_links: Vec::new(),
-            frame_stride: None,
-        };
+        let (batch, reward) = one_step_batch(f, pr, Vec::new(), actions, &target, noise_prev, None);
+        rewards.push(reward);
         let report = learn(
             &mut net,
             &mut opt,
@@ -145,6 +128,44 @@ fn train_bar_with(config: &TrainConfig, updates: usize, noise: BarNoise) -> (Vec
         }
     }
     (rewards, kls)
+}
+
+/// The batch of a one-step bandit whose reward is −(a₀ − target)²: each episode is one step,
+/// so the return is the reward and the advantage r − v. Returns the batch and its mean reward.
+fn one_step_batch(
+    forward: Forward,
+    proprio: Vec<f32>,
+    critic_state: Vec<f32>,
+    actions: Vec<f32>,
+    target: &[f32],
+    noise_prev: Vec<f32>,
+    frame_stride: Option<usize>,
+) -> (Batch, f32) {
+    let reward: Vec<f32> = target
+        .iter()
+        .enumerate()
+        .map(|(b, x)| -(actions[b * ACTION_DIM] - x).powi(2))
+        .collect();
+    let advantages = reward
+        .iter()
+        .zip(&forward.value)
+        .map(|(r, v)| r - v)
+        .collect();
+    let mean = reward.iter().sum::<f32>() / reward.len() as f32;
+    let batch = Batch {
+        critic_state,
+        proprio,
+        forward,
+        actions,
+        advantages,
+        returns: reward,
+        expert_actions: Vec::new(),
+        aux_targets: Vec::new(),
+        noise_prev,
+        noise_links: Vec::new(),
+        frame_stride,
+    };
+    (batch, mean)
 }
 
 fn tail_mean(xs: &[f32]) -> f32 {
@@ -254,24 +275,9 @@ fn train_state_bar(config: &TrainConfig, updates: usize, informative: bool) -> V
         let mut f = net.forward(&[], &pr, BAR_BATCH);
         net.critic_from_state(&mut f, &state);
         let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
-        let reward: Vec<f32> = (0..BAR_BATCH)
-            .map(|b| -(actions[b * ACTION_DIM] - target[b]).powi(2))
-            .collect();
-        let advantages = reward.iter().zip(&f.value).map(|(r, v)| r - v).collect();
-        rewards.push(reward.iter().sum::<f32>() / BAR_BATCH as f32);
-        let batch = Batch {
-            critic_state: state,
-            proprio: pr,
-            forward: f,
-            actions,
-            advantages,
-            returns: reward,
-            expert_actions: Vec::new(),
-            aux_targets: Vec::new(),
-            noise_prev: Vec::new(),
-            noise_links: Vec::new(),
-            frame_stride: Some(BAR_BATCH),
-        };
+        let (batch, reward) =
+            one_step_batch(f, pr, state, actions, &target, Vec::new(), Some(BAR_BATCH));
+        rewards.push(reward);
         learn(
             &mut net,
             &mut opt,
@@ -648,7 +654,6 @@ use corvid_env::render::Renderer;
 use corvid_env::vec_env::VecEnv;
 use corvid_env::ToolChoice;
 use corvid_rl::gae::{gae, Transition};
-use corvid_rl::network::Forward;
 use corvid_rl::normalizer::RunningNorm;
 
 /// Parallel envs.
