@@ -966,6 +966,16 @@ mod tests {
                 },
             ),
             (
+                // PPO: its minibatches are shuffled by the learner's generator, which must
+                // travel with RMSprop's averages.
+                "ppo-state-policy",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    ..small(Learner::Ppo)
+                },
+            ),
+            (
                 // Each worker's exploration noise must travel (a fresh draw would change the
                 // actions).
                 "acktr-correlated-noise",

@@ -46,15 +46,20 @@ impl Optimizer {
                 },
                 net,
             ))),
-            Learner::A2c => {
+            Learner::A2c | Learner::Ppo => {
                 let shapes: Vec<(String, usize)> = net
                     .params()
                     .into_iter()
                     .map(|(n, p)| (n, p.len()))
                     .collect();
+                let lr = if config.learner == Learner::Ppo {
+                    config.ppo_lr
+                } else {
+                    config.a2c_lr
+                };
                 Optimizer::Rmsprop(Rmsprop::new(
                     RmspropConfig {
-                        lr: config.a2c_lr,
+                        lr,
                         ..Default::default()
                     },
                     &shapes,
@@ -178,6 +183,12 @@ pub fn learn(
     batch: Batch,
     patch_buffer: &mut Vec<f32>,
 ) -> LearnReport {
+    if config.learner == Learner::Ppo {
+        return match opt {
+            Optimizer::Rmsprop(rmsprop) => crate::ppo::learn_ppo(net, rmsprop, rng, config, batch),
+            Optimizer::Kfac(_) => panic!("learner = \"ppo\" steps with RMSprop, not K-FAC"),
+        };
+    }
     let Batch {
         proprio,
         critic_state,

@@ -1,6 +1,6 @@
 //! The learner of Corvid: the paper's network as explicit layers over faer's matrix products, each
 //! with `forward` and `backward` proven by finite differences ([`layers`], [`network`]); the
-//! Gaussian policy, GAE, K-FAC (ACKTR) and RMSprop (A2C); one learner step on any batch
+//! Gaussian policy, GAE, K-FAC (ACKTR), RMSprop (A2C) and PPO (a state policy's); one learner step on any batch
 //! ([`learn`]), the training loop over ReachDrag ([`trainer`]), checkpoints and TensorBoard.
 #![warn(missing_docs)]
 
@@ -18,6 +18,7 @@ pub mod network;
 pub mod normalizer;
 pub mod patch_gram;
 pub mod policy;
+pub mod ppo;
 pub mod rmsprop;
 pub mod run;
 pub mod tensorboard;

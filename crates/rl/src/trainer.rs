@@ -35,6 +35,11 @@ pub enum Learner {
     Acktr,
     /// A2C with RMSprop (the baseline).
     A2c,
+    /// PPO (Schulman et al. 2017; not the paper's): the clipped surrogate, `ppo_epochs` passes
+    /// over each update's batch in `ppo_minibatches` shuffled minibatches, each step RMSprop's
+    /// at `ppo_lr`. A state policy's only (`actor_sees_state`): the minibatches are forwarded
+    /// again from the states, and the rollout keeps no pixels for that.
+    Ppo,
 }
 
 /// DAgger's imitation loss.
@@ -70,7 +75,7 @@ pub struct TrainConfig {
     pub value_coef: f32,
     /// Weight of the entropy bonus.
     pub entropy_coef: f32,
-    /// `acktr` or `a2c`.
+    /// `acktr`, `a2c` or `ppo`.
     pub learner: Learner,
     /// K-FAC learning rate.
     pub kfac_lr: f32,
@@ -164,6 +169,18 @@ pub struct TrainConfig {
     pub init: crate::network::Init,
     /// RMSprop learning rate (A2C).
     pub a2c_lr: f32,
+    /// PPO's RMSprop learning rate (`learner = "ppo"`).
+    #[serde(default = "ppo_default_lr")]
+    pub ppo_lr: f32,
+    /// PPO: passes over each update's batch.
+    #[serde(default = "ppo_default_epochs")]
+    pub ppo_epochs: usize,
+    /// PPO: shuffled minibatches per pass (each of about batch / this many samples).
+    #[serde(default = "ppo_default_minibatches")]
+    pub ppo_minibatches: usize,
+    /// PPO: the probability ratio's clip ε (the surrogate is flat outside [1 − ε, 1 + ε]).
+    #[serde(default = "ppo_default_clip")]
+    pub ppo_clip: f32,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
@@ -417,6 +434,18 @@ fn one_f32() -> f32 {
 fn one() -> u64 {
     1
 }
+fn ppo_default_lr() -> f32 {
+    3e-4
+}
+fn ppo_default_epochs() -> usize {
+    4
+}
+fn ppo_default_minibatches() -> usize {
+    4
+}
+fn ppo_default_clip() -> f32 {
+    0.2
+}
 fn curriculum_default_k() -> u32 {
     20
 }
@@ -494,6 +523,10 @@ impl Default for TrainConfig {
             env_handle_width_m: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
+            ppo_lr: ppo_default_lr(),
+            ppo_epochs: ppo_default_epochs(),
+            ppo_minibatches: ppo_default_minibatches(),
+            ppo_clip: ppo_default_clip(),
             state_independent_std: false,
             log_std_init: 0.0,
             action_noise_correlation: 0.0,
@@ -547,6 +580,10 @@ impl TrainConfig {
             ("kfac_kl_clip", self.kfac_kl_clip),
             ("kfac_damping", self.kfac_damping),
             ("a2c_lr", self.a2c_lr),
+            ("ppo_lr", self.ppo_lr),
+            ("ppo_clip", self.ppo_clip),
+            ("ppo_epochs", self.ppo_epochs as f32),
+            ("ppo_minibatches", self.ppo_minibatches as f32),
             ("kfac_eig_every", self.kfac_eig_every as f32),
             ("kfac_stats_every", self.kfac_stats_every as f32),
             ("kfac_stat_rows_fraction", self.kfac_stat_rows_fraction),
@@ -565,6 +602,30 @@ impl TrainConfig {
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} must be in [0, 1], got {v}"));
+            }
+        }
+        if self.learner == Learner::Ppo {
+            if !self.actor_sees_state {
+                return Err("learner = \"ppo\" is for a state policy (actor_sees_state = true): its minibatches are forwarded again from the states, and a pixel rollout keeps no frames for that".into());
+            }
+            if self.ppo_minibatches > self.num_steps * self.workers.len() {
+                return Err(format!(
+                    "ppo_minibatches {} exceeds the batch of num_steps × workers = {} samples",
+                    self.ppo_minibatches,
+                    self.num_steps * self.workers.len()
+                ));
+            }
+            if self.action_noise_correlation > 0.0 {
+                return Err(
+                    "learner = \"ppo\" scores i.i.d. actions: set action_noise_correlation = 0"
+                        .into(),
+                );
+            }
+            if self.dagger_imitation_coef > 0.0 {
+                return Err(
+                    "dagger_imitation_coef: learner = \"ppo\" has no imitation loss; set it to 0"
+                        .into(),
+                );
             }
         }
         self.expert_starts()
@@ -1541,6 +1602,55 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ppo_is_a_state_policys_learner_and_its_settings_are_checked() {
+        let state = TrainConfig {
+            learner: Learner::Ppo,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..Default::default()
+        };
+        state.validate().unwrap();
+        let refused = |c: TrainConfig, what: &str| {
+            let e = c.validate().expect_err(what);
+            assert!(e.contains(what), "{e}");
+        };
+        refused(
+            TrainConfig {
+                actor_sees_state: false,
+                ..state.clone()
+            },
+            "actor_sees_state",
+        );
+        refused(
+            TrainConfig {
+                ppo_clip: 0.0,
+                ..state.clone()
+            },
+            "ppo_clip",
+        );
+        refused(
+            TrainConfig {
+                ppo_minibatches: 10_000,
+                ..state.clone()
+            },
+            "ppo_minibatches",
+        );
+        refused(
+            TrainConfig {
+                dagger_imitation_coef: 1.0,
+                ..state.clone()
+            },
+            "dagger_imitation_coef",
+        );
+        // An older config, written before the PPO keys, still parses with PPO's defaults.
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        let without: Vec<&str> = text.lines().filter(|l| !l.starts_with("ppo_")).collect();
+        assert!(without.len() < text.lines().count());
+        let old: TrainConfig = toml::from_str(&without.join("\n")).unwrap();
+        assert_eq!((old.ppo_epochs, old.ppo_minibatches), (4, 4));
+    }
 
     #[test]
     fn the_auxiliary_head_has_one_output_per_target_and_is_opt_in() {

@@ -323,6 +323,40 @@ fn acktr_state_policy_learns_the_bar_from_the_state_and_nothing_blind() {
     );
 }
 
+/// PPO (`learner = "ppo"`, a state policy's learner): the same state bandit, learnt through
+/// its clipped surrogate over shuffled minibatches, and nothing when the target's entry is
+/// noise. Measured (150 updates, ≈ 2 s): seeds 3 / 7 / 11 go −0.54 / −0.62 / −0.61 → −0.026 /
+/// −0.025 / −0.023, blind −0.41 / −0.42 / −0.44. With the surrogate's weights' sign flipped
+/// it goes −1.08 → −2.63 and fails; steps that are never applied fail it too.
+#[test]
+fn ppo_state_policy_learns_the_bar_from_the_state_and_nothing_blind() {
+    let config = TrainConfig {
+        critic_sees_state: true,
+        actor_sees_state: true,
+        ..bar_config(Learner::Ppo)
+    };
+    let score = |informative: bool| {
+        let r = train_state_bar(&config, 150, informative);
+        let (first, last) = (
+            r[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
+            tail_mean(&r),
+        );
+        eprintln!(
+            "PPO state policy, informative {informative}: mean reward {first:.3} -> {last:.3}"
+        );
+        last
+    };
+    let (seeing, blind) = (score(true), score(false));
+    assert!(
+        seeing > BAR_PASS,
+        "PPO's state policy did not learn: {seeing:.3} ≤ {BAR_PASS}"
+    );
+    assert!(
+        blind < -0.25,
+        "the blind control scored {blind:.3}: the test cannot fail"
+    );
+}
+
 /// Correlated exploration (`action_noise_correlation` ρ = 0.9): each batch slot is a worker
 /// whose noise drifts across updates, and the learner scores each action under its conditional
 /// distribution given the worker's previous noise. It must learn the bar as the i.i.d. learner
