@@ -577,6 +577,37 @@ fn read_norm(
     Ok(norm)
 }
 
+/// What a run with `init_checkpoint` starts from: the network, the proprioception normaliser
+/// and a state policy's state normaliser of the checkpoint `path` names (a checkpoint folder or
+/// a run folder's latest). Its network settings must be `net_config`; the message names the
+/// path.
+#[allow(clippy::type_complexity)]
+pub fn load_init(
+    path: &Path,
+    net_config: crate::network::NetConfig,
+) -> Result<
+    (
+        crate::network::Network,
+        crate::normalizer::RunningNorm,
+        Option<crate::normalizer::RunningNorm>,
+    ),
+    String,
+> {
+    let bad = |e: CheckpointError| format!("init_checkpoint {}: {e}", path.display());
+    let dir = resolve(path).map_err(bad)?;
+    let (cfg, net, norm) = load_policy(&dir).map_err(bad)?;
+    if cfg.net_config() != net_config {
+        return Err(format!(
+            "init_checkpoint {}: its network settings are not this run's ({:?}, this run {:?})",
+            dir.display(),
+            cfg.net_config(),
+            net_config
+        ));
+    }
+    let state = load_state_norm(&dir).map_err(bad)?;
+    Ok((net, norm, state))
+}
+
 /// Loads a state policy's state normaliser (`actor_sees_state`: it acts on the normalised
 /// state vector) from a checkpoint folder; `None` for a policy that reads pixels.
 pub fn load_state_norm(
@@ -1132,6 +1163,58 @@ mod tests {
         .expect("refused")
         .to_string();
         assert!(err.contains("not a state policy"), "{err}");
+        let _ = fs::remove_dir_all(&root);
+    }
+
+    /// A warm start: the network and both normalisers are the checkpoint's, the optimizer
+    /// starts fresh, a resumed warm-started run continues exactly, and a checkpoint of another
+    /// network is refused by name.
+    #[test]
+    fn a_warm_start_begins_from_the_checkpoints_network_and_normalisers() {
+        let root = std::env::temp_dir().join(format!("corvid-warm-start-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        let cfg = TrainConfig {
+            num_steps: 20,
+            workers: vec!["T".into(), "I".into()],
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..Default::default()
+        };
+        let mut source = Trainer::new(cfg.clone()).unwrap();
+        for _ in 0..2 {
+            source.update().unwrap();
+        }
+        save(&source, &root.join("source")).unwrap();
+        let warm_cfg = TrainConfig {
+            init_checkpoint: Some(root.join("source").display().to_string()),
+            curriculum: true,
+            ..cfg.clone()
+        };
+        let warm = Trainer::new(warm_cfg.clone()).unwrap();
+        assert_eq!(warm.net, source.net);
+        assert_eq!(warm.norm, source.norm);
+        assert_eq!(warm.critic_norm, source.critic_norm);
+        assert_ne!(warm.net, Trainer::new(cfg.clone()).unwrap().net);
+        // Resume: the run's own checkpoint replaces the warm start, exactly.
+        let mut straight = Trainer::new(warm_cfg.clone()).unwrap();
+        let want: Vec<_> = (0..4).map(|_| key(&straight.update().unwrap())).collect();
+        let mut first = Trainer::new(warm_cfg.clone()).unwrap();
+        for _ in 0..2 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &root.join("warm")).unwrap();
+        let mut resumed = load(&saved).unwrap();
+        let got: Vec<_> = (0..2).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[2..], &got[..]);
+        // A pixel policy's checkpoint does not fit a state policy.
+        let err = Trainer::new(TrainConfig {
+            actor_sees_state: false,
+            ..warm_cfg
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("not this run's"), "{err}");
         let _ = fs::remove_dir_all(&root);
     }
 

@@ -391,6 +391,15 @@ pub struct TrainConfig {
     /// keep that checkpoint as it is.
     #[serde(default)]
     pub dagger_teacher_checkpoint: Option<String>,
+    /// A warm start (not the paper's; none = random weights): the network, the
+    /// proprioception normaliser and a state policy's state normaliser start as in this
+    /// checkpoint (a checkpoint folder, or a run folder's latest checkpoint, relative to where
+    /// `corvid train` runs), whose network settings must be this run's. Everything else — the
+    /// optimizer, the return normaliser, the envs, the curriculum — starts fresh, and the
+    /// checkpoint's log-std replaces `log_std_init`. A resumed run reads it again before its
+    /// own checkpoint replaces it: keep that checkpoint as it is.
+    #[serde(default)]
+    pub init_checkpoint: Option<String>,
     /// The dataset keeps, of each episode, the observations of its first
     /// `dagger_replay_keep_first` steps and then of one step in `dagger_replay_keep_every`
     /// (1 = every step, as before), so the same capacity holds that many times more episodes
@@ -557,6 +566,7 @@ impl Default for TrainConfig {
             dagger_teacher_gain_scale: 1.0,
             dagger_teacher_action_noise: 0.0,
             dagger_teacher_checkpoint: None,
+            init_checkpoint: None,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
             dagger_replay_keep_every: 1,
@@ -1100,6 +1110,18 @@ impl Trainer {
     pub fn new(config: TrainConfig) -> Result<Trainer, EnvError> {
         let mut net = Network::new(config.net_config(), config.seed);
         net.log_std.fill(config.log_std_init);
+        let mut norm = RunningNorm::new(PROPRIO_IN);
+        let mut critic_norm = RunningNorm::new(STATE_DIM);
+        if let Some(path) = &config.init_checkpoint {
+            let (init, proprio, state) =
+                crate::checkpoint::load_init(std::path::Path::new(path), config.net_config())
+                    .map_err(EnvError::BadSetting)?;
+            net = init;
+            norm = proprio;
+            if let Some(state) = state {
+                critic_norm = state;
+            }
+        }
         let state_teacher = config
             .dagger_teacher_checkpoint
             .as_ref()
@@ -1136,7 +1158,7 @@ impl Trainer {
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
             proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
             state: first.iter().map(|(s, _)| s.state).collect(),
-            critic_norm: RunningNorm::new(STATE_DIM),
+            critic_norm,
             tools: first.iter().map(|(_, i)| i.tool).collect(),
             episode_return: vec![0.0; n],
             episode_grasped: vec![false; n],
@@ -1146,7 +1168,7 @@ impl Trainer {
             config,
             net,
             opt,
-            norm: RunningNorm::new(PROPRIO_IN),
+            norm,
             venv,
             rng: Rng::new(config_seed ^ 0xC0FFEE),
             updates_done: 0,
