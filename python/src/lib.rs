@@ -630,7 +630,7 @@ fn train(
         | RunError::Checkpoint(CheckpointError::Corrupt { .. }) => {
             PyValueError::new_err(e.to_string())
         }
-        RunError::Checkpoint(CheckpointError::Missing(_)) => {
+        RunError::Checkpoint(CheckpointError::Missing(_) | CheckpointError::NotACheckpoint(_)) => {
             pyo3::exceptions::PyFileNotFoundError::new_err(e.to_string())
         }
         RunError::Io { .. } | RunError::Checkpoint(CheckpointError::Io { .. }) => {
