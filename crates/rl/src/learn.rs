@@ -139,6 +139,12 @@ pub struct LearnReport {
     pub aux_mse: f32,
 }
 
+/// The value head's share of the Fisher's KL model between two passes of a batch:
+/// 2·mean((v_new − v_old)²) (the Fisher pass treats v as a Gaussian whose score has variance 4).
+pub(crate) fn value_kl(before: &[f32], after: &[f32]) -> f32 {
+    2.0 * mean(before.iter().zip(after).map(|(a, b)| (a - b).powi(2)))
+}
+
 /// Mean in f64 of `v` as f32 (NaN when empty).
 pub(crate) fn mean(v: impl Iterator<Item = f32>) -> f32 {
     let (s, n) = v.fold((0.0f64, 0u32), |(s, n), x| (s + x as f64, n + 1));
@@ -394,13 +400,7 @@ pub fn learn(
             condition(&after.mean, &after.std)
         };
         report.kl = gaussian_kl(&step_mean, &step_std, &after_mean, &after_std, ACTION_DIM) as f32;
-        report.kl_value = 2.0
-            * mean(
-                f.value
-                    .iter()
-                    .zip(&after.value)
-                    .map(|(a, b)| (a - b).powi(2)),
-            );
+        report.kl_value = value_kl(&f.value, &after.value);
         report.phases_ms[5] = t.elapsed().as_secs_f32() * 1e3;
     }
     *patch_buffer = patches;

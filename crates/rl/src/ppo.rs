@@ -15,7 +15,7 @@
 
 use corvid_env::rng::Rng;
 
-use crate::learn::{gaussian_kl, mean, Batch, LearnReport};
+use crate::learn::{gaussian_kl, mean, value_kl, Batch, LearnReport};
 use crate::network::{Network, ACTION_DIM, CRITIC_STATE_IN, PROPRIO_IN};
 use crate::policy;
 use crate::rmsprop::Rmsprop;
@@ -151,13 +151,7 @@ pub fn learn_ppo(
         let mut after = net.forward(&[], &proprio, total);
         net.critic_from_state(&mut after, &critic_state);
         report.kl = gaussian_kl(&f.mean, &f.std, &after.mean, &after.std, ACTION_DIM) as f32;
-        report.kl_value = 2.0
-            * mean(
-                f.value
-                    .iter()
-                    .zip(&after.value)
-                    .map(|(a, b)| (a - b).powi(2)),
-            );
+        report.kl_value = value_kl(&f.value, &after.value);
         report.phases_ms[5] = t.elapsed().as_secs_f32() * 1e3;
     }
     report

@@ -298,29 +298,7 @@ fn train_state_bar(config: &TrainConfig, updates: usize, informative: bool) -> V
 /// blind optimum, a₀ = 0 without noise, is −0.33).
 #[test]
 fn acktr_state_policy_learns_the_bar_from_the_state_and_nothing_blind() {
-    let config = TrainConfig {
-        critic_sees_state: true,
-        actor_sees_state: true,
-        ..bar_config(Learner::Acktr)
-    };
-    let score = |informative: bool| {
-        let r = train_state_bar(&config, 220, informative);
-        let (first, last) = (
-            r[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
-            tail_mean(&r),
-        );
-        eprintln!("state policy, informative {informative}: mean reward {first:.3} -> {last:.3}");
-        last
-    };
-    let (seeing, blind) = (score(true), score(false));
-    assert!(
-        seeing > BAR_PASS,
-        "the state policy did not learn: {seeing:.3} ≤ {BAR_PASS}"
-    );
-    assert!(
-        blind < -0.25,
-        "the blind control scored {blind:.3}: the test cannot fail"
-    );
+    assert_state_bar_learns("state policy", Learner::Acktr, 220);
 }
 
 /// PPO (`learner = "ppo"`, a state policy's learner): the same state bandit, learnt through
@@ -330,26 +308,30 @@ fn acktr_state_policy_learns_the_bar_from_the_state_and_nothing_blind() {
 /// it goes −1.08 → −2.63 and fails; steps that are never applied fail it too.
 #[test]
 fn ppo_state_policy_learns_the_bar_from_the_state_and_nothing_blind() {
+    assert_state_bar_learns("PPO state policy", Learner::Ppo, 150);
+}
+
+/// A state policy of `learner` learns the state bandit in `updates` updates, and its blind
+/// control (the target's entry replaced by noise) does not.
+fn assert_state_bar_learns(name: &str, learner: Learner, updates: usize) {
     let config = TrainConfig {
         critic_sees_state: true,
         actor_sees_state: true,
-        ..bar_config(Learner::Ppo)
+        ..bar_config(learner)
     };
     let score = |informative: bool| {
-        let r = train_state_bar(&config, 150, informative);
+        let r = train_state_bar(&config, updates, informative);
         let (first, last) = (
             r[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32,
             tail_mean(&r),
         );
-        eprintln!(
-            "PPO state policy, informative {informative}: mean reward {first:.3} -> {last:.3}"
-        );
+        eprintln!("{name}, informative {informative}: mean reward {first:.3} -> {last:.3}");
         last
     };
     let (seeing, blind) = (score(true), score(false));
     assert!(
         seeing > BAR_PASS,
-        "PPO's state policy did not learn: {seeing:.3} ≤ {BAR_PASS}"
+        "{name} did not learn: {seeing:.3} ≤ {BAR_PASS}"
     );
     assert!(
         blind < -0.25,
