@@ -237,11 +237,19 @@ pub fn run_episode_from(
         }
         _ => Vec::new(),
     };
+    // A policy trained with an action repeat decides every `repeat` steps from its first one.
+    let mut held: Option<[f32; 4]> = None;
     loop {
         let expert_turn = matches!(agent, Agent::Expert) || info.step < handover;
         let action: [f32; 4] = match agent {
             _ if expert_turn => expert.act(&info, &shape),
             Agent::Expert => unreachable!("the expert always acts itself"),
+            Agent::Network { net, .. }
+                if held.is_some()
+                    && (info.step - handover) % net.config.action_repeat.max(1) != 0 =>
+            {
+                held.expect("checked above")
+            }
             Agent::Network {
                 net,
                 norm,
@@ -275,11 +283,13 @@ pub fn run_episode_from(
                     }
                     ActionMode::Sample => policy::sample(&f.mean, &f.std, &mut rng),
                 };
-                if net.config.joint_offset_actions {
+                let command = if net.config.joint_offset_actions {
                     policy::pd_torques(&a, &stacked.state)
                 } else {
                     [a[0], a[1], a[2], a[3]]
-                }
+                };
+                held = Some(command);
+                command
             }
         };
         let step = env.step(&action)?;
@@ -637,5 +647,37 @@ mod tests {
         let (obs, _) = env.reset(Some(2), None).unwrap();
         pd.critic_from_state(&mut f, &state_norm.normalize(&obs.state));
         assert_eq!(first, policy::pd_torques(&f.mean, &obs.state));
+        // With an action repeat of 3 the sampled action changes only every third step, from
+        // the hand-over on (here a hand-over 5 steps before the expert's success).
+        let held = Network::new(
+            NetConfig {
+                action_repeat: 3,
+                ..config
+            },
+            3,
+        );
+        let held_agent = Agent::Network {
+            net: &held,
+            norm: &norm,
+            state_norm: Some(&state_norm),
+            mode: ActionMode::Sample,
+            noise_correlation: 0.0,
+        };
+        let handover = Some(Handover::BeforeSuccess { steps: 40 });
+        let (trace, from) =
+            run_episode_from(&held_agent, tool.clone(), 2, handover, &StartSettings::V0).unwrap();
+        let policy_steps: Vec<[f32; 4]> = trace.steps[from as usize..]
+            .iter()
+            .map(|s| s.action)
+            .collect();
+        assert!(
+            from > 0 && policy_steps.len() > 9,
+            "{from}, {}",
+            policy_steps.len()
+        );
+        for (k, pair) in policy_steps.windows(2).enumerate() {
+            let changed = pair[0] != pair[1];
+            assert_eq!(changed, (k + 1) % 3 == 0, "policy step {}", k + 1);
+        }
     }
 }

@@ -3,11 +3,70 @@
 
 use super::*;
 
-/// Which expert: the gains' scale and the arm-following tolerance (DAgger's teacher options).
+/// Which expert: the gains' scale and the arm-following tolerance (DAgger's teacher options),
+/// and the exploration noise added to its torques.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ExpertVariant {
     pub gain_scale: f32,
     pub follows_arm_rad: f32,
+    /// I.i.d. Gaussian noise of this standard deviation on each joint command (action units,
+    /// before the env's clip to [−1, 1]); 0 = none. The gripper's command is left alone.
+    pub torque_noise: f32,
+    /// With noise: the expert plays noiselessly until this many steps before its own success
+    /// in the same episode, then noisily (the reverse curriculum's start at k = this); an
+    /// episode the noiseless expert fails is left out, as the curriculum leaves it out.
+    pub noise_before_success: Option<u32>,
+    /// The expert's command is taken every this many steps and held between (what a policy
+    /// acting at 100 / N Hz, an action repeat of N, could do); 1 = every step.
+    pub hold_steps: u32,
+}
+
+/// What a policy whose mean is the expert's would achieve with a Gaussian policy's i.i.d.
+/// exploration noise, σ = `noise` on the joints, from step `from_step` on: one episode from
+/// `seed`, the noise seeded by the episode's seed (the same seed gives the same episode).
+fn noisy_expert_episode(
+    env: &mut Env,
+    seed: u64,
+    expert: expert::Expert,
+    noise: f32,
+    from_step: u32,
+    hold_steps: u32,
+) -> std::result::Result<(expert::EpisodeResult, Vec<[f32; 4]>), corvid_env::EnvError> {
+    if noise == 0.0 && hold_steps <= 1 {
+        return expert::run_controller(env, seed, expert);
+    }
+    let mut expert = expert;
+    let mut rng = corvid_env::rng::Rng::new(seed ^ 0x6e6f_6973_795f_6578); // "noisy_ex"
+    let (_, mut info) = env.reset(Some(seed), None)?;
+    let shape = env.tool_shape().expect("reset makes an episode").clone(); // reset succeeded
+    let (mut reward, mut actions) = (0.0, Vec::new());
+    let mut held = [0.0f32; 4];
+    loop {
+        // The expert runs every step (its plan keeps time); its command is taken every
+        // `hold_steps` steps from the start of the noisy part on.
+        let mut action = expert.act(&info, &shape);
+        if info.step >= from_step {
+            if (info.step - from_step) % hold_steps.max(1) == 0 {
+                for a in &mut action[..3] {
+                    *a += noise * corvid_rl::policy::standard_normal(&mut rng);
+                }
+                held = action;
+            }
+            action = held;
+        }
+        actions.push(action.map(|v| v.clamp(-1.0, 1.0)));
+        let step = env.step(&action)?;
+        reward += step.reward;
+        info = step.info;
+        if step.terminated || step.truncated {
+            let result = expert::EpisodeResult {
+                success: step.terminated,
+                steps: info.step,
+                reward,
+            };
+            return Ok((result, actions));
+        }
+    }
 }
 
 impl ExpertVariant {
@@ -80,18 +139,53 @@ pub(crate) fn cmd_expert(
             variant.follows_arm_rad
         );
     }
+    if !(variant.torque_noise.is_finite() && variant.torque_noise >= 0.0) {
+        bail!(
+            "--torque-noise must be a number ≥ 0 (0 = none), got {}",
+            variant.torque_noise
+        );
+    }
+    if variant.hold_steps == 0 {
+        bail!("--hold-steps must be at least 1 (1 = a command every step)");
+    }
     let tools = parse_tools(tool)?;
     let mut report = serde_json::Map::new();
     for kind in tools {
-        let runs: Vec<(expert::EpisodeResult, Vec<[f32; 4]>)> = (0..episodes)
+        let runs: Vec<Option<(expert::EpisodeResult, Vec<[f32; 4]>)>> = (0..episodes)
             .into_par_iter()
             .map(|k| {
                 let mut env = Env::new(ToolChoice::Fixed(kind));
                 env.set_start_settings(*start)?;
-                expert::run_controller(&mut env, seed + k, variant.expert())
+                let from_step = match variant.noise_before_success {
+                    None => 0,
+                    Some(before) => {
+                        let (clean, _) =
+                            expert::run_controller(&mut env, seed + k, variant.expert())?;
+                        if !clean.success {
+                            return Ok(None);
+                        }
+                        clean.steps.saturating_sub(before)
+                    }
+                };
+                noisy_expert_episode(
+                    &mut env,
+                    seed + k,
+                    variant.expert(),
+                    variant.torque_noise,
+                    from_step,
+                    variant.hold_steps,
+                )
+                .map(Some)
             })
             .collect::<Result<_, _>>()?;
-        let (results, actions): (Vec<_>, Vec<_>) = runs.into_iter().unzip();
+        let left_out = runs.iter().filter(|r| r.is_none()).count();
+        let (results, actions): (Vec<_>, Vec<_>) = runs.into_iter().flatten().unzip();
+        if results.is_empty() {
+            bail!(
+                "{}: the noiseless expert failed all {episodes} episodes, so none starts before its success",
+                kind.name()
+            );
+        }
         let (change, variance, saturated) = torque_stats(&actions);
         let n = results.len() as f64;
         let successes = results.iter().filter(|r| r.success).count() as f64;
@@ -104,6 +198,7 @@ pub(crate) fn cmd_expert(
             "torque_step_change_ms": change,
             "torque_variance": variance,
             "torque_saturated_share": saturated,
+            "episodes_left_out": left_out,
         });
         if !as_json {
             say!(
@@ -117,6 +212,9 @@ pub(crate) fn cmd_expert(
                 variance,
                 100.0 * saturated,
             );
+            if left_out > 0 {
+                say!("         ({left_out} episodes the noiseless expert fails are left out)");
+            }
         }
         report.insert(kind.name().to_string(), stats);
     }
@@ -127,6 +225,9 @@ pub(crate) fn cmd_expert(
                 "episodes_per_tool": episodes,
                 "gain_scale": variant.gain_scale,
                 "follows_arm_rad": variant.follows_arm_rad,
+                "torque_noise": variant.torque_noise,
+                "noise_before_success": variant.noise_before_success,
+                "hold_steps": variant.hold_steps,
                 "tools": report,
             })
         );

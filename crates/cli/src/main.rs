@@ -56,6 +56,18 @@ enum Command {
         /// `dagger_teacher_follows_arm_rad`).
         #[arg(long, default_value_t = 0.0)]
         follows_arm_rad: f32,
+        /// I.i.d. Gaussian noise of this standard deviation on the expert's joint commands
+        /// (action units; a Gaussian policy's exploration around the expert's actions); 0 = none.
+        #[arg(long, default_value_t = 0.0)]
+        torque_noise: f32,
+        /// Noiseless, and every step's command, until K steps before the expert's own success,
+        /// then --torque-noise and --hold-steps (the reverse curriculum's start at k = K);
+        /// episodes the noiseless expert fails are left out.
+        #[arg(long, value_name = "K")]
+        noise_before_success: Option<u32>,
+        /// Take the expert's command every N steps and hold it between (an action repeat of N).
+        #[arg(long, default_value_t = 1)]
+        hold_steps: u32,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -481,11 +493,17 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             gain_scale,
             follows_arm_rad,
+            torque_noise,
+            noise_before_success,
+            hold_steps,
             json,
         } => {
             let controller = ExpertVariant {
                 gain_scale,
                 follows_arm_rad,
+                torque_noise,
+                noise_before_success,
+                hold_steps,
             };
             cmd_expert(episodes, &start.settings()?, &tool, seed, controller, json)
         }

@@ -27,6 +27,15 @@ pub struct VecStep {
     pub info: Info,
     /// If the episode ended: its final stacked observation (for bootstrapping truncations).
     pub final_obs: Option<Stacked>,
+    /// Env steps the action was applied for (the action repeat, fewer if the episode ended).
+    pub env_steps: u32,
+    /// The paper's reward ([`crate::task::reward`], k_w = the arena's width) summed over those
+    /// steps, whatever shaping scale the env trains on.
+    pub paper_reward: f32,
+    /// req1 held after one of those steps.
+    pub reached_tool: bool,
+    /// req2 held after one of those steps.
+    pub grasped_tool: bool,
 }
 
 /// How one env reached its current state: the generator as it was when the current episode was
@@ -112,7 +121,11 @@ pub struct VecEnv {
     stacks: Vec<FrameStack>,
     logs: Vec<EpisodeLog>,
     expert_starts: ExpertStarts,
+    action_repeat: u32,
 }
+
+/// The most env steps one action may be held for ([`VecEnv::set_action_repeat`]).
+pub const MAX_ACTION_REPEAT: u32 = 8;
 
 impl VecEnv {
     /// One env per tool choice, each stacking `stack` snapshots.
@@ -129,7 +142,27 @@ impl VecEnv {
                 })
                 .collect(),
             expert_starts: ExpertStarts::default(),
+            action_repeat: 1,
         }
+    }
+
+    /// A training aid, not the paper's (1 = off): every [`VecEnv::step`] applies each env's
+    /// action for `n` env steps (fewer if the episode ends), summing their rewards, so a
+    /// policy decides at 100 / `n` Hz. Every env step is logged and stacked as without it, so
+    /// [`VecEnv::restore`] replays it unchanged. At most [`MAX_ACTION_REPEAT`].
+    pub fn set_action_repeat(&mut self, n: u32) -> Result<(), EnvError> {
+        if !(1..=MAX_ACTION_REPEAT).contains(&n) {
+            return Err(EnvError::BadSetting(format!(
+                "action repeat must be 1 to {MAX_ACTION_REPEAT} env steps, got {n}"
+            )));
+        }
+        self.action_repeat = n;
+        Ok(())
+    }
+
+    /// Env steps per [`VecEnv::step`] (1 = the paper's).
+    pub fn action_repeat(&self) -> u32 {
+        self.action_repeat
     }
 
     /// Turns expert starts on or off from the next reset on (see [`ExpertStarts`]).
@@ -238,6 +271,7 @@ impl VecEnv {
     /// Steps every env with its action (`actions.len()` must equal [`VecEnv::len`]).
     pub fn step(&mut self, actions: &[[f32; 4]]) -> Result<Vec<VecStep>, EnvError> {
         let starts = self.expert_starts;
+        let repeat = self.action_repeat;
         if actions.len() != self.envs.len() {
             return Err(EnvError::BadAction(format!(
                 "expected {} actions (one per env), got {}",
@@ -250,7 +284,7 @@ impl VecEnv {
             .zip(self.stacks.par_iter_mut())
             .zip(self.logs.par_iter_mut())
             .zip(actions.par_iter())
-            .map(|(((env, stack), log), action)| step_one(env, stack, log, action, &starts))
+            .map(|(((env, stack), log), action)| step_one(env, stack, log, action, &starts, repeat))
             .collect()
     }
 
@@ -314,29 +348,42 @@ fn step_one(
     log: &mut EpisodeLog,
     action: &[f32; 4],
     starts: &ExpertStarts,
+    repeat: u32,
 ) -> Result<VecStep, EnvError> {
-    let step = env.step(action)?;
-    log.actions.push(*action);
-    let stacked = stack.push(&step.obs);
-    if step.terminated || step.truncated {
-        let (first, _) = start_episode(env, stack, log, starts)?;
-        Ok(VecStep {
-            obs: first,
-            reward: step.reward,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            info: step.info,
-            final_obs: Some(stacked),
-        })
-    } else {
-        Ok(VecStep {
-            obs: stacked,
-            reward: step.reward,
-            terminated: false,
-            truncated: false,
-            info: step.info,
-            final_obs: None,
-        })
+    let (mut reward, mut paper_reward) = (0.0, 0.0);
+    let (mut reached_tool, mut grasped_tool) = (false, false);
+    let mut env_steps = 0;
+    loop {
+        let step = env.step(action)?;
+        log.actions.push(*action);
+        let stacked = stack.push(&step.obs);
+        env_steps += 1;
+        reward += step.reward;
+        let info = &step.info;
+        paper_reward += crate::task::reward(&info.points, &info.req, info.step).reward;
+        reached_tool |= info.req.reach_tool;
+        grasped_tool |= info.req.grasp_tool;
+        let ended = step.terminated || step.truncated;
+        if ended || env_steps >= repeat {
+            let (obs, final_obs) = if ended {
+                let (first, _) = start_episode(env, stack, log, starts)?;
+                (first, Some(stacked))
+            } else {
+                (stacked, None)
+            };
+            return Ok(VecStep {
+                obs,
+                reward,
+                terminated: step.terminated,
+                truncated: step.truncated,
+                info: step.info,
+                final_obs,
+                env_steps,
+                paper_reward,
+                reached_tool,
+                grasped_tool,
+            });
+        }
     }
 }
 

@@ -252,6 +252,75 @@ fn a_vector_env_rebuilt_from_its_logs_continues_exactly() {
 }
 
 #[test]
+fn an_action_repeat_of_n_is_n_single_steps_of_the_same_action() {
+    let (repeat, decisions) = (3u32, 200usize); // 600 env steps: the episode truncates once
+    let action = |t: usize| {
+        let x = ((t * 13) % 41) as f32 / 20.0 - 1.0;
+        [
+            x,
+            0.5 - x,
+            -0.5 * x,
+            if (t / 7) % 2 == 0 { 1.0 } else { -1.0 },
+        ]
+    };
+    for kind in [ToolKind::T, ToolKind::I] {
+        let tools = || vec![ToolChoice::Fixed(kind)];
+        let mut held = VecEnv::new(tools(), PAPER_STACK);
+        held.set_action_repeat(repeat).unwrap();
+        held.set_obs_mode(corvid_env::ObsMode::State);
+        let mut single = VecEnv::new(tools(), PAPER_STACK);
+        single.set_obs_mode(corvid_env::ObsMode::State);
+        held.reset(3).unwrap();
+        single.reset(3).unwrap();
+        let mut ends = 0;
+        for t in 0..decisions {
+            let h = held.step(&[action(t)]).unwrap().swap_remove(0);
+            // The same action, one env step at a time, for as many steps as it was held.
+            let (mut reward, mut paper, mut grasped, mut last) = (0.0f32, 0.0f32, false, None);
+            for _ in 0..h.env_steps {
+                let s = single.step(&[action(t)]).unwrap().swap_remove(0);
+                reward += s.reward;
+                paper += corvid_env::task::reward(&s.info.points, &s.info.req, s.info.step).reward;
+                grasped |= s.info.req.grasp_tool;
+                last = Some(s);
+            }
+            let s = last.unwrap();
+            assert!(
+                h.env_steps == repeat || h.terminated || h.truncated,
+                "decision {t}: {} env steps without an episode's end",
+                h.env_steps
+            );
+            assert_eq!(h.obs, s.obs, "decision {t}");
+            assert_eq!(h.info, s.info, "decision {t}");
+            assert_eq!((h.terminated, h.truncated), (s.terminated, s.truncated));
+            assert!((h.reward - reward).abs() <= 1e-4 * reward.abs().max(1.0));
+            assert!((h.paper_reward - paper).abs() <= 1e-4 * paper.abs().max(1.0));
+            assert_eq!(h.grasped_tool, grasped);
+            ends += usize::from(h.truncated || h.terminated);
+        }
+        assert!(ends >= 1, "{kind:?}: the episode should end once");
+        // Every env step is logged: the logs rebuild the env where it is.
+        assert_eq!(held.logs(), single.logs());
+        let (rebuilt, current) = VecEnv::restore(
+            tools(),
+            PAPER_STACK,
+            held.logs().to_vec(),
+            corvid_env::task::K_W_M,
+            Default::default(),
+            corvid_env::ObsMode::State,
+        )
+        .unwrap();
+        assert_eq!(held.envs()[0].info().unwrap(), &current[0].1);
+        drop(rebuilt);
+    }
+    let mut venv = VecEnv::new(vec![ToolChoice::Random], PAPER_STACK);
+    assert!(venv.set_action_repeat(0).is_err());
+    assert!(venv
+        .set_action_repeat(corvid_env::vec_env::MAX_ACTION_REPEAT + 1)
+        .is_err());
+}
+
+#[test]
 fn success_anchored_starts_begin_k_steps_before_the_experts_success() {
     use corvid_env::vec_env::StartAnchor;
     let tools = || {

@@ -748,6 +748,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     )
     .map_err(|e| corrupt(&state_path, format!("replaying the envs: {e}")))?;
     t.venv = venv;
+    t.venv
+        .set_action_repeat(cfg.action_repeat)
+        .map_err(|e| corrupt(dir, e.to_string()))?;
     if cfg.curriculum {
         t.curriculum = Some(
             json.curriculum
@@ -1004,6 +1007,17 @@ mod tests {
                     critic_sees_state: true,
                     actor_sees_state: true,
                     ..small(Learner::Ppo)
+                },
+            ),
+            (
+                // An action repeat: the envs' logs hold every env step, and the resumed envs
+                // must hold their actions as long.
+                "acktr-state-policy-action-repeat",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    action_repeat: 3,
+                    ..small(Learner::Acktr)
                 },
             ),
             (

@@ -64,6 +64,10 @@ pub struct NetConfig {
     /// expert's PD law ([`crate::policy::pd_torques`]) wherever the policy acts (training,
     /// evaluation, DAgger's labels). The network itself is unchanged.
     pub joint_offset_actions: bool,
+    /// The policy decides every this many env steps and its action is held between (the
+    /// trainer's `action_repeat`; 1 = every step, the paper's). The network is unchanged;
+    /// whoever runs the policy holds its actions.
+    pub action_repeat: u32,
 }
 
 /// Width of the asymmetric critic's input: the env's state vector.
@@ -131,6 +135,7 @@ impl Default for NetConfig {
             aux_outputs: 0,
             actor_sees_state: false,
             joint_offset_actions: false,
+            action_repeat: 1,
         }
     }
 }
@@ -1226,6 +1231,7 @@ mod tests {
             aux_outputs: 0,
             actor_sees_state: false,
             joint_offset_actions: false,
+            action_repeat: 1,
         });
     }
 

@@ -238,6 +238,16 @@ pub struct TrainConfig {
     /// labels from such a teacher are the torques it commands.
     #[serde(default)]
     pub joint_offset_actions: bool,
+    /// A training aid, not the paper's (1 = off): the policy decides every this many env
+    /// steps and its action is held between (`VecEnv::set_action_repeat`; rewards summed over
+    /// the held steps), so a rollout step is this many env steps (`global_step` counts env
+    /// steps) and γ discounts per decision. Evaluation holds the action likewise
+    /// (`NetConfig::action_repeat`). Measured: the scripted expert's PD law still solves the
+    /// task with its command held for 2 steps at half its gains (`corvid expert --hold-steps`).
+    /// Not with the PD action mode (its torques are computed once per decision) nor DAgger
+    /// (its labels are per env step). At most `corvid_env::vec_env::MAX_ACTION_REPEAT`.
+    #[serde(default = "one_step")]
+    pub action_repeat: u32,
     /// A training aid, not the paper's (0 = off): an auxiliary head on the trunk predicts the
     /// scene's privileged positions ([`AUX_STATE_ENTRIES`]: the tool's pose, its handle and
     /// the object, in metres and as cos/sin), and this weight times their mean squared error
@@ -477,6 +487,10 @@ fn curriculum_default_max_k() -> u32 {
     500
 }
 
+fn one_step() -> u32 {
+    1
+}
+
 fn paper_shaping_scale() -> f32 {
     task::K_W_M
 }
@@ -522,6 +536,7 @@ impl Default for TrainConfig {
             critic_sees_state: false,
             actor_sees_state: false,
             joint_offset_actions: false,
+            action_repeat: 1,
             aux_state_coef: 0.0,
             aux_state_targets: AuxTargetSet::Scene,
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
@@ -692,6 +707,19 @@ impl TrainConfig {
                     "{name}: a setting of the scripted expert; it does not apply to a dagger_teacher_checkpoint"
                 ));
             }
+        }
+        if !(1..=corvid_env::vec_env::MAX_ACTION_REPEAT).contains(&self.action_repeat) {
+            return Err(format!(
+                "action_repeat must be 1 (off) to {} env steps, got {}",
+                corvid_env::vec_env::MAX_ACTION_REPEAT,
+                self.action_repeat
+            ));
+        }
+        if self.action_repeat > 1 && self.joint_offset_actions {
+            return Err("action_repeat > 1 with joint_offset_actions: the PD torques would be computed once and held, which the PD law does not survive; use torque actions".into());
+        }
+        if self.action_repeat > 1 && self.dagger() {
+            return Err("action_repeat > 1 with DAgger: the teacher labels every env step; use action_repeat = 1".into());
         }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
@@ -865,6 +893,7 @@ impl TrainConfig {
             critic_sees_state: self.critic_sees_state,
             actor_sees_state: self.actor_sees_state,
             joint_offset_actions: self.joint_offset_actions,
+            action_repeat: self.action_repeat,
             aux_outputs: if self.aux_state_coef > 0.0 {
                 self.aux_state_targets.outputs()
             } else {
@@ -1138,6 +1167,7 @@ impl Trainer {
         venv.set_shaping_scale(config.reward_shaping_scale_m)?;
         venv.set_start_settings(config.start_settings())?;
         venv.set_obs_mode(config.obs_mode());
+        venv.set_action_repeat(config.action_repeat)?;
         let curriculum = config
             .curriculum
             .then(|| Curriculum::new(config.curriculum_config()));
@@ -1440,10 +1470,9 @@ impl Trainer {
                     final_value: final_values[i],
                 });
                 self.episode_return[i] += o.reward;
-                self.episode_return_paper[i] +=
-                    task::reward(&o.info.points, &o.info.req, o.info.step).reward;
-                self.episode_grasped[i] |= o.info.req.grasp_tool;
-                self.episode_reached[i] |= o.info.req.reach_tool;
+                self.episode_return_paper[i] += o.paper_reward;
+                self.episode_grasped[i] |= o.grasped_tool;
+                self.episode_reached[i] |= o.reached_tool;
                 if o.terminated || o.truncated {
                     finished.push(Finished {
                         ret: self.episode_return[i],
@@ -1554,7 +1583,9 @@ impl Trainer {
         rollout_ms: f32,
         t0: std::time::Instant,
     ) -> Metrics {
-        let total = (self.venv.len() * self.config.num_steps) as u64;
+        // Env steps (an episode's last action may have been held for fewer).
+        let total =
+            (self.venv.len() * self.config.num_steps) as u64 * self.config.action_repeat as u64;
         // Share of the episodes that `select` picks for which `value` holds (NaN if none).
         let share = |select: &dyn Fn(&Finished) -> bool, value: &dyn Fn(&Finished) -> bool| {
             mean(
@@ -1842,6 +1873,30 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("joint_offset_actions"));
+        // An action repeat of 1 to 8 env steps, not with PD torques held or DAgger's labels.
+        for (repeat, ok) in [(0, false), (1, true), (4, true), (9, false)] {
+            let c = TrainConfig {
+                action_repeat: repeat,
+                ..state.clone()
+            };
+            assert_eq!(c.validate().is_ok(), ok, "action_repeat {repeat}");
+        }
+        let held_pd = TrainConfig {
+            action_repeat: 2,
+            joint_offset_actions: true,
+            ..state.clone()
+        };
+        assert!(held_pd.validate().unwrap_err().contains("action_repeat"));
+        let held_dagger = TrainConfig {
+            action_repeat: 2,
+            learner: Learner::A2c,
+            dagger_imitation_coef: 1.0,
+            ..Default::default()
+        };
+        assert!(held_dagger
+            .validate()
+            .unwrap_err()
+            .contains("action_repeat"));
         // A state-policy teacher is DAgger's, and the scripted expert's settings do not apply.
         let teacher = TrainConfig {
             dagger_teacher_checkpoint: Some("results/x".into()),
