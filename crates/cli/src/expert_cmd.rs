@@ -240,6 +240,36 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_noisy_expert_is_the_expert_without_noise_and_holds_its_commands() {
+        let run = |noise: f32, from_step: u32, hold: u32| {
+            let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+            noisy_expert_episode(&mut env, 4, expert::Expert::new(), noise, from_step, hold)
+                .unwrap()
+        };
+        let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
+        let (clean, clean_actions) =
+            expert::run_controller(&mut env, 4, expert::Expert::new()).unwrap();
+        let (r, a) = run(0.0, 0, 1);
+        assert_eq!(
+            (r.steps, r.success, &a),
+            (clean.steps, clean.success, &clean_actions)
+        );
+        // Noise from step 50 on: the same first 50 commands, different ones after, and the
+        // same episode again from the same seed.
+        let (_, noisy) = run(0.3, 50, 1);
+        assert_eq!(noisy[..50], clean_actions[..50]);
+        assert_ne!(noisy[50..60], clean_actions[50..60]);
+        assert_eq!(run(0.3, 50, 1).1, noisy);
+        // Held for 3 steps from step 10: the joints' commands change only every third step.
+        let (_, held) = run(0.0, 10, 3);
+        for (k, pair) in held[10..40].windows(2).enumerate() {
+            if (k + 1) % 3 != 0 {
+                assert_eq!(pair[0], pair[1], "step {}", 10 + k + 1);
+            }
+        }
+    }
+
+    #[test]
     fn torque_stats_measure_change_spread_and_saturation() {
         // Joint 0 flips between ±1 (chatter), joints 1 and 2 hold still.
         let chatter = vec![
