@@ -52,6 +52,10 @@ pub struct EpisodeLog {
     /// [`ExpertStarts`]); 0 for an episode that the learner played from its reset.
     #[serde(default)]
     pub expert_steps: u32,
+    /// The expert start was grasp-anchored ([`ExpertStarts::grasp_share`]); false for
+    /// success-anchored ones and the reset.
+    #[serde(default)]
+    pub grasp_anchored: bool,
 }
 
 /// A training aid, off unless set (not the paper's): some episodes begin with the scripted
@@ -74,6 +78,15 @@ pub struct ExpertStarts {
     /// What the rewind counts back from.
     #[serde(default)]
     pub anchor: StartAnchor,
+    /// With a success anchor: the share of expert starts that are grasp-anchored instead,
+    /// 0 to `grasp_max_rewind_steps` steps before the expert would close the claws (0 = none;
+    /// drawn only when above 0, so the other streams are unchanged). A reverse curriculum's
+    /// frontier is judged on the success-anchored starts only ([`EpisodeLog::grasp_anchored`]).
+    #[serde(default)]
+    pub grasp_share: f32,
+    /// The grasp-anchored starts' largest rewind.
+    #[serde(default)]
+    pub grasp_max_rewind_steps: u32,
 }
 
 /// The expert's step that [`ExpertStarts`] hands over before.
@@ -100,6 +113,17 @@ impl ExpertStarts {
                 "expert start probability must be in [0, 1], got {}",
                 self.probability
             )));
+        }
+        if !(0.0..=1.0).contains(&self.grasp_share) {
+            return Err(EnvError::BadSetting(format!(
+                "expert start grasp_share must be in [0, 1], got {}",
+                self.grasp_share
+            )));
+        }
+        if self.grasp_share > 0.0 && self.anchor != StartAnchor::Success {
+            return Err(EnvError::BadSetting(
+                "expert start grasp_share is a share of success-anchored starts".into(),
+            ));
         }
         if self.min_rewind_steps > self.max_rewind_steps {
             return Err(EnvError::BadSetting(format!(
@@ -139,6 +163,7 @@ impl VecEnv {
                     rng_at_reset: Rng::new(0),
                     actions: Vec::new(),
                     expert_steps: 0,
+                    grasp_anchored: false,
                 })
                 .collect(),
             expert_starts: ExpertStarts::default(),
@@ -399,6 +424,7 @@ fn start_episode(
     log.rng_at_reset = env.rng().clone();
     log.actions.clear();
     log.expert_steps = 0;
+    log.grasp_anchored = false;
     let (obs, info) = env.reset(None, None)?;
     let first = (stack.reset(&obs), info);
     if starts.probability <= 0.0 {
@@ -413,10 +439,18 @@ fn start_episode(
         .max_rewind_steps
         .saturating_sub(starts.min_rewind_steps);
     let rewind = (starts.min_rewind_steps as u64 + draw.below(span as u64 + 1)) as usize;
+    // A grasp-anchored share of success-anchored starts, drawn only when set.
+    let grasp_instead = starts.grasp_share > 0.0 && draw.unit() < starts.grasp_share;
+    let (anchor, rewind) = if grasp_instead {
+        let r = draw.below(starts.grasp_max_rewind_steps as u64 + 1) as usize;
+        (StartAnchor::Grasp, r)
+    } else {
+        (starts.anchor, rewind)
+    };
     // Steps do not draw from the env's generator, so resetting from `rng_at_reset` again gives
     // the same episode; an expert that does not get to its anchor leaves no prefix.
     // The success itself is no start: a success-anchored rewind is at least one step.
-    let (mut actions, rewind) = match starts.anchor {
+    let (mut actions, rewind) = match anchor {
         StartAnchor::Grasp => (
             expert::approach_actions(env, first.1)?.unwrap_or_default(),
             rewind,
@@ -436,6 +470,7 @@ fn start_episode(
         info = step.info;
     }
     log.expert_steps = actions.len() as u32;
+    log.grasp_anchored = grasp_instead && !actions.is_empty();
     log.actions = actions;
     Ok((stacked, info))
 }

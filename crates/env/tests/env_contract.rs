@@ -334,6 +334,7 @@ fn success_anchored_starts_begin_k_steps_before_the_experts_success() {
         max_rewind_steps: k,
         min_rewind_steps: k,
         anchor: StartAnchor::Success,
+        ..ExpertStarts::default()
     };
     let mut venv = VecEnv::new(tools(), PAPER_STACK);
     assert!(venv
@@ -393,6 +394,73 @@ fn success_anchored_starts_begin_k_steps_before_the_experts_success() {
             break;
         }
     }
+}
+
+#[test]
+fn a_grasp_share_hands_some_success_anchored_starts_over_before_the_grasp() {
+    use corvid_env::vec_env::StartAnchor;
+    let tools = || {
+        [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I]
+            .map(ToolChoice::Fixed)
+            .to_vec()
+    };
+    let success = ExpertStarts {
+        probability: 1.0,
+        max_rewind_steps: 30,
+        min_rewind_steps: 1,
+        anchor: StartAnchor::Success,
+        ..ExpertStarts::default()
+    };
+    // Every start grasp-anchored, 0 to 5 steps before the expert's closing step.
+    let grasp = ExpertStarts {
+        grasp_share: 1.0,
+        grasp_max_rewind_steps: 5,
+        ..success
+    };
+    let mut venv = VecEnv::new(tools(), PAPER_STACK);
+    venv.set_expert_starts(grasp).unwrap();
+    venv.reset(11).unwrap();
+    let mut anchored = 0;
+    for (i, log) in venv.logs().iter().enumerate() {
+        let mut env = Env::new(tools()[i].clone());
+        env.set_rng(log.rng_at_reset.clone());
+        let (_, reset_info) = env.reset(None, None).unwrap();
+        match corvid_env::expert::approach_actions(&mut env, reset_info).unwrap() {
+            Some(approach) => {
+                anchored += 1;
+                assert!(log.grasp_anchored, "env {i}");
+                let before = approach.len() - log.expert_steps as usize;
+                assert!(before <= 5, "env {i}: {before} steps before the grasp");
+                assert_eq!(&log.actions[..], &approach[..log.expert_steps as usize]);
+            }
+            None => assert!(!log.grasp_anchored && log.expert_steps == 0),
+        }
+    }
+    assert!(
+        anchored >= 3,
+        "only {anchored} of 4 approaches reached the handle"
+    );
+    // A share of 0 leaves the success-anchored starts as they were, and a share is refused
+    // with a grasp anchor.
+    let mut plain = VecEnv::new(tools(), PAPER_STACK);
+    plain.set_expert_starts(success).unwrap();
+    plain.reset(11).unwrap();
+    let mut zero = VecEnv::new(tools(), PAPER_STACK);
+    zero.set_expert_starts(ExpertStarts {
+        grasp_share: 0.0,
+        grasp_max_rewind_steps: 5,
+        ..success
+    })
+    .unwrap();
+    zero.reset(11).unwrap();
+    assert_eq!(plain.logs(), zero.logs());
+    assert!(plain.logs().iter().all(|l| !l.grasp_anchored));
+    assert!(plain
+        .set_expert_starts(ExpertStarts {
+            anchor: StartAnchor::Grasp,
+            ..grasp
+        })
+        .is_err());
 }
 
 #[test]

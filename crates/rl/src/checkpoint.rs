@@ -99,6 +99,10 @@ struct EnvState {
     /// How many of the logged actions were the expert's (absent in older checkpoints: 0).
     #[serde(default)]
     expert_steps: u32,
+    /// The unfinished episode is a grasp-anchored expert start (absent in older checkpoints:
+    /// false).
+    #[serde(default)]
+    grasp_anchored: bool,
     tool: Option<ToolKind>,
 }
 
@@ -404,6 +408,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 reached: trainer.episode_reached[i],
                 return_paper: Some(trainer.episode_return_paper[i]),
                 expert_steps: log.expert_steps,
+                grasp_anchored: log.grasp_anchored,
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -730,6 +735,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 .map(|a| [a[0], a[1], a[2], a[3]])
                 .collect(),
             expert_steps: e.expert_steps,
+            grasp_anchored: e.grasp_anchored,
         });
     }
     let tools = cfg
@@ -774,6 +780,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.episode_return_paper[i] = json.envs[i].return_paper.unwrap_or(t.episode_return[i]);
         t.tools[i] = json.envs[i].tool;
         t.episode_expert_start[i] = json.envs[i].expert_steps > 0;
+        t.episode_grasp_anchored[i] = json.envs[i].grasp_anchored;
     }
     if cfg.dagger() {
         let json_path = dir.join("state.json");
@@ -1098,6 +1105,54 @@ mod tests {
         assert!(resumed.curriculum.is_some());
         let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
         assert_eq!(&want[3..], &got[..]);
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_curriculum_with_a_grasp_share_draws_both_starts_and_resumes_exactly() {
+        // Half the expert starts hand over before the expert's grasp; whether the unfinished
+        // episodes are such starts must travel with the checkpoint (the frontier ignores them).
+        let cfg = TrainConfig {
+            num_steps: 60,
+            workers: ["T", "I", "L_left", "L_right", "T", "I"]
+                .map(String::from)
+                .to_vec(),
+            learner: crate::trainer::Learner::A2c,
+            curriculum: true,
+            // Rewinds of 1 to 200 steps: success-anchored episodes last long enough to be
+            // seen unfinished at an update's end.
+            curriculum_start_k: 200,
+            curriculum_window_episodes: 2,
+            curriculum_reset_share: 0.0,
+            curriculum_grasp_share: 0.5,
+            curriculum_grasp_max_rewind_steps: 5,
+            ..Default::default()
+        };
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-grasp-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let (mut grasp_starts, mut success_starts) = (0, 0);
+        let mut want = Vec::new();
+        for _ in 0..8 {
+            want.push(key(&straight.update().unwrap()));
+            for l in straight.venv.logs() {
+                grasp_starts += usize::from(l.grasp_anchored);
+                success_starts += usize::from(!l.grasp_anchored && l.expert_steps > 0);
+            }
+        }
+        assert!(
+            grasp_starts > 0 && success_starts > 0,
+            "{grasp_starts} / {success_starts}"
+        );
+        let mut first = Trainer::new(cfg).unwrap();
+        for _ in 0..4 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        let got: Vec<_> = (0..4).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[4..], &got[..]);
         let _ = fs::remove_dir_all(&dir);
     }
 

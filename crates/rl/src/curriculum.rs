@@ -36,6 +36,13 @@ pub struct CurriculumConfig {
     pub reset_share: f32,
     /// Frontier past which only the reset remains (longer than any expert episode).
     pub max_k: u32,
+    /// Share of the expert starts that are pre-grasp hand-overs instead (0 = none; absent in
+    /// older checkpoints); they do not count towards the frontier.
+    #[serde(default)]
+    pub grasp_share: f32,
+    /// Their largest rewind before the expert's closing step.
+    #[serde(default)]
+    pub grasp_max_rewind: u32,
 }
 
 impl CurriculumConfig {
@@ -60,6 +67,12 @@ impl CurriculumConfig {
             return Err(format!(
                 "curriculum thresholds must satisfy 0 ≤ retreat ({}) < advance ({}) ≤ 1",
                 self.retreat_threshold, self.advance_threshold
+            ));
+        }
+        if !(0.0..1.0).contains(&self.grasp_share) {
+            return Err(format!(
+                "curriculum_grasp_share must be in [0, 1) (the frontier needs success-anchored starts), got {}",
+                self.grasp_share
             ));
         }
         if self.max_k < self.start_k {
@@ -107,6 +120,8 @@ impl Curriculum {
             max_rewind_steps: self.k,
             min_rewind_steps: self.k.saturating_sub(self.config.width).max(1),
             anchor: StartAnchor::Success,
+            grasp_share: self.config.grasp_share,
+            grasp_max_rewind_steps: self.config.grasp_max_rewind,
         }
     }
 
@@ -162,6 +177,8 @@ mod tests {
             retreat_threshold: 0.2,
             reset_share: 0.25,
             max_k: 60,
+            grasp_share: 0.0,
+            grasp_max_rewind: 20,
         }
     }
 
@@ -224,6 +241,26 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("curriculum_reset_share"));
+        for share in [-0.1, 1.0] {
+            let bad = CurriculumConfig {
+                grasp_share: share,
+                ..config()
+            };
+            assert!(bad
+                .validate()
+                .unwrap_err()
+                .contains("curriculum_grasp_share"));
+        }
+        let grasp = CurriculumConfig {
+            grasp_share: 0.3,
+            ..config()
+        };
+        assert!(grasp.validate().is_ok());
+        let starts = Curriculum::new(grasp).expert_starts();
+        assert_eq!(
+            (starts.grasp_share, starts.grasp_max_rewind_steps),
+            (0.3, 20)
+        );
     }
 
     impl Curriculum {

@@ -358,6 +358,7 @@ impl DaggerDataset {
                 rng_at_reset: e.rng_at_reset.clone(),
                 actions: e.actions[..e.steps().saturating_sub(1)].to_vec(),
                 expert_steps: 0,
+                grasp_anchored: false,
             };
             let obs =
                 replay_observations(tool, envs.stack, &log, envs.shaping_scale_m, envs.start)?;

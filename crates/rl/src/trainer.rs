@@ -318,6 +318,16 @@ pub struct TrainConfig {
     /// Frontier past which only the reset remains (the expert's episodes are shorter).
     #[serde(default = "curriculum_default_max_k")]
     pub curriculum_max_k: u32,
+    /// A share of the curriculum's expert starts (0 = none) that are pre-grasp hand-overs
+    /// instead (`expert_start_*`'s kind: 0 to `curriculum_grasp_max_rewind_steps` steps before
+    /// the expert would close the claws), whatever the frontier; the frontier is judged on the
+    /// success-anchored starts only. The grasp is where the frontier stalls, and the state
+    /// policy learns it from such hand-overs (`results/state_teacher_grasp_seed1`).
+    #[serde(default)]
+    pub curriculum_grasp_share: f32,
+    /// The grasp-anchored starts' largest rewind (steps before the expert's closing step).
+    #[serde(default = "curriculum_default_grasp_rewind")]
+    pub curriculum_grasp_max_rewind_steps: u32,
     /// A training aid, not the paper's (0 = off): DAgger from the scripted expert (Ross et al.
     /// 2011). Each worker runs an expert that follows the worker's own episode and labels every
     /// visited state with its action a*; the loss gains this weight times −mean log π(a*|s), so
@@ -487,6 +497,10 @@ fn curriculum_default_max_k() -> u32 {
     500
 }
 
+fn curriculum_default_grasp_rewind() -> u32 {
+    20
+}
+
 fn one_step() -> u32 {
     1
 }
@@ -570,6 +584,8 @@ impl Default for TrainConfig {
             curriculum_retreat_threshold: curriculum_default_retreat(),
             curriculum_reset_share: curriculum_default_reset_share(),
             curriculum_max_k: curriculum_default_max_k(),
+            curriculum_grasp_share: 0.0,
+            curriculum_grasp_max_rewind_steps: curriculum_default_grasp_rewind(),
             dagger_imitation_coef: 0.0,
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
@@ -934,6 +950,8 @@ impl TrainConfig {
             retreat_threshold: self.curriculum_retreat_threshold,
             reset_share: self.curriculum_reset_share,
             max_k: self.curriculum_max_k,
+            grasp_share: self.curriculum_grasp_share,
+            grasp_max_rewind: self.curriculum_grasp_max_rewind_steps,
         }
     }
 }
@@ -1055,6 +1073,8 @@ pub struct Trainer {
     pub(crate) episode_reached: Vec<bool>,
     /// Whether each worker's current episode began with the expert's approach.
     pub(crate) episode_expert_start: Vec<bool>,
+    /// Whether each env's current episode is a grasp-anchored expert start.
+    pub(crate) episode_grasp_anchored: Vec<bool>,
     /// Each worker's unfinished return under the paper's reward.
     pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
@@ -1109,6 +1129,7 @@ struct Finished {
     reached: bool,
     success: bool,
     expert_start: bool,
+    grasp_anchored: bool,
     tool: Option<ToolKind>,
 }
 
@@ -1177,6 +1198,7 @@ impl Trainer {
         })?;
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
         let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
+        let episode_grasp_anchored = venv.logs().iter().map(|l| l.grasp_anchored).collect();
         let n = first.len();
         let config_seed = config.seed;
         let config_replay = config.dagger_replay_capacity;
@@ -1194,6 +1216,7 @@ impl Trainer {
             episode_grasped: vec![false; n],
             episode_reached: vec![false; n],
             episode_expert_start,
+            episode_grasp_anchored,
             episode_return_paper: vec![0.0; n],
             config,
             net,
@@ -1268,7 +1291,11 @@ impl Trainer {
         // ── the curriculum: its frontier from the finished expert-start episodes ──
         if let Some(c) = &mut self.curriculum {
             let mut moved = false;
-            for e in rollout.finished.iter().filter(|e| e.expert_start) {
+            for e in rollout
+                .finished
+                .iter()
+                .filter(|e| e.expert_start && !e.grasp_anchored)
+            {
                 moved |= c.record(e.success);
             }
             if moved {
@@ -1482,9 +1509,11 @@ impl Trainer {
                         reached: self.episode_reached[i],
                         success: o.terminated,
                         expert_start: self.episode_expert_start[i],
+                        grasp_anchored: self.episode_grasp_anchored[i],
                         tool: self.tools[i],
                     });
                     self.episode_expert_start[i] = self.venv.logs()[i].expert_steps > 0;
+                    self.episode_grasp_anchored[i] = self.venv.logs()[i].grasp_anchored;
                     self.episode_return[i] = 0.0;
                     self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
