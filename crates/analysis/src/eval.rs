@@ -648,7 +648,7 @@ mod tests {
         pd.critic_from_state(&mut f, &state_norm.normalize(&obs.state));
         assert_eq!(first, policy::pd_torques(&f.mean, &obs.state));
         // With an action repeat of 3 the sampled action changes only every third step, from
-        // the hand-over on (here a hand-over 5 steps before the expert's success).
+        // the hand-over on (here a hand-over 40 steps before the expert's success).
         let held = Network::new(
             NetConfig {
                 action_repeat: 3,

@@ -112,6 +112,14 @@ pub(crate) fn cmd_probe_imitation(
             dir.display()
         );
     }
+    if cfg.action_repeat > 1 {
+        // The imitation probes label and steer every env step; they do not hold actions.
+        bail!(
+            "{}: trained with action_repeat = {}; the imitation probes run a policy every env step",
+            dir.display(),
+            cfg.action_repeat
+        );
+    }
     let teacher = TeacherSpec::of_run(&cfg);
     let tools: Vec<ToolChoice> = ToolKind::ALL
         .iter()
@@ -184,6 +192,14 @@ pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool)
         bail!(
             "{}: a state policy (actor_sees_state) is not a pixel student",
             dir.display()
+        );
+    }
+    if cfg.action_repeat > 1 {
+        // The imitation probes label and steer every env step; they do not hold actions.
+        bail!(
+            "{}: trained with action_repeat = {}; the imitation probes run a policy every env step",
+            dir.display(),
+            cfg.action_repeat
         );
     }
     let start_net = match a.init.as_str() {

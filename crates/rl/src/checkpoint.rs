@@ -600,8 +600,13 @@ pub fn load_init(
 > {
     let bad = |e: CheckpointError| format!("init_checkpoint {}: {e}", path.display());
     let dir = resolve(path).map_err(bad)?;
-    let (cfg, net, norm) = load_policy(&dir).map_err(bad)?;
-    if cfg.net_config() != net_config {
+    let (cfg, mut net, norm) = load_policy(&dir).map_err(bad)?;
+    // The action repeat is how the policy is run, not its network: a warm start may change it.
+    let same_network = crate::network::NetConfig {
+        action_repeat: net_config.action_repeat,
+        ..cfg.net_config()
+    } == net_config;
+    if !same_network {
         return Err(format!(
             "init_checkpoint {}: its network settings are not this run's ({:?}, this run {:?})",
             dir.display(),
@@ -609,6 +614,7 @@ pub fn load_init(
             net_config
         ));
     }
+    net.config.action_repeat = net_config.action_repeat;
     let state = load_state_norm(&dir).map_err(bad)?;
     Ok((net, norm, state))
 }
@@ -1171,7 +1177,7 @@ mod tests {
             actor_sees_state: true,
             ..Default::default()
         };
-        let mut teacher = Trainer::new(teacher_cfg).unwrap();
+        let mut teacher = Trainer::new(teacher_cfg.clone()).unwrap();
         teacher.update().unwrap();
         let teacher_dir = save(&teacher, &root.join("teacher")).unwrap();
         let cfg = TrainConfig {
@@ -1232,6 +1238,21 @@ mod tests {
         .expect("refused")
         .to_string();
         assert!(err.contains("not a state policy"), "{err}");
+        // Nor is a state policy trained to hold its actions (DAgger runs it every env step).
+        let held = Trainer::new(TrainConfig {
+            action_repeat: 2,
+            ..teacher_cfg.clone()
+        })
+        .unwrap();
+        let held_dir = save(&held, &root.join("held")).unwrap();
+        let err = Trainer::new(TrainConfig {
+            dagger_teacher_checkpoint: Some(held_dir.display().to_string()),
+            ..resumed.config.clone()
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("action_repeat"), "{err}");
         let _ = fs::remove_dir_all(&root);
     }
 
@@ -1264,6 +1285,15 @@ mod tests {
         assert_eq!(warm.norm, source.norm);
         assert_eq!(warm.critic_norm, source.critic_norm);
         assert_ne!(warm.net, Trainer::new(cfg.clone()).unwrap().net);
+        // The action repeat is how the policy is run, not its network: a warm start may
+        // change it, and the run's network then holds its actions as the run does.
+        let held = Trainer::new(TrainConfig {
+            action_repeat: 4,
+            ..warm_cfg.clone()
+        })
+        .unwrap();
+        assert_eq!(held.net.params(), source.net.params());
+        assert_eq!(held.net.config.action_repeat, 4);
         // Resume: the run's own checkpoint replaces the warm start, exactly.
         let mut straight = Trainer::new(warm_cfg.clone()).unwrap();
         let want: Vec<_> = (0..4).map(|_| key(&straight.update().unwrap())).collect();

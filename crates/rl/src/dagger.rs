@@ -79,6 +79,15 @@ impl StatePolicyTeacher {
                 dir.display()
             ));
         }
+        if cfg.action_repeat > 1 {
+            // Its labels are asked for, and executed, at every env step: a policy trained to
+            // decide every N steps would be run as another controller.
+            return Err(format!(
+                "dagger_teacher_checkpoint {}: trained with action_repeat = {}; DAgger labels every env step (a teacher needs action_repeat = 1)",
+                dir.display(),
+                cfg.action_repeat
+            ));
+        }
         let norm = crate::checkpoint::load_state_norm(&dir)
             .map_err(bad)?
             .expect("a state policy's checkpoint has its state normaliser"); // actor_sees_state

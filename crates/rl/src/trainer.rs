@@ -321,8 +321,10 @@ pub struct TrainConfig {
     /// A share of the curriculum's expert starts (0 = none) that are pre-grasp hand-overs
     /// instead (`expert_start_*`'s kind: 0 to `curriculum_grasp_max_rewind_steps` steps before
     /// the expert would close the claws), whatever the frontier; the frontier is judged on the
-    /// success-anchored starts only. The grasp is where the frontier stalls, and the state
-    /// policy learns it from such hand-overs (`results/state_teacher_grasp_seed1`).
+    /// success-anchored starts only, and so are the `*_expert_start` metrics (the
+    /// grasp-anchored episodes count in the all-episode columns). Until the curriculum's
+    /// reset-only phase, which has no expert starts. The grasp is where the frontier stalls,
+    /// and the state policy learns it from such hand-overs (`results/state_teacher_grasp_seed1`).
     #[serde(default)]
     pub curriculum_grasp_share: f32,
     /// The grasp-anchored starts' largest rewind (steps before the expert's closing step).
@@ -680,6 +682,11 @@ impl TrainConfig {
                 );
             }
             self.curriculum_config().validate()?;
+        } else if self.curriculum_grasp_share != 0.0 {
+            return Err(format!(
+                "curriculum_grasp_share = {}: a share of the reverse curriculum's starts (set curriculum = true, or use expert_start_probability)",
+                self.curriculum_grasp_share
+            ));
         }
         self.start_settings()
             .validate()
@@ -1612,7 +1619,8 @@ impl Trainer {
         rollout_ms: f32,
         t0: std::time::Instant,
     ) -> Metrics {
-        // Env steps (an episode's last action may have been held for fewer).
+        // Env steps: decisions × the action repeat (an upper bound: an episode's last action
+        // may have been held for fewer steps).
         let total =
             (self.venv.len() * self.config.num_steps) as u64 * self.config.action_repeat as u64;
         // Share of the episodes that `select` picks for which `value` holds (NaN if none).
@@ -1650,8 +1658,12 @@ impl Trainer {
             kl_value: report.kl_value,
             env_steps_per_s: total as f32 / t0.elapsed().as_secs_f32(),
             expert_start_rate: share(&all, &|e| e.expert_start),
-            grasp_rate_expert_start: share(&|e| e.expert_start, &|e| e.grasped),
-            success_rate_expert_start: share(&|e| e.expert_start, &|e| e.success),
+            grasp_rate_expert_start: share(&|e| e.expert_start && !e.grasp_anchored, &|e| {
+                e.grasped
+            }),
+            success_rate_expert_start: share(&|e| e.expert_start && !e.grasp_anchored, &|e| {
+                e.success
+            }),
             grasp_rate_from_reset: share(&|e| !e.expert_start, &|e| e.grasped),
             success_rate_from_reset: share(&|e| !e.expert_start, &|e| e.success),
             curriculum_k: match &self.curriculum {
@@ -1926,6 +1938,15 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("action_repeat"));
+        // A grasp share is the curriculum's.
+        let stray = TrainConfig {
+            curriculum_grasp_share: 0.3,
+            ..Default::default()
+        };
+        assert!(stray
+            .validate()
+            .unwrap_err()
+            .contains("curriculum_grasp_share"));
         // A state-policy teacher is DAgger's, and the scripted expert's settings do not apply.
         let teacher = TrainConfig {
             dagger_teacher_checkpoint: Some("results/x".into()),
