@@ -336,6 +336,9 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
         w.f32("dagger.actions", vec![actions.len() / 4, 4], &actions);
         w.f32("dagger.labels", vec![labels.len() / 4, 4], &labels);
     }
+    if let Some(sac) = &trainer.sac {
+        write_sac(&mut w, sac);
+    }
     for (i, log) in trainer.venv.logs().iter().enumerate() {
         let flat: Vec<f32> = log.actions.iter().flatten().copied().collect();
         w.f32(
@@ -345,6 +348,119 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
         );
     }
     w.bytes()
+}
+
+/// SAC's state: the critics and their targets, the Adam moments, α, and the replay buffer
+/// raw (240 bytes per transition), so that a resumed run draws the same minibatches.
+fn write_sac(w: &mut TensorWriter, sac: &crate::sac::Sac) {
+    let nets = [
+        ("critic0", &sac.critics[0]),
+        ("critic1", &sac.critics[1]),
+        ("target0", &sac.targets[0]),
+        ("target1", &sac.targets[1]),
+    ];
+    for (who, c) in nets {
+        for (name, p) in c.params() {
+            w.f32(&format!("sac.{who}.{name}"), vec![p.len()], p);
+        }
+    }
+    let adams = [
+        ("critic0", &sac.critic_adam[0]),
+        ("critic1", &sac.critic_adam[1]),
+        ("actor", &sac.actor_adam),
+        ("alpha", &sac.alpha_adam),
+    ];
+    for (who, a) in adams {
+        for ((name, m), (_, v)) in a.m.iter().zip(&a.v) {
+            w.f32(&format!("sac.adam.{who}.m.{name}"), vec![m.len()], m);
+            w.f32(&format!("sac.adam.{who}.v.{name}"), vec![v.len()], v);
+        }
+    }
+    let r = &sac.replay;
+    w.f64(
+        "sac.scalars",
+        &[
+            sac.critic_adam[0].t as f64,
+            sac.critic_adam[1].t as f64,
+            sac.actor_adam.t as f64,
+            sac.alpha_adam.t as f64,
+            sac.steps as f64,
+            r.head as f64,
+            sac.log_alpha as f64,
+            r.len() as f64,
+        ],
+    );
+    let n = r.len();
+    let sd = corvid_env::STATE_DIM;
+    w.f32("sac.replay.states", vec![n, sd], &r.states);
+    w.f32("sac.replay.actions", vec![n, 4], &r.actions);
+    w.f32("sac.replay.rewards", vec![n], &r.rewards);
+    w.f32("sac.replay.next_states", vec![n, sd], &r.next_states);
+    w.f32("sac.replay.terminated", vec![n], &r.terminated);
+}
+
+/// [`write_sac`]'s tensors back into `sac` (made fresh from the same config).
+fn read_sac(
+    r: &TensorReader,
+    sac: &mut crate::sac::Sac,
+    path: &Path,
+) -> Result<(), CheckpointError> {
+    for (who, k) in [("critic", 0), ("target", 0), ("critic", 1), ("target", 1)] {
+        let c = if who == "critic" {
+            &mut sac.critics[k]
+        } else {
+            &mut sac.targets[k]
+        };
+        let names: Vec<String> = c.params().into_iter().map(|(n, _)| n).collect();
+        for name in names {
+            let p = c.param_mut(&name).expect("a name from params()");
+            r.f32_into(&format!("sac.{who}{k}.{name}"), p)?;
+        }
+    }
+    let [c0, c1] = &mut sac.critic_adam;
+    for (who, a) in [
+        ("critic0", c0),
+        ("critic1", c1),
+        ("actor", &mut sac.actor_adam),
+        ("alpha", &mut sac.alpha_adam),
+    ] {
+        for ((name, m), (_, v)) in a.m.iter_mut().zip(a.v.iter_mut()) {
+            r.f32_into(&format!("sac.adam.{who}.m.{name}"), m)?;
+            r.f32_into(&format!("sac.adam.{who}.v.{name}"), v)?;
+        }
+    }
+    let mut s = [0.0f64; 8];
+    r.f64_into("sac.scalars", &mut s)?;
+    sac.critic_adam[0].t = s[0] as u64;
+    sac.critic_adam[1].t = s[1] as u64;
+    sac.actor_adam.t = s[2] as u64;
+    sac.alpha_adam.t = s[3] as u64;
+    sac.steps = s[4] as u64;
+    sac.log_alpha = s[6] as f32;
+    let (n, head) = (s[7] as usize, s[5] as usize);
+    let sd = corvid_env::STATE_DIM;
+    let replay = &mut sac.replay;
+    if n > replay.capacity || (head > 0 && head >= n) {
+        return Err(corrupt(
+            path,
+            format!(
+                "SAC's replay buffer: {n} transitions, head {head}, for a capacity of {}",
+                replay.capacity
+            ),
+        ));
+    }
+    replay.head = head;
+    for (name, v, w) in [
+        ("states", &mut replay.states, sd),
+        ("actions", &mut replay.actions, 4),
+        ("rewards", &mut replay.rewards, 1),
+        ("next_states", &mut replay.next_states, sd),
+        ("terminated", &mut replay.terminated, 1),
+    ] {
+        v.resize(n * w, 0.0);
+        r.f32_into(&format!("sac.replay.{name}"), v)?;
+    }
+    Ok(())
 }
 
 fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
@@ -721,6 +837,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     if !t.action_noise.is_empty() {
         r.f32_into("exploration.noise", &mut t.action_noise)?;
     }
+    if let Some(sac) = &mut t.sac {
+        read_sac(&r, sac, &state_path)?;
+    }
     let mut logs = Vec::with_capacity(json.envs.len());
     for (i, e) in json.envs.iter().enumerate() {
         let flat = r.f32_any(&format!("env.{i}.actions"))?;
@@ -957,6 +1076,8 @@ mod tests {
             m.expert_action_prob,
             m.imitation_replay_mse,
             m.aux_mse,
+            m.sac_alpha,
+            m.sac_q_mean,
             m.policy_loss,
             m.value_loss,
             m.entropy,

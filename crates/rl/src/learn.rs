@@ -46,7 +46,8 @@ impl Optimizer {
                 },
                 net,
             ))),
-            Learner::A2c | Learner::Ppo => {
+            // SAC's own Adam steps the actor (crate::sac); this RMSprop is kept but not stepped.
+            Learner::A2c | Learner::Ppo | Learner::Sac => {
                 let shapes: Vec<(String, usize)> = net
                     .params()
                     .into_iter()

@@ -21,5 +21,6 @@ pub mod policy;
 pub mod ppo;
 pub mod rmsprop;
 pub mod run;
+pub mod sac;
 pub mod tensorboard;
 pub mod trainer;

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 31] = [
+pub const METRIC_COLUMNS: [&str; 33] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -59,6 +59,8 @@ pub const METRIC_COLUMNS: [&str; 31] = [
     "expert_action_prob",
     "imitation_replay_mse",
     "aux_mse",
+    "sac_alpha",
+    "sac_q_mean",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -326,7 +328,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 31] {
+pub fn metric_values(m: &Metrics) -> [f64; 33] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -359,6 +361,8 @@ pub fn metric_values(m: &Metrics) -> [f64; 31] {
         m.expert_action_prob as f64,
         m.imitation_replay_mse as f64,
         m.aux_mse as f64,
+        m.sac_alpha as f64,
+        m.sac_q_mean as f64,
     ]
 }
 
@@ -397,6 +401,8 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.expert_action_prob),
         f(m.imitation_replay_mse),
         f(m.aux_mse),
+        f(m.sac_alpha),
+        f(m.sac_q_mean),
     ]
     .join(",")
 }

@@ -40,6 +40,11 @@ pub enum Learner {
     /// at `ppo_lr`. A state policy's only (`actor_sees_state`): the minibatches are forwarded
     /// again from the states, and the rollout keeps no pixels for that.
     Ppo,
+    /// Soft actor-critic (Haarnoja et al. 2018; not the paper's, see [`crate::sac`]): twin
+    /// critics, their Polyak targets, α tuned towards a target entropy, Adam, a replay buffer
+    /// of the rollouts' transitions; each update takes `sac_gradient_steps` steps. A state
+    /// policy's only (`actor_sees_state`): the buffer holds states, not frames.
+    Sac,
 }
 
 /// DAgger's imitation loss.
@@ -75,7 +80,7 @@ pub struct TrainConfig {
     pub value_coef: f32,
     /// Weight of the entropy bonus.
     pub entropy_coef: f32,
-    /// `acktr`, `a2c` or `ppo`.
+    /// `acktr`, `a2c`, `ppo` or `sac`.
     pub learner: Learner,
     /// K-FAC learning rate.
     pub kfac_lr: f32,
@@ -181,6 +186,41 @@ pub struct TrainConfig {
     /// PPO: the probability ratio's clip ε (the surrogate is flat outside [1 − ε, 1 + ε]).
     #[serde(default = "ppo_default_clip")]
     pub ppo_clip: f32,
+    /// SAC (`learner = "sac"`): Adam's learning rate for the critics, the actor and log α.
+    #[serde(default = "sac_default_lr")]
+    pub sac_lr: f32,
+    /// SAC: transitions per gradient step.
+    #[serde(default = "sac_default_batch")]
+    pub sac_batch: usize,
+    /// SAC: units of each of the critics' two hidden layers.
+    #[serde(default = "sac_default_hidden")]
+    pub sac_hidden: usize,
+    /// SAC: the target critics' Polyak rate τ.
+    #[serde(default = "sac_default_tau")]
+    pub sac_tau: f32,
+    /// SAC: the entropy α is tuned towards (nats per decision; −4 = −dim A, the paper's).
+    #[serde(default = "sac_default_target_entropy")]
+    pub sac_target_entropy: f32,
+    /// SAC: α at the start.
+    #[serde(default = "sac_default_init_alpha")]
+    pub sac_init_alpha: f32,
+    /// SAC: the env's rewards are multiplied by this in the critics' target.
+    #[serde(default = "one_f32")]
+    pub sac_reward_scale: f32,
+    /// SAC: transitions the replay buffer holds (FIFO). A checkpoint stores the buffer
+    /// raw, 240 bytes per transition.
+    #[serde(default = "sac_default_capacity")]
+    pub sac_buffer_capacity: usize,
+    /// SAC: the critics' target includes the next state's entropy bonus (the paper's soft Q;
+    /// off by default: see [`crate::sac::SacConfig::backup_entropy`]).
+    #[serde(default)]
+    pub sac_backup_entropy: bool,
+    /// SAC: no gradient step until the buffer holds this many transitions.
+    #[serde(default = "sac_default_learning_starts")]
+    pub sac_learning_starts: usize,
+    /// SAC: gradient steps per update (each update adds num_steps × workers transitions).
+    #[serde(default = "sac_default_gradient_steps")]
+    pub sac_gradient_steps: usize,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
@@ -477,6 +517,33 @@ fn ppo_default_minibatches() -> usize {
 fn ppo_default_clip() -> f32 {
     0.2
 }
+fn sac_default_lr() -> f32 {
+    3e-4
+}
+fn sac_default_batch() -> usize {
+    256
+}
+fn sac_default_hidden() -> usize {
+    256
+}
+fn sac_default_tau() -> f32 {
+    0.005
+}
+fn sac_default_target_entropy() -> f32 {
+    -(ACTION_DIM as f32)
+}
+fn sac_default_init_alpha() -> f32 {
+    0.1
+}
+fn sac_default_capacity() -> usize {
+    200_000
+}
+fn sac_default_learning_starts() -> usize {
+    5_000
+}
+fn sac_default_gradient_steps() -> usize {
+    1
+}
 fn curriculum_default_k() -> u32 {
     20
 }
@@ -567,6 +634,17 @@ impl Default for TrainConfig {
             ppo_epochs: ppo_default_epochs(),
             ppo_minibatches: ppo_default_minibatches(),
             ppo_clip: ppo_default_clip(),
+            sac_lr: sac_default_lr(),
+            sac_batch: sac_default_batch(),
+            sac_hidden: sac_default_hidden(),
+            sac_tau: sac_default_tau(),
+            sac_target_entropy: sac_default_target_entropy(),
+            sac_init_alpha: sac_default_init_alpha(),
+            sac_reward_scale: 1.0,
+            sac_buffer_capacity: sac_default_capacity(),
+            sac_learning_starts: sac_default_learning_starts(),
+            sac_backup_entropy: false,
+            sac_gradient_steps: sac_default_gradient_steps(),
             state_independent_std: false,
             log_std_init: 0.0,
             action_noise_correlation: 0.0,
@@ -627,6 +705,13 @@ impl TrainConfig {
             ("ppo_clip", self.ppo_clip),
             ("ppo_epochs", self.ppo_epochs as f32),
             ("ppo_minibatches", self.ppo_minibatches as f32),
+            ("sac_lr", self.sac_lr),
+            ("sac_batch", self.sac_batch as f32),
+            ("sac_hidden", self.sac_hidden as f32),
+            ("sac_tau", self.sac_tau),
+            ("sac_init_alpha", self.sac_init_alpha),
+            ("sac_reward_scale", self.sac_reward_scale),
+            ("sac_buffer_capacity", self.sac_buffer_capacity as f32),
             ("kfac_eig_every", self.kfac_eig_every as f32),
             ("kfac_stats_every", self.kfac_stats_every as f32),
             ("kfac_stat_rows_fraction", self.kfac_stat_rows_fraction),
@@ -669,6 +754,39 @@ impl TrainConfig {
                     "dagger_imitation_coef: learner = \"ppo\" has no imitation loss; set it to 0"
                         .into(),
                 );
+            }
+        }
+        if self.learner == Learner::Sac {
+            if !self.actor_sees_state {
+                return Err("learner = \"sac\" is for a state policy (actor_sees_state = true): its replay buffer holds states, not frames".into());
+            }
+            if !(self.sac_tau <= 1.0) {
+                return Err(format!("sac_tau must be in (0, 1], got {}", self.sac_tau));
+            }
+            if !self.sac_target_entropy.is_finite() {
+                return Err(format!(
+                    "sac_target_entropy must be a number, got {}",
+                    self.sac_target_entropy
+                ));
+            }
+            let off_policy = [
+                (
+                    "action_noise_correlation",
+                    self.action_noise_correlation > 0.0,
+                ),
+                (
+                    "normalize_rewards (use sac_reward_scale)",
+                    self.normalize_rewards,
+                ),
+                ("dagger_imitation_coef", self.dagger_imitation_coef > 0.0),
+                ("dagger_replay_capacity", self.dagger_replay_capacity > 0),
+            ];
+            for (name, on) in off_policy {
+                if on {
+                    return Err(format!(
+                        "{name}: not with learner = \"sac\" (its critics score i.i.d. actions of the env's own rewards)"
+                    ));
+                }
             }
         }
         self.expert_starts()
@@ -946,6 +1064,22 @@ impl TrainConfig {
         }
     }
 
+    /// SAC's settings, from the `sac_*` fields and `gamma`.
+    pub fn sac_config(&self) -> crate::sac::SacConfig {
+        crate::sac::SacConfig {
+            gamma: self.gamma,
+            tau: self.sac_tau,
+            lr: self.sac_lr,
+            batch: self.sac_batch,
+            hidden: self.sac_hidden,
+            target_entropy: self.sac_target_entropy,
+            init_alpha: self.sac_init_alpha,
+            reward_scale: self.sac_reward_scale,
+            capacity: self.sac_buffer_capacity,
+            backup_entropy: self.sac_backup_entropy,
+        }
+    }
+
     /// The reverse curriculum's settings.
     pub fn curriculum_config(&self) -> crate::curriculum::CurriculumConfig {
         crate::curriculum::CurriculumConfig {
@@ -1035,6 +1169,12 @@ pub struct Metrics {
     /// The auxiliary head's mean squared error on the update's batch before its step (NaN
     /// without `aux_state_coef`).
     pub aux_mse: f32,
+    /// SAC's α after the update's last gradient step (NaN for the other learners, and before
+    /// SAC's first step).
+    pub sac_alpha: f32,
+    /// SAC: the mean over the update's gradient steps of min(Q₁, Q₂) at the batch's states
+    /// and fresh actions (NaN as `sac_alpha`).
+    pub sac_q_mean: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -1106,6 +1246,8 @@ pub struct Trainer {
     /// Correlated exploration: each worker's standardised noise of its last step, `[n, 4]`
     /// (empty without `action_noise_correlation`).
     pub(crate) action_noise: Vec<f32>,
+    /// SAC's critics, optimisers and replay buffer (`learner = "sac"`).
+    pub sac: Option<Box<crate::sac::Sac>>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -1213,7 +1355,10 @@ impl Trainer {
         let config_teacher = config.dagger_teacher();
         let config_rho = config.action_noise_correlation;
         let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
+        let sac = (config.learner == Learner::Sac)
+            .then(|| Box::new(crate::sac::Sac::new(config.sac_config(), &net, config.seed)));
         Ok(Trainer {
+            sac,
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
             proprio: first.iter().map(|(s, _)| s.proprio.clone()).collect(),
             state: first.iter().map(|(s, _)| s.state).collect(),
@@ -1267,6 +1412,9 @@ impl Trainer {
         // ── rollout ──
         let rollout = self.rollout()?;
         let rollout_ms = t0.elapsed().as_secs_f32() * 1e3;
+        if self.sac.is_some() {
+            return self.update_sac(rollout, rollout_ms, t0);
+        }
         // ── returns ──
         let (advantages, returns) = self.returns(&rollout.transitions);
         // ── update ──
@@ -1296,10 +1444,61 @@ impl Trainer {
         self.updates_done += 1;
         self.skipped += report.skipped as u64;
         // ── the curriculum: its frontier from the finished expert-start episodes ──
+        self.advance_curriculum(&rollout.finished)?;
+        // ── metrics ──
+        let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
+        m.imitation_replay_mse = replay_mse;
+        Ok(m)
+    }
+
+    /// SAC's update: the rollout's transitions are in the replay buffer already;
+    /// `sac_gradient_steps` gradient steps once it holds `sac_learning_starts`.
+    fn update_sac(
+        &mut self,
+        rollout: Rollout,
+        rollout_ms: f32,
+        t0: std::time::Instant,
+    ) -> Result<Metrics, EnvError> {
+        let t1 = std::time::Instant::now();
+        let sac = self.sac.as_mut().expect("update_sac runs SAC"); // checked by the caller
+        let mut reports = Vec::new();
+        if sac.replay.len() >= self.config.sac_learning_starts {
+            for _ in 0..self.config.sac_gradient_steps {
+                reports.extend(sac.step(&mut self.net, &self.critic_norm, &mut self.rng));
+            }
+        }
+        let avg = |f: fn(&crate::sac::SacReport) -> f32| mean(reports.iter().map(f));
+        let report = LearnReport {
+            policy_loss: avg(|r| r.actor_loss),
+            value_loss: avg(|r| r.critic_loss),
+            entropy: if reports.is_empty() {
+                mean(policy::entropy(&rollout.forward.std, ACTION_DIM).into_iter())
+            } else {
+                avg(|r| r.entropy)
+            },
+            kl_scale: f32::NAN,
+            kl: f32::NAN,
+            kl_predicted: f32::NAN,
+            kl_value: f32::NAN,
+            imitation_mse: f32::NAN,
+            aux_mse: f32::NAN,
+            phases_ms: [t1.elapsed().as_secs_f32() * 1e3, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let alpha = reports.last().map_or(f32::NAN, |r| r.alpha);
+        let q_mean = avg(|r| r.q_mean);
+        self.updates_done += 1;
+        self.advance_curriculum(&rollout.finished)?;
+        let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
+        (m.sac_alpha, m.sac_q_mean) = (alpha, q_mean);
+        Ok(m)
+    }
+
+    /// The reverse curriculum's frontier, from the finished success-anchored expert starts.
+    fn advance_curriculum(&mut self, finished: &[Finished]) -> Result<(), EnvError> {
         if let Some(c) = &mut self.curriculum {
             let mut moved = false;
-            for e in rollout
-                .finished
+            for e in finished
                 .iter()
                 .filter(|e| e.expert_start && !e.grasp_anchored)
             {
@@ -1309,10 +1508,7 @@ impl Trainer {
                 self.venv.set_expert_starts(c.expert_starts())?;
             }
         }
-        // ── metrics ──
-        let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
-        m.imitation_replay_mse = replay_mse;
-        Ok(m)
+        Ok(())
     }
 
     /// DAgger's steps on the aggregated dataset (`dagger_replay_steps` minibatches, each
@@ -1466,6 +1662,7 @@ impl Trainer {
                     }
                 })
                 .collect();
+            let states_before = self.sac.is_some().then(|| self.state.clone());
             let out = self.venv.step(&acts)?;
             // Values of the final observations of truncated episodes, for the bootstrap.
             let trunc: Vec<usize> = (0..n).filter(|&i| out[i].truncated).collect();
@@ -1495,6 +1692,24 @@ impl Trainer {
                 }
             }
             let learn_reward = self.learner_rewards(&out);
+            if let (Some(sac), Some(before)) = (&mut self.sac, &states_before) {
+                // The sampled action (before the env's clip), and the state after it: the
+                // finished episode's final state where it ended (a truncation bootstraps
+                // from it, a success does not).
+                for (i, o) in out.iter().enumerate() {
+                    let next = match &o.final_obs {
+                        Some(f) => &f.state,
+                        None => &o.obs.state,
+                    };
+                    sac.replay.push(
+                        &before[i],
+                        &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM],
+                        learn_reward[i],
+                        next,
+                        o.terminated,
+                    );
+                }
+            }
             for (i, o) in out.into_iter().enumerate() {
                 trans[i].push(Transition {
                     reward: learn_reward[i],
@@ -1680,6 +1895,8 @@ impl Trainer {
             },
             imitation_replay_mse: f32::NAN,
             aux_mse: report.aux_mse,
+            sac_alpha: f32::NAN,
+            sac_q_mean: f32::NAN,
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],

@@ -1,0 +1,642 @@
+//! Soft actor-critic (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications"),
+//! for a state policy (`actor_sees_state`): not the paper's learner, a fourth beside ACKTR, A2C
+//! and PPO, for the privileged teacher of issue 12. The on-policy learners learnt the teacher's
+//! approach and grasp at one pace per env step whatever their settings (LEARNER_NOTES, sessions
+//! 16–17); an off-policy learner reuses each env step many times from a replay buffer.
+//!
+//! The parts, each as in the paper's second version unless said:
+//! - the actor is the run's own [`Network`] policy head (the state policy the rest of Corvid
+//!   evaluates, hands to DAgger and checkpoints): a Gaussian with its mean in [−1, 1] (the
+//!   head's tanh) and σ in [STD_MIN, STD_MAX]. *Not* the paper's tanh-squashed sample: the env
+//!   clips the sampled action to [−1, 1], the critics score the sample itself (their gradient
+//!   is then flat beyond ±1, where the clipped actions are alike), and log π is the Gaussian's;
+//! - twin critics Q₁, Q₂ (MLPs, state ⊕ action → ReLU hidden layers → 1) and their Polyak
+//!   targets (τ); the critics' target is r·scale + γ·(1 − terminated)·(min Qₜ(s′, a′) − α log π(a′|s′)),
+//!   a′ drawn from the current policy; a truncated episode bootstraps from its final state;
+//! - the actor minimises mean(α log π(a|s) − min Q(s, a)) through the reparameterised sample
+//!   a = μ + σ·ε (∂/∂μ = −∂Q/∂a, ∂/∂σ = −ε·∂Q/∂a − α/σ);
+//! - α is tuned automatically towards a target entropy (default −dim A = −4): the loss
+//!   −log α · mean(log π + H̄);
+//! - Adam for the critics, the actor and log α; the replay buffer is a FIFO ring of raw
+//!   (unnormalised) transitions, normalised with the run's state normaliser when sampled.
+
+use corvid_env::rng::Rng;
+use corvid_env::STATE_DIM;
+
+use crate::layers::Linear;
+use crate::network::{Network, ACTION_DIM, CRITIC_STATE_IN, PROPRIO_IN};
+use crate::normalizer::RunningNorm;
+use crate::policy;
+
+/// Width of a critic's input: the normalised state and the action.
+pub const Q_IN: usize = CRITIC_STATE_IN + ACTION_DIM;
+
+/// SAC's settings (the trainer's `sac_*` fields).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SacConfig {
+    /// Discount per decision.
+    pub gamma: f32,
+    /// Polyak rate of the target critics.
+    pub tau: f32,
+    /// Adam's learning rate, for the critics, the actor and log α.
+    pub lr: f32,
+    /// Transitions per gradient step.
+    pub batch: usize,
+    /// Units of each of the critics' two hidden layers.
+    pub hidden: usize,
+    /// Target entropy of the policy (nats); the paper's −dim A by default.
+    pub target_entropy: f32,
+    /// α at the start.
+    pub init_alpha: f32,
+    /// The env's rewards are multiplied by this in the critics' target.
+    pub reward_scale: f32,
+    /// Transitions the replay buffer holds (the oldest go first).
+    pub capacity: usize,
+    /// The critics' target includes the next state's entropy bonus −α log π(a′|s′) (the
+    /// paper's soft Q). Off, the critics learn the plain return of the current policy and the
+    /// entropy enters only the actor's loss (jaxrl's `backup_entropy = False`): in a task that
+    /// ends on success, the soft Q pays the policy α·H per step for staying alive, which can
+    /// outweigh the success itself (the line task in `tests/sac_learning.rs`).
+    pub backup_entropy: bool,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        SacConfig {
+            gamma: 0.99,
+            tau: 0.005,
+            lr: 3e-4,
+            batch: 256,
+            hidden: 256,
+            target_entropy: -(ACTION_DIM as f32),
+            init_alpha: 0.1,
+            reward_scale: 1.0,
+            capacity: 200_000,
+            backup_entropy: false,
+        }
+    }
+}
+
+/// Adam (Kingma & Ba 2015) over named parameters, β = (0.9, 0.999), ε = 1e-8, no clipping.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f32,
+    /// Steps taken (for the bias corrections).
+    pub t: u64,
+    /// First moments by parameter name.
+    pub m: Vec<(String, Vec<f32>)>,
+    /// Second moments by parameter name.
+    pub v: Vec<(String, Vec<f32>)>,
+}
+
+const ADAM_B1: f32 = 0.9;
+const ADAM_B2: f32 = 0.999;
+const ADAM_EPS: f32 = 1e-8;
+
+impl Adam {
+    /// Fresh moments for parameters of these names and lengths.
+    pub fn new(lr: f32, params: &[(String, usize)]) -> Adam {
+        let zeros = || {
+            params
+                .iter()
+                .map(|(n, l)| (n.clone(), vec![0.0; *l]))
+                .collect()
+        };
+        Adam {
+            lr,
+            t: 0,
+            m: zeros(),
+            v: zeros(),
+        }
+    }
+
+    /// One step on `grads` (by name; names it does not hold are skipped); `apply(name,
+    /// delta)` adds `delta` to the named parameter.
+    pub fn step(&mut self, grads: &[(String, Vec<f32>)], mut apply: impl FnMut(&str, &[f32])) {
+        self.t += 1;
+        let c1 = 1.0 - ADAM_B1.powi(self.t.min(i32::MAX as u64) as i32);
+        let c2 = 1.0 - ADAM_B2.powi(self.t.min(i32::MAX as u64) as i32);
+        for (name, g) in grads {
+            let Some(k) = self.m.iter().position(|(n, _)| n == name) else {
+                continue;
+            };
+            let (m, v) = (&mut self.m[k].1, &mut self.v[k].1);
+            let delta: Vec<f32> = g
+                .iter()
+                .zip(m.iter_mut().zip(v.iter_mut()))
+                .map(|(g, (m, v))| {
+                    *m = ADAM_B1 * *m + (1.0 - ADAM_B1) * g;
+                    *v = ADAM_B2 * *v + (1.0 - ADAM_B2) * g * g;
+                    -self.lr * (*m / c1) / ((*v / c2).sqrt() + ADAM_EPS)
+                })
+                .collect();
+            apply(name, &delta);
+        }
+    }
+}
+
+/// A critic: `Q_IN → hidden → hidden → 1`, ReLU between.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Critic {
+    /// The three layers.
+    pub layers: [Linear; 3],
+}
+
+/// What a critic's forward pass keeps for its backward pass.
+struct CriticPass {
+    inputs: [Vec<f32>; 3],
+    q: Vec<f32>,
+}
+
+impl Critic {
+    fn new(hidden: usize, rng: &mut Rng) -> Critic {
+        Critic {
+            layers: [
+                Linear::new(Q_IN, hidden, rng),
+                Linear::new(hidden, hidden, rng),
+                Linear::new(hidden, 1, rng),
+            ],
+        }
+    }
+
+    /// Parameters as (name within the critic, values): `0.weight`, `0.bias`, …
+    pub fn params(&self) -> Vec<(String, &Vec<f32>)> {
+        self.layers
+            .iter()
+            .enumerate()
+            .flat_map(|(i, l)| {
+                [
+                    (format!("{i}.weight"), &l.weight),
+                    (format!("{i}.bias"), &l.bias),
+                ]
+            })
+            .collect()
+    }
+
+    /// The named parameter, mutably.
+    pub fn param_mut(&mut self, name: &str) -> Option<&mut Vec<f32>> {
+        let (i, what) = name.split_once('.')?;
+        let l = self.layers.get_mut(i.parse::<usize>().ok()?)?;
+        match what {
+            "weight" => Some(&mut l.weight),
+            "bias" => Some(&mut l.bias),
+            _ => None,
+        }
+    }
+
+    fn shapes(&self) -> Vec<(String, usize)> {
+        self.params()
+            .into_iter()
+            .map(|(n, p)| (n, p.len()))
+            .collect()
+    }
+
+    fn forward(&self, x: Vec<f32>, batch: usize) -> CriticPass {
+        let mut inputs: [Vec<f32>; 3] = Default::default();
+        let mut a = x;
+        for (i, l) in self.layers.iter().enumerate() {
+            let mut z = l.forward(&a, batch);
+            if i < 2 {
+                for v in &mut z {
+                    *v = v.max(0.0);
+                }
+            }
+            inputs[i] = std::mem::replace(&mut a, z);
+        }
+        CriticPass { inputs, q: a }
+    }
+
+    /// The parameters' gradients and the input's, from d loss / d q.
+    fn backward(
+        &self,
+        pass: &CriticPass,
+        dq: &[f32],
+        batch: usize,
+    ) -> (Vec<(String, Vec<f32>)>, Vec<f32>) {
+        let mut named = Vec::with_capacity(6);
+        let mut dy = dq.to_vec();
+        for i in (0..3).rev() {
+            let (mut dx, g) = self.layers[i].backward(&pass.inputs[i], &dy, batch);
+            named.push((format!("{i}.bias"), g.bias));
+            named.push((format!("{i}.weight"), g.weight));
+            if i > 0 {
+                // The ReLU of layer i − 1: its output is this layer's input.
+                for (d, x) in dx.iter_mut().zip(&pass.inputs[i]) {
+                    if *x <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+            }
+            dy = dx;
+        }
+        named.reverse();
+        (named, dy)
+    }
+
+    fn values(&self, x: Vec<f32>, batch: usize) -> Vec<f32> {
+        self.forward(x, batch).q
+    }
+}
+
+/// The replay buffer: a FIFO ring of raw transitions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replay {
+    /// Transitions it holds at most.
+    pub capacity: usize,
+    /// Raw states `[len, STATE_DIM]`.
+    pub states: Vec<f32>,
+    /// Actions as sampled (before the env's clip) `[len, 4]`.
+    pub actions: Vec<f32>,
+    /// Rewards as the env gave them `[len]`.
+    pub rewards: Vec<f32>,
+    /// Raw next states (a finished episode's final state) `[len, STATE_DIM]`.
+    pub next_states: Vec<f32>,
+    /// 1 where the episode terminated (success) with the transition, else 0 `[len]`.
+    pub terminated: Vec<f32>,
+    /// Where the next transition goes once the ring is full.
+    pub head: usize,
+}
+
+impl Replay {
+    /// An empty buffer of `capacity` transitions.
+    pub fn new(capacity: usize) -> Replay {
+        Replay {
+            capacity,
+            states: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            next_states: Vec::new(),
+            terminated: Vec::new(),
+            head: 0,
+        }
+    }
+
+    /// Transitions held.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Adds a transition, dropping the oldest when full.
+    pub fn push(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], terminated: bool) {
+        debug_assert_eq!(
+            (s.len(), a.len(), s2.len()),
+            (STATE_DIM, ACTION_DIM, STATE_DIM)
+        );
+        let t = if terminated { 1.0 } else { 0.0 };
+        if self.len() < self.capacity {
+            self.states.extend_from_slice(s);
+            self.actions.extend_from_slice(a);
+            self.rewards.push(r);
+            self.next_states.extend_from_slice(s2);
+            self.terminated.push(t);
+            return;
+        }
+        let i = self.head;
+        self.states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(s);
+        self.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(a);
+        self.rewards[i] = r;
+        self.next_states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(s2);
+        self.terminated[i] = t;
+        self.head = (self.head + 1) % self.capacity;
+    }
+}
+
+/// What one gradient step measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SacReport {
+    /// The critics' mean squared error against their target (mean of the two).
+    pub critic_loss: f32,
+    /// The actor's loss mean(α log π − min Q).
+    pub actor_loss: f32,
+    /// The policy's mean entropy per sample (the Gaussian's, nats).
+    pub entropy: f32,
+    /// α after the step.
+    pub alpha: f32,
+    /// The mean of min Q over the batch's states and fresh actions.
+    pub q_mean: f32,
+}
+
+/// SAC's state beside the run's network: the critics, their targets, the optimisers, α and
+/// the replay buffer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sac {
+    /// Settings.
+    pub config: SacConfig,
+    /// The twin critics.
+    pub critics: [Critic; 2],
+    /// Their Polyak averages.
+    pub targets: [Critic; 2],
+    /// Each critic's Adam.
+    pub critic_adam: [Adam; 2],
+    /// The actor's Adam (over the network's parameters; only the policy head's move).
+    pub actor_adam: Adam,
+    /// log α.
+    pub log_alpha: f32,
+    /// log α's Adam (one parameter named `log_alpha`).
+    pub alpha_adam: Adam,
+    /// The replay buffer.
+    pub replay: Replay,
+    /// Gradient steps taken.
+    pub steps: u64,
+}
+
+/// Mixed into the run's seed for the critics' initial weights.
+const CRITIC_SEED_SALT: u64 = 0x5AC0_C817_1C50_0001;
+
+impl Sac {
+    /// Fresh critics (their targets equal to them), optimisers for them and for `net`.
+    pub fn new(config: SacConfig, net: &Network, seed: u64) -> Sac {
+        let mut rng = Rng::new(seed ^ CRITIC_SEED_SALT);
+        let critics = [
+            Critic::new(config.hidden, &mut rng),
+            Critic::new(config.hidden, &mut rng),
+        ];
+        let shapes = critics[0].shapes();
+        let net_shapes: Vec<(String, usize)> = net
+            .params()
+            .into_iter()
+            .filter(|(n, _)| n.starts_with("policy."))
+            .map(|(n, p)| (n, p.len()))
+            .collect();
+        assert!(
+            !net_shapes.is_empty(),
+            "the network has no policy.* parameters for SAC's actor to step"
+        ); // a renamed head would otherwise leave the actor frozen
+        Sac {
+            config,
+            targets: critics.clone(),
+            critics,
+            critic_adam: [Adam::new(config.lr, &shapes), Adam::new(config.lr, &shapes)],
+            actor_adam: Adam::new(config.lr, &net_shapes),
+            log_alpha: config.init_alpha.ln(),
+            alpha_adam: Adam::new(config.lr, &[("log_alpha".into(), 1)]),
+            replay: Replay::new(config.capacity),
+            steps: 0,
+        }
+    }
+
+    /// α.
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha.exp()
+    }
+
+    /// One gradient step of the critics, the actor and α on a minibatch drawn uniformly (with
+    /// replacement) from the buffer. `norm` normalises the states as the policy sees them.
+    /// Returns `None` while the buffer is empty.
+    pub fn step(
+        &mut self,
+        net: &mut Network,
+        norm: &RunningNorm,
+        rng: &mut Rng,
+    ) -> Option<SacReport> {
+        if self.replay.is_empty() {
+            return None;
+        }
+        let c = self.config;
+        let b = c.batch;
+        let d = STATE_DIM;
+        let idx: Vec<usize> = (0..b)
+            .map(|_| rng.below(self.replay.len() as u64) as usize)
+            .collect();
+        let gather = |src: &[f32], w: usize| -> Vec<f32> {
+            idx.iter()
+                .flat_map(|&i| &src[i * w..(i + 1) * w])
+                .copied()
+                .collect()
+        };
+        let s = norm.normalize(&gather(&self.replay.states, d));
+        let s2 = norm.normalize(&gather(&self.replay.next_states, d));
+        let a = gather(&self.replay.actions, ACTION_DIM);
+        let r = gather(&self.replay.rewards, 1);
+        let term = gather(&self.replay.terminated, 1);
+        let alpha = self.alpha();
+
+        // ── the critics' target, from the next states and fresh actions ──
+        let (a2, logp2, _) = policy_sample(net, &s2, b, rng);
+        let x2 = concat_rows(&s2, d, &a2, ACTION_DIM);
+        let q1t = self.targets[0].values(x2.clone(), b);
+        let q2t = self.targets[1].values(x2, b);
+        let y: Vec<f32> = (0..b)
+            .map(|i| {
+                let bonus = if c.backup_entropy {
+                    alpha * logp2[i]
+                } else {
+                    0.0
+                };
+                let soft = q1t[i].min(q2t[i]) - bonus;
+                c.reward_scale * r[i] + c.gamma * (1.0 - term[i]) * soft
+            })
+            .collect();
+
+        // ── the critics ──
+        let x = concat_rows(&s, d, &a, ACTION_DIM);
+        let mut critic_loss = 0.0;
+        for k in 0..2 {
+            let pass = self.critics[k].forward(x.clone(), b);
+            let dq: Vec<f32> = pass
+                .q
+                .iter()
+                .zip(&y)
+                .map(|(q, y)| (q - y) / b as f32)
+                .collect();
+            critic_loss += pass
+                .q
+                .iter()
+                .zip(&y)
+                .map(|(q, y)| 0.5 * (q - y).powi(2))
+                .sum::<f32>()
+                / b as f32
+                / 2.0;
+            let (grads, _) = self.critics[k].backward(&pass, &dq, b);
+            let critic = &mut self.critics[k];
+            self.critic_adam[k].step(&grads, |name, delta| {
+                if let Some(p) = critic.param_mut(name) {
+                    for (p, d) in p.iter_mut().zip(delta) {
+                        *p += d;
+                    }
+                }
+            });
+        }
+
+        // ── the actor, through the reparameterised sample ──
+        let pr = vec![0.0; b * PROPRIO_IN];
+        let mut f = net.forward(&[], &pr, b);
+        net.critic_from_state(&mut f, &s);
+        let eps: Vec<f32> = (0..b * ACTION_DIM)
+            .map(|_| policy::standard_normal(rng))
+            .collect();
+        let act: Vec<f32> = (0..b * ACTION_DIM)
+            .map(|j| f.mean[j] + f.std[j] * eps[j])
+            .collect();
+        let logp = policy::log_prob(&f.mean, &f.std, &act, ACTION_DIM);
+        let xa = concat_rows(&s, d, &act, ACTION_DIM);
+        let p1 = self.critics[0].forward(xa.clone(), b);
+        let p2 = self.critics[1].forward(xa, b);
+        // d(−min Q)/dq of the critic that is the minimum, per sample.
+        let pick1: Vec<bool> = (0..b).map(|i| p1.q[i] <= p2.q[i]).collect();
+        let dq1: Vec<f32> = pick1
+            .iter()
+            .map(|&p| if p { -1.0 / b as f32 } else { 0.0 })
+            .collect();
+        let dq2: Vec<f32> = pick1
+            .iter()
+            .map(|&p| if p { 0.0 } else { -1.0 / b as f32 })
+            .collect();
+        let (_, dx1) = self.critics[0].backward(&p1, &dq1, b);
+        let (_, dx2) = self.critics[1].backward(&p2, &dq2, b);
+        let mut d_mean = vec![0.0; b * ACTION_DIM];
+        let mut d_std = vec![0.0; b * ACTION_DIM];
+        for i in 0..b {
+            for j in 0..ACTION_DIM {
+                let k = i * ACTION_DIM + j;
+                let da = dx1[i * Q_IN + d + j] + dx2[i * Q_IN + d + j];
+                d_mean[k] = da;
+                // log π = Σ −½ε² − ln σ − ½ ln 2π with ε held: ∂/∂σ = −1/σ.
+                d_std[k] = da * eps[k] - alpha / (b as f32 * f.std[k]);
+            }
+        }
+        let q_min: Vec<f32> = (0..b).map(|i| p1.q[i].min(p2.q[i])).collect();
+        let actor_loss = (0..b).map(|i| alpha * logp[i] - q_min[i]).sum::<f32>() / b as f32;
+        let grads = net.backward(&f, &d_mean, &d_std, &vec![0.0; b]);
+        self.actor_adam.step(&grads.named, |name, delta| {
+            if let Some(p) = net.param_mut(name) {
+                for (p, d) in p.iter_mut().zip(delta) {
+                    *p += d;
+                }
+            }
+        });
+        if net.config.state_independent_std {
+            net.project_log_std();
+        }
+
+        // ── α ──
+        let mean_logp = logp.iter().sum::<f32>() / b as f32;
+        let g_alpha = -(mean_logp + c.target_entropy);
+        let mut log_alpha = self.log_alpha;
+        self.alpha_adam
+            .step(&[("log_alpha".into(), vec![g_alpha])], |_, delta| {
+                log_alpha += delta[0];
+            });
+        self.log_alpha = log_alpha;
+
+        // ── the targets ──
+        for k in 0..2 {
+            let (src, dst) = (&self.critics[k], &mut self.targets[k]);
+            for (ls, ld) in src.layers.iter().zip(dst.layers.iter_mut()) {
+                for (s, t) in ls.weight.iter().zip(ld.weight.iter_mut()) {
+                    *t += c.tau * (s - *t);
+                }
+                for (s, t) in ls.bias.iter().zip(ld.bias.iter_mut()) {
+                    *t += c.tau * (s - *t);
+                }
+            }
+        }
+        self.steps += 1;
+        Some(SacReport {
+            critic_loss,
+            actor_loss,
+            entropy: policy::entropy(&f.std, ACTION_DIM).iter().sum::<f32>() / b as f32,
+            alpha: self.alpha(),
+            q_mean: q_min.iter().sum::<f32>() / b as f32,
+        })
+    }
+}
+
+/// Actions drawn from `net`'s policy at the normalised states `s` `[batch, STATE_DIM]`, their
+/// log-probabilities, and the forward pass.
+fn policy_sample(
+    net: &Network,
+    s: &[f32],
+    batch: usize,
+    rng: &mut Rng,
+) -> (Vec<f32>, Vec<f32>, crate::network::Forward) {
+    let mut f = net.forward(&[], &vec![0.0; batch * PROPRIO_IN], batch);
+    net.critic_from_state(&mut f, s);
+    let a = policy::sample(&f.mean, &f.std, rng);
+    let logp = policy::log_prob(&f.mean, &f.std, &a, ACTION_DIM);
+    (a, logp, f)
+}
+
+/// Rows of `x` (width `wx`) joined with the rows of `y` (width `wy`).
+fn concat_rows(x: &[f32], wx: usize, y: &[f32], wy: usize) -> Vec<f32> {
+    x.chunks_exact(wx)
+        .zip(y.chunks_exact(wy))
+        .flat_map(|(a, b)| a.iter().chain(b))
+        .copied()
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layers::tests::rel_err;
+
+    /// Central differences with a small step (the ReLUs' kinks make the shared helper's
+    /// 1e-2 too coarse for a 5-sample batch).
+    fn numeric_grad(params: &mut [f32], loss: &mut dyn FnMut(&[f32]) -> f64) -> Vec<f32> {
+        let eps = 1e-3f32;
+        (0..params.len())
+            .map(|i| {
+                let orig = params[i];
+                params[i] = orig + eps;
+                let up = loss(params);
+                params[i] = orig - eps;
+                let down = loss(params);
+                params[i] = orig;
+                ((up - down) / (2.0 * eps as f64)) as f32
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_critics_backward_pass_matches_finite_differences() {
+        let mut rng = Rng::new(3);
+        let critic = Critic::new(8, &mut rng);
+        let b = 5;
+        let x: Vec<f32> = (0..b * Q_IN).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let w: Vec<f32> = (0..b).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let pass = critic.forward(x.clone(), b);
+        let (grads, dx) = critic.backward(&pass, &w, b);
+        let loss = |c: &Critic, x: &[f32]| -> f64 {
+            c.values(x.to_vec(), b)
+                .iter()
+                .zip(&w)
+                .map(|(q, w)| (*q * *w) as f64)
+                .sum()
+        };
+        let mut xs = x.clone();
+        let num_dx = numeric_grad(&mut xs, &mut |xv| loss(&critic, xv));
+        assert!(rel_err(&dx, &num_dx) < 1e-2, "dx {}", rel_err(&dx, &num_dx));
+        for (name, g) in &grads {
+            let mut c = critic.clone();
+            let mut p = c.param_mut(name).unwrap().clone();
+            let num = numeric_grad(&mut p, &mut |pv| {
+                let mut c2 = c.clone();
+                c2.param_mut(name).unwrap().copy_from_slice(pv);
+                loss(&c2, &x)
+            });
+            assert!(rel_err(g, &num) < 1e-2, "{name}: {}", rel_err(g, &num));
+            c.param_mut(name).unwrap().copy_from_slice(&p);
+        }
+    }
+
+    #[test]
+    fn the_replay_buffer_drops_its_oldest_transition_when_full() {
+        let mut r = Replay::new(3);
+        for k in 0..5 {
+            let s = [k as f32; STATE_DIM];
+            r.push(&s, &[0.0; 4], k as f32, &s, k == 4);
+        }
+        assert_eq!(r.len(), 3);
+        // 0 and 1 were overwritten by 3 and 4, in ring order.
+        assert_eq!(r.rewards, vec![3.0, 4.0, 2.0]);
+        assert_eq!(r.terminated, vec![0.0, 1.0, 0.0]);
+        assert_eq!(r.head, 2);
+    }
+}

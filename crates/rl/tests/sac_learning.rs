@@ -1,0 +1,217 @@
+//! SAC's learning tests (`learner = "sac"`, [`corvid_rl::sac`]): small tasks that the right
+//! learner solves through the very gradient step the trainer runs ([`Sac::step`]) on the
+//! state policy's network, each beside a control that must fail, so that the test can.
+//!
+//! - **The state bar** (as in `learning.rs`): a one-step bandit whose answer is one entry of
+//!   the state, reward −(a₀ − s₁₀)². The critics must learn the reward's shape in a₀ and the
+//!   actor must follow their gradient; blind (the entry replaced by noise), nothing can.
+//! - **The line**: a point x on a line moved by 0.1·a₀ per step, reward 1 only on reaching
+//!   x ≥ 0.3 (the episode then terminates), nothing before, truncated after 30 steps. The
+//!   reward reaches the start states only through the critics' bootstrap, γ·min Qₜ(s′, a′):
+//!   with γ = 0 (a critic that does not bootstrap) the policy learns nothing away from the goal.
+
+use corvid_env::rng::Rng;
+use corvid_env::STATE_DIM;
+use corvid_rl::network::{Network, ACTION_DIM, PROPRIO_IN};
+use corvid_rl::normalizer::RunningNorm;
+use corvid_rl::policy;
+use corvid_rl::sac::Sac;
+use corvid_rl::trainer::{Learner, TrainConfig};
+
+/// The seed of a test: `default`, or `CORVID_LEARNING_SEED` to check the margins on others.
+fn test_seed(default: u64) -> u64 {
+    std::env::var("CORVID_LEARNING_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+/// A small SAC: the trainer's defaults but narrow critics, a small batch and a faster rate.
+fn config(gamma: f32) -> TrainConfig {
+    TrainConfig {
+        seed: test_seed(3),
+        learner: Learner::Sac,
+        critic_sees_state: true,
+        actor_sees_state: true,
+        gamma,
+        sac_hidden: 64,
+        sac_batch: 128,
+        sac_lr: 1e-3,
+        sac_buffer_capacity: 20_000,
+        ..TrainConfig::default()
+    }
+}
+
+fn sac_for(config: &TrainConfig) -> (Network, Sac) {
+    config.validate().expect("a valid SAC config");
+    let net = Network::new(config.net_config(), config.seed);
+    let sac = Sac::new(config.sac_config(), &net, config.seed);
+    (net, sac)
+}
+
+/// The policy's means and σ at the states `s` `[n, STATE_DIM]` (the normaliser here is the
+/// identity: the tasks' states are already of unit scale).
+fn policy_at(net: &Network, s: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let n = s.len() / STATE_DIM;
+    let mut f = net.forward(&[], &vec![0.0; n * PROPRIO_IN], n);
+    net.critic_from_state(&mut f, s);
+    (f.mean, f.std)
+}
+
+const BAR_ENTRY: usize = 10;
+
+/// The state bar: `iterations` rounds of 32 fresh one-step episodes and one gradient step.
+/// Returns the mean reward of the mean action over 256 fresh states at the end.
+fn train_state_bar(config: &TrainConfig, iterations: usize, informative: bool) -> f32 {
+    let (mut net, mut sac) = sac_for(config);
+    let norm = RunningNorm::new(STATE_DIM);
+    let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let draw = |task: &mut Rng, n: usize, informative: bool| {
+        let mut s: Vec<f32> = (0..n * STATE_DIM)
+            .map(|_| task.uniform(-1.0, 1.0))
+            .collect();
+        let target: Vec<f32> = (0..n).map(|b| s[b * STATE_DIM + BAR_ENTRY]).collect();
+        if !informative {
+            for b in 0..n {
+                s[b * STATE_DIM + BAR_ENTRY] = task.uniform(-1.0, 1.0);
+            }
+        }
+        (s, target)
+    };
+    for _ in 0..iterations {
+        let (s, target) = draw(&mut task, 32, informative);
+        let (mean, std) = policy_at(&net, &s);
+        let a = policy::sample(&mean, &std, &mut task);
+        for b in 0..32 {
+            let st = &s[b * STATE_DIM..(b + 1) * STATE_DIM];
+            let act = &a[b * ACTION_DIM..(b + 1) * ACTION_DIM];
+            let r = -(act[0].clamp(-1.0, 1.0) - target[b]).powi(2);
+            sac.replay.push(st, act, r, st, true);
+        }
+        sac.step(&mut net, &norm, &mut rng);
+    }
+    let (s, target) = draw(&mut task, 256, informative);
+    let (mean, _) = policy_at(&net, &s);
+    (0..256)
+        .map(|b| -(mean[b * ACTION_DIM] - target[b]).powi(2))
+        .sum::<f32>()
+        / 256.0
+}
+
+/// SAC learns the state bar from the state, and nothing when the target's entry is noise.
+/// Measured (400 rounds, ≈ 2 s): see the assertion messages' figures in the notes.
+#[test]
+fn sac_learns_the_state_bar_and_nothing_blind() {
+    let cfg = config(0.99);
+    let seeing = train_state_bar(&cfg, 400, true);
+    let blind = train_state_bar(&cfg, 400, false);
+    eprintln!("SAC state bar: seeing {seeing:.3}, blind {blind:.3}");
+    assert!(
+        seeing > -0.03,
+        "SAC did not learn the state bar: {seeing:.3}"
+    );
+    assert!(
+        blind < -0.25,
+        "the blind control scored {blind:.3}: the test cannot fail"
+    );
+}
+
+/// The line's settings.
+const LINE_GOAL: f32 = 0.3;
+const LINE_SPEED: f32 = 0.1;
+const LINE_HORIZON: usize = 30;
+const LINE_ENVS: usize = 16;
+
+fn line_state(x: f32, t: usize) -> [f32; STATE_DIM] {
+    let mut s = [0.0; STATE_DIM];
+    s[0] = x / LINE_GOAL;
+    s[1] = t as f32 / LINE_HORIZON as f32;
+    s
+}
+
+fn line_start(task: &mut Rng) -> f32 {
+    task.uniform(-0.3, 0.0)
+}
+
+/// The line: `iterations` rounds of one step in each of 16 envs and one gradient step.
+/// Returns (share of 32 fresh starts that reach the goal, mean steps they take) with mean
+/// actions.
+fn train_line(config: &TrainConfig, iterations: usize) -> (f32, f32) {
+    let (mut net, mut sac) = sac_for(config);
+    let norm = RunningNorm::new(STATE_DIM);
+    let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task = Rng::new(config.seed.wrapping_mul(17) + 1);
+    let mut x: Vec<f32> = (0..LINE_ENVS).map(|_| line_start(&mut task)).collect();
+    let mut t = vec![0usize; LINE_ENVS];
+    for _ in 0..iterations {
+        let s: Vec<f32> = (0..LINE_ENVS)
+            .flat_map(|i| line_state(x[i], t[i]))
+            .collect();
+        let (mean, std) = policy_at(&net, &s);
+        let a = policy::sample(&mean, &std, &mut task);
+        for i in 0..LINE_ENVS {
+            let act = &a[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let next_x = (x[i] + LINE_SPEED * act[0].clamp(-1.0, 1.0)).clamp(-1.0, 1.0);
+            let reached = next_x >= LINE_GOAL;
+            let next = line_state(next_x, t[i] + 1);
+            let r = if reached { 1.0 } else { 0.0 };
+            sac.replay.push(
+                &s[i * STATE_DIM..(i + 1) * STATE_DIM],
+                act,
+                r,
+                &next,
+                reached,
+            );
+            if reached || t[i] + 1 >= LINE_HORIZON {
+                x[i] = line_start(&mut task);
+                t[i] = 0;
+            } else {
+                x[i] = next_x;
+                t[i] += 1;
+            }
+        }
+        if sac.replay.len() >= 500 {
+            sac.step(&mut net, &norm, &mut rng);
+        }
+    }
+    let (mut reached, mut steps) = (0, 0);
+    for _ in 0..32 {
+        let mut x = line_start(&mut task);
+        for k in 0..LINE_HORIZON {
+            let (mean, _) = policy_at(&net, &line_state(x, k));
+            x = (x + LINE_SPEED * mean[0]).clamp(-1.0, 1.0);
+            if x >= LINE_GOAL {
+                reached += 1;
+                steps += k + 1;
+                break;
+            }
+        }
+    }
+    (reached as f32 / 32.0, steps as f32 / reached.max(1) as f32)
+}
+
+/// SAC learns the line's delayed reward through its critics' bootstrap: with γ = 0.99 every
+/// fresh start reaches the goal with mean actions; with γ = 0 (the same learner whose target
+/// does not bootstrap) few do. Measured (seed 3, 1,500 rounds): γ 0.99 reaches 1.00 of the
+/// starts in 4.8 steps (the fastest is 3–6); γ 0 reaches 0.00. With the paper's soft target
+/// (`sac_backup_entropy = true`, α from 0.1) the policy first learns to go right, then, as
+/// the soft Q's entropy bonus for staying alive (α·H per step, H ≈ 5.7 nats at σ 1) outgrows
+/// the goal's reward of 1, turns away from the goal at ≈ 1,000 gradient steps and reaches
+/// 0.00: why SAC here leaves the entropy out of the critics' target by default.
+#[test]
+fn sac_learns_a_delayed_reward_through_its_bootstrap_and_not_without_it() {
+    let (right, right_steps) = train_line(&config(0.99), 1500);
+    let (myopic, myopic_steps) = train_line(&config(0.0), 1500);
+    eprintln!(
+        "SAC line: γ 0.99 reaches {right:.2} in {right_steps:.1} steps; γ 0 reaches {myopic:.2} in {myopic_steps:.1}"
+    );
+    assert!(
+        right >= 0.95,
+        "SAC did not learn the line: {right:.2} of the starts reach the goal"
+    );
+    assert!(
+        myopic <= 0.5,
+        "the control without the bootstrap reached {myopic:.2}: the test cannot fail"
+    );
+}
