@@ -1144,6 +1144,21 @@ mod tests {
                 },
             ),
             (
+                // SAC: its critics, targets, Adam moments, α and the replay buffer must travel,
+                // and the buffer has wrapped round (its head inside it) by the checkpoint.
+                "sac-state-policy",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 3,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
                 // An action repeat: the envs' logs hold every env step, and the resumed envs
                 // must hold their actions as long.
                 "acktr-state-policy-action-repeat",
@@ -1179,6 +1194,13 @@ mod tests {
             assert_eq!(prune(&dir, 1).unwrap(), 0);
             let mut resumed = load(&saved).unwrap();
             assert_eq!(resumed.updates_done, 2);
+            if let Some(sac) = &resumed.sac {
+                assert_eq!((sac.replay.len(), sac.replay.head), (300, 180), "{name}");
+                assert!(
+                    sac.steps > 0,
+                    "{name}: no gradient step before the checkpoint"
+                );
+            }
             let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
             assert_eq!(&want[2..], &got[..], "{name}");
             assert_eq!(

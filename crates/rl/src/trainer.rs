@@ -760,7 +760,7 @@ impl TrainConfig {
             if !self.actor_sees_state {
                 return Err("learner = \"sac\" is for a state policy (actor_sees_state = true): its replay buffer holds states, not frames".into());
             }
-            if !(self.sac_tau <= 1.0) {
+            if self.sac_tau.is_nan() || self.sac_tau > 1.0 {
                 return Err(format!("sac_tau must be in (0, 1], got {}", self.sac_tau));
             }
             if !self.sac_target_entropy.is_finite() {
@@ -1961,6 +1961,110 @@ mod tests {
         assert!(without.len() < text.lines().count());
         let old: TrainConfig = toml::from_str(&without.join("\n")).unwrap();
         assert_eq!((old.ppo_epochs, old.ppo_minibatches), (4, 4));
+    }
+
+    #[test]
+    fn sac_is_a_state_policys_learner_and_its_settings_are_checked() {
+        let state = TrainConfig {
+            learner: Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            normalize_rewards: false,
+            ..Default::default()
+        };
+        state.validate().unwrap();
+        let refused = |c: TrainConfig, what: &str| {
+            let e = c.validate().expect_err(what);
+            assert!(e.contains(what), "{e}");
+        };
+        for (c, what) in [
+            (
+                TrainConfig {
+                    actor_sees_state: false,
+                    ..state.clone()
+                },
+                "actor_sees_state",
+            ),
+            (
+                TrainConfig {
+                    normalize_rewards: true,
+                    ..state.clone()
+                },
+                "normalize_rewards",
+            ),
+            (
+                TrainConfig {
+                    action_noise_correlation: 0.9,
+                    ..state.clone()
+                },
+                "action_noise_correlation",
+            ),
+            (
+                TrainConfig {
+                    dagger_replay_capacity: 10,
+                    ..state.clone()
+                },
+                "dagger_replay_capacity",
+            ),
+            (
+                TrainConfig {
+                    sac_tau: 1.5,
+                    ..state.clone()
+                },
+                "sac_tau",
+            ),
+            (
+                TrainConfig {
+                    sac_tau: f32::NAN,
+                    ..state.clone()
+                },
+                "sac_tau",
+            ),
+            (
+                TrainConfig {
+                    sac_batch: 0,
+                    ..state.clone()
+                },
+                "sac_batch",
+            ),
+            (
+                TrainConfig {
+                    sac_buffer_capacity: 0,
+                    ..state.clone()
+                },
+                "sac_buffer_capacity",
+            ),
+            (
+                TrainConfig {
+                    sac_target_entropy: f32::INFINITY,
+                    ..state.clone()
+                },
+                "sac_target_entropy",
+            ),
+        ] {
+            refused(c, what);
+        }
+        // An older config, written before the SAC keys, still parses with SAC's defaults.
+        let text = toml::to_string(&TrainConfig::default()).unwrap();
+        let without: Vec<&str> = text.lines().filter(|l| !l.starts_with("sac_")).collect();
+        assert!(without.len() < text.lines().count());
+        let old: TrainConfig = toml::from_str(&without.join("\n")).unwrap();
+        assert_eq!(old.sac_config(), TrainConfig::default().sac_config());
+        // And a SAC run updates: the replay buffer fills, the gradient steps begin.
+        let mut t = Trainer::new(TrainConfig {
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 30,
+            sac_gradient_steps: 2,
+            ..state
+        })
+        .unwrap();
+        let m: Vec<Metrics> = (0..2).map(|_| t.update().unwrap()).collect();
+        assert!(m[0].sac_alpha.is_nan() && m[1].sac_alpha.is_finite());
+        let sac = t.sac.as_ref().unwrap();
+        assert_eq!((sac.replay.len(), sac.steps), (40, 2));
     }
 
     #[test]

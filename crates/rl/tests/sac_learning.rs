@@ -143,7 +143,7 @@ fn train_line(config: &TrainConfig, iterations: usize) -> (f32, f32) {
     let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
     let mut task = Rng::new(config.seed.wrapping_mul(17) + 1);
     let mut x: Vec<f32> = (0..LINE_ENVS).map(|_| line_start(&mut task)).collect();
-    let mut t = vec![0usize; LINE_ENVS];
+    let mut t = [0usize; LINE_ENVS];
     for _ in 0..iterations {
         let s: Vec<f32> = (0..LINE_ENVS)
             .flat_map(|i| line_state(x[i], t[i]))
