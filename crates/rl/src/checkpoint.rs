@@ -134,6 +134,10 @@ struct StateJson {
     envs: Vec<EnvState>,
     model_fnv1a64: String,
     state_fnv1a64: String,
+    /// SAC's replay buffer's digest (`replay.safetensors`; runs without SAC, and SAC
+    /// checkpoints that kept the buffer in `state.safetensors`: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    replay_fnv1a64: Option<String>,
 }
 
 /// One episode of DAgger's dataset in `state.json`.
@@ -390,6 +394,14 @@ fn write_sac(w: &mut TensorWriter, sac: &crate::sac::Sac) {
             r.len() as f64,
         ],
     );
+}
+
+/// SAC's replay buffer raw (what `replay.safetensors` holds: 240 bytes a transition). It is a
+/// file of its own so that evaluation, warm starts and DAgger's teacher, which read
+/// `state.safetensors` for the normalisers, need not read or keep it: only `--resume` does.
+fn replay_bytes(sac: &crate::sac::Sac) -> Result<Vec<u8>, String> {
+    let mut w = TensorWriter::default();
+    let r = &sac.replay;
     let n = r.len();
     let sd = corvid_env::STATE_DIM;
     w.f32("sac.replay.states", vec![n, sd], &r.states);
@@ -397,11 +409,13 @@ fn write_sac(w: &mut TensorWriter, sac: &crate::sac::Sac) {
     w.f32("sac.replay.rewards", vec![n], &r.rewards);
     w.f32("sac.replay.next_states", vec![n, sd], &r.next_states);
     w.f32("sac.replay.terminated", vec![n], &r.terminated);
+    w.bytes()
 }
 
 /// [`write_sac`]'s tensors back into `sac` (made fresh from the same config).
 fn read_sac(
     r: &TensorReader,
+    replay_reader: &TensorReader,
     sac: &mut crate::sac::Sac,
     path: &Path,
 ) -> Result<(), CheckpointError> {
@@ -458,10 +472,13 @@ fn read_sac(
         ("terminated", &mut replay.terminated, 1),
     ] {
         v.resize(n * w, 0.0);
-        r.f32_into(&format!("sac.replay.{name}"), v)?;
+        replay_reader.f32_into(&format!("sac.replay.{name}"), v)?;
     }
     Ok(())
 }
+
+/// SAC's replay buffer's file in a checkpoint folder.
+pub const REPLAY_FILE: &str = "replay.safetensors";
 
 fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let mut f = fs::File::create(path).map_err(io(path))?;
@@ -489,6 +506,11 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     let model = model_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
     let state = state_bytes(trainer).map_err(|e| corrupt(&tmp, e))?;
+    let replay = trainer
+        .sac
+        .as_ref()
+        .map(|sac| replay_bytes(sac).map_err(|e| corrupt(&tmp, e)))
+        .transpose()?;
     let (kfac_steps, kfac_stats_seen, kfac_stat_batches) = match &trainer.opt {
         Optimizer::Kfac(k) => (k.steps, k.stats_seen, k.stat_batches),
         Optimizer::Rmsprop(_) => (0, false, 0),
@@ -530,7 +552,11 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
             .collect(),
         model_fnv1a64: format!("{:016x}", fnv1a64(&model)),
         state_fnv1a64: format!("{:016x}", fnv1a64(&state)),
+        replay_fnv1a64: replay.as_ref().map(|b| format!("{:016x}", fnv1a64(b))),
     };
+    if let Some(bytes) = &replay {
+        write_synced(&tmp.join(REPLAY_FILE), bytes)?;
+    }
     write_synced(&tmp.join("model.safetensors"), &model)?;
     write_synced(&tmp.join("state.safetensors"), &state)?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| corrupt(&tmp, e.to_string()))?;
@@ -838,7 +864,23 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         r.f32_into("exploration.noise", &mut t.action_noise)?;
     }
     if let Some(sac) = &mut t.sac {
-        read_sac(&r, sac, &state_path)?;
+        // The buffer's own file; checkpoints written before it kept the buffer in
+        // state.safetensors (their state.json names no replay digest).
+        let replay_path = dir.join(REPLAY_FILE);
+        match &json.replay_fnv1a64 {
+            Some(want) => {
+                let bytes = read(&replay_path)?;
+                if &format!("{:016x}", fnv1a64(&bytes)) != want {
+                    return Err(corrupt(
+                        &replay_path,
+                        "its digest does not match state.json",
+                    ));
+                }
+                let rr = TensorReader::new(&replay_path, &bytes)?;
+                read_sac(&r, &rr, sac, &state_path)?;
+            }
+            None => read_sac(&r, &r, sac, &state_path)?,
+        }
     }
     let mut logs = Vec::with_capacity(json.envs.len());
     for (i, e) in json.envs.iter().enumerate() {
@@ -1683,6 +1725,54 @@ mod tests {
         let (a, b) = (t.update().unwrap(), back.update().unwrap());
         assert_eq!(a.policy_loss.to_bits(), b.policy_loss.to_bits());
         assert_eq!(a.value_loss.to_bits(), b.value_loss.to_bits());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_sac_checkpoint_keeps_its_replay_buffer_in_a_file_that_only_resume_reads() {
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-sac-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut t = Trainer::new(TrainConfig {
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            normalize_rewards: false,
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 20,
+            ..Default::default()
+        })
+        .unwrap();
+        for _ in 0..2 {
+            t.update().unwrap();
+        }
+        let saved = save(&t, &dir).unwrap();
+        let replay = saved.join(REPLAY_FILE);
+        let state_len = fs::metadata(saved.join("state.safetensors")).unwrap().len();
+        assert!(fs::metadata(&replay).unwrap().len() > 40 * 240);
+        assert!(
+            state_len < 200_000,
+            "the buffer stayed in state.safetensors"
+        );
+        assert_eq!(
+            load(&saved).unwrap().sac.unwrap().replay,
+            t.sac.as_ref().unwrap().replay
+        );
+        // A flipped byte in the buffer is refused by its digest.
+        let mut bytes = fs::read(&replay).unwrap();
+        let k = bytes.len() - 5;
+        bytes[k] ^= 0x40;
+        fs::write(&replay, &bytes).unwrap();
+        let e = load(&saved).err().unwrap().to_string();
+        assert!(e.contains(REPLAY_FILE) && e.contains("digest"), "{e}");
+        // Without the buffer the policy still loads (evaluation, a teacher); resume refuses.
+        fs::remove_file(&replay).unwrap();
+        load_policy(&saved).unwrap();
+        assert!(load_state_norm(&saved).unwrap().is_some());
+        let e = load(&saved).err().unwrap().to_string();
+        assert!(e.contains(REPLAY_FILE) && e.contains("missing"), "{e}");
         let _ = fs::remove_dir_all(&dir);
     }
 
