@@ -207,31 +207,61 @@ impl Critic {
         CriticPass { inputs, q: a }
     }
 
-    /// The parameters' gradients and the input's, from d loss / d q.
+    /// The parameters' gradients (if `params`) and the input's (if `input`, else empty), from
+    /// d loss / d q. The critics' own step needs only the first, the actor's only the second:
+    /// each skips the other's products (the same products as [`Linear::backward`] otherwise).
     fn backward(
         &self,
         pass: &CriticPass,
         dq: &[f32],
         batch: usize,
+        params: bool,
+        input: bool,
     ) -> (Vec<(String, Vec<f32>)>, Vec<f32>) {
+        use crate::linalg::{matmul, Mat};
         let mut named = Vec::with_capacity(6);
         let mut dy = dq.to_vec();
         for i in (0..3).rev() {
-            let (mut dx, g) = self.layers[i].backward(&pass.inputs[i], &dy, batch);
-            named.push((format!("{i}.bias"), g.bias));
-            named.push((format!("{i}.weight"), g.weight));
-            if i > 0 {
-                // The ReLU of layer i − 1: its output is this layer's input.
-                for (d, x) in dx.iter_mut().zip(&pass.inputs[i]) {
-                    if *x <= 0.0 {
-                        *d = 0.0;
+            let l = &self.layers[i];
+            let x = &pass.inputs[i];
+            if params {
+                let mut dw = vec![0.0; l.out_dim * l.in_dim];
+                matmul(
+                    &mut dw,
+                    Mat::new(&dy, batch, l.out_dim).t(),
+                    Mat::new(x, batch, l.in_dim),
+                    false,
+                );
+                let mut db = vec![0.0; l.out_dim];
+                for row in dy.chunks_exact(l.out_dim) {
+                    for (d, g) in db.iter_mut().zip(row) {
+                        *d += g;
                     }
+                }
+                named.push((format!("{i}.bias"), db));
+                named.push((format!("{i}.weight"), dw));
+            }
+            if i == 0 && !input {
+                break;
+            }
+            let mut dx = vec![0.0; batch * l.in_dim];
+            matmul(
+                &mut dx,
+                Mat::new(&dy, batch, l.out_dim),
+                Mat::new(&l.weight, l.out_dim, l.in_dim),
+                false,
+            );
+            if i > 0 {
+                // The ReLU of layer i − 1: its output is this layer's input. A select, not a
+                // branch, so that it vectorises (the branch cost 12 % of a run's time).
+                for (d, x) in dx.iter_mut().zip(x) {
+                    *d = if *x <= 0.0 { 0.0 } else { *d };
                 }
             }
             dy = dx;
         }
         named.reverse();
-        (named, dy)
+        (named, if input { dy } else { Vec::new() })
     }
 
     fn values(&self, x: Vec<f32>, batch: usize) -> Vec<f32> {
@@ -453,7 +483,7 @@ impl Sac {
                 .sum::<f32>()
                 / b as f32
                 / 2.0;
-            let (grads, _) = self.critics[k].backward(&pass, &dq, b);
+            let (grads, _) = self.critics[k].backward(&pass, &dq, b, true, false);
             let critic = &mut self.critics[k];
             self.critic_adam[k].step(&grads, |name, delta| {
                 if let Some(p) = critic.param_mut(name) {
@@ -488,8 +518,8 @@ impl Sac {
             .iter()
             .map(|&p| if p { 0.0 } else { -1.0 / b as f32 })
             .collect();
-        let (_, dx1) = self.critics[0].backward(&p1, &dq1, b);
-        let (_, dx2) = self.critics[1].backward(&p2, &dq2, b);
+        let (_, dx1) = self.critics[0].backward(&p1, &dq1, b, false, true);
+        let (_, dx2) = self.critics[1].backward(&p2, &dq2, b, false, true);
         let mut d_mean = vec![0.0; b * ACTION_DIM];
         let mut d_std = vec![0.0; b * ACTION_DIM];
         for i in 0..b {
@@ -602,7 +632,7 @@ mod tests {
         let x: Vec<f32> = (0..b * Q_IN).map(|_| rng.uniform(-1.0, 1.0)).collect();
         let w: Vec<f32> = (0..b).map(|_| rng.uniform(-1.0, 1.0)).collect();
         let pass = critic.forward(x.clone(), b);
-        let (grads, dx) = critic.backward(&pass, &w, b);
+        let (grads, dx) = critic.backward(&pass, &w, b, true, true);
         let loss = |c: &Critic, x: &[f32]| -> f64 {
             c.values(x.to_vec(), b)
                 .iter()
