@@ -837,6 +837,7 @@ pub fn fit_labels(
             &config,
             &px,
             &norm.normalize(&pr),
+            &[],
             &lb,
             &[],
             1.0,

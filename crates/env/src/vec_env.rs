@@ -348,19 +348,21 @@ fn replay(
 }
 
 /// The stacked observations of a logged episode, re-simulated in a fresh env of `tool` with
-/// k_w `shaping_scale_m` and the start settings `start`: the reset's and the one after each
-/// logged action (`log.actions.len() + 1` in all). What DAgger's dataset keeps instead of
-/// frames.
+/// k_w `shaping_scale_m`, the start settings `start` and the observations `obs_mode` (no
+/// pixels in [`crate::ObsMode::State`]): the reset's and the one after each logged action
+/// (`log.actions.len() + 1` in all). What DAgger's dataset keeps instead of frames.
 pub fn replay_observations(
     tool: ToolChoice,
     stack: usize,
     log: &EpisodeLog,
     shaping_scale_m: f32,
     start: crate::start::StartSettings,
+    obs_mode: crate::ObsMode,
 ) -> Result<Vec<Stacked>, EnvError> {
     let mut env = Env::new(tool);
     env.set_shaping_scale(shaping_scale_m)?;
     env.set_start_settings(start)?;
+    env.set_obs_mode(obs_mode);
     let mut frames = FrameStack::new(stack);
     let mut all = Vec::with_capacity(log.actions.len() + 1);
     replay(&mut env, &mut frames, log, |s| all.push(s.clone()))?;

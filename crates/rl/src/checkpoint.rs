@@ -1010,6 +1010,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             shaping_scale_m: cfg.reward_shaping_scale_m,
             start: cfg.start_settings(),
             aux: cfg.aux_targets(),
+            obs_mode: cfg.obs_mode(),
         };
         d.resimulate(&envs)
             .map_err(|e| corrupt(&state_path, format!("re-simulating DAgger's dataset: {e}")))?;
@@ -1120,6 +1121,7 @@ mod tests {
             m.aux_mse,
             m.sac_alpha,
             m.sac_q_mean,
+            m.sac_demo_filter_share,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -1197,6 +1199,24 @@ mod tests {
                     sac_buffer_capacity: 300,
                     sac_learning_starts: 100,
                     sac_gradient_steps: 3,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
+                // SAC with demonstrations: rebuilt from the config on load, they must be the
+                // same transitions, drawn in the same order.
+                "sac-demonstrations",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 3,
+                    sac_demo_episodes: 2,
+                    sac_demo_batch: 8,
+                    sac_bc_coef: 1.0,
                     ..small(Learner::Sac)
                 },
             ),
@@ -1500,6 +1520,59 @@ mod tests {
         .to_string();
         assert!(err.contains("not this run's"), "{err}");
         let _ = fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_resumed_state_policy_dagger_run_continues_exactly() {
+        // DAgger teaching a state policy (the privileged teacher cloned from the scripted
+        // expert): the dataset keeps raw states and no pixels, the loaded run re-simulates
+        // them in the state observation mode, and the steps on it read the states.
+        let cfg = TrainConfig {
+            num_steps: 100,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::A2c,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            dagger_imitation_coef: 1.0,
+            dagger_replay_capacity: 900,
+            dagger_teacher_follows_arm_rad: 0.25,
+            dagger_teacher_gain_scale: 0.3,
+            dagger_expert_action_prob: 0.5,
+            dagger_replay_steps: 2,
+            dagger_replay_batch: 16,
+            ..Default::default()
+        };
+        let dir =
+            std::env::temp_dir().join(format!("corvid-ckpt-state-dataset-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let rows: Vec<_> = (0..8).map(|_| straight.update().unwrap()).collect();
+        assert!(rows
+            .iter()
+            .all(|m| m.imitation_replay_mse.is_finite() && m.imitation_mse.is_finite()));
+        let d = straight.dagger_dataset.as_ref().unwrap();
+        let b = d.sample(&mut corvid_env::rng::Rng::new(1), 4);
+        assert!(
+            b.pixels.is_empty(),
+            "a state policy's dataset renders no pixels"
+        );
+        assert_eq!(b.states.len(), 4 * corvid_env::STATE_DIM);
+        let want: Vec<_> = rows.iter().map(key).collect();
+        let mut first = Trainer::new(cfg).unwrap();
+        for _ in 0..5 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        let before = first.dagger_dataset.clone();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        assert_eq!(
+            resumed.dagger_dataset, before,
+            "the re-simulated states are the states"
+        );
+        let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[5..], &got[..]);
+        let _ = fs::remove_dir_all(&dir);
     }
 
     #[test]

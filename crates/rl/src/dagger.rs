@@ -18,7 +18,7 @@ use corvid_env::expert::Expert;
 use corvid_env::rng::Rng;
 use corvid_env::start::StartSettings;
 use corvid_env::vec_env::{replay_observations, EpisodeLog};
-use corvid_env::{EnvError, Info, ToolChoice, ToolShape};
+use corvid_env::{EnvError, Info, ObsMode, ToolChoice, ToolShape};
 
 /// One worker's DAgger teacher: the scripted expert, following the worker's current episode
 /// (fresh at each reset), and its label filtered over the episode.
@@ -162,6 +162,9 @@ pub struct DatasetEpisode {
     pixels: Vec<u8>,
     /// Each sample's stacked raw proprioception, concatenated (not checkpointed).
     proprio: Vec<f32>,
+    /// Each sample's raw privileged state ([`corvid_env::STATE_DIM`] each; what a state
+    /// policy reads, normalised when drawn), concatenated (not checkpointed).
+    states: Vec<f32>,
     /// Each sample's auxiliary targets, concatenated (empty without them; not checkpointed).
     aux: Vec<f32>,
 }
@@ -177,6 +180,7 @@ impl DatasetEpisode {
             kept: Vec::new(),
             pixels: Vec::new(),
             proprio: Vec::new(),
+            states: Vec::new(),
             aux: Vec::new(),
         }
     }
@@ -197,8 +201,8 @@ impl DatasetEpisode {
     }
 }
 
-/// How to rebuild a worker's env for re-simulation: its tool choice, the frame stack, k_w and
-/// the start settings of the run.
+/// How to rebuild a worker's env for re-simulation: its tool choice, the frame stack, k_w,
+/// the start settings of the run and what its observations carry.
 #[derive(Debug, Clone)]
 pub struct ReplayEnvs {
     /// Each worker's tool choice.
@@ -211,6 +215,9 @@ pub struct ReplayEnvs {
     pub start: StartSettings,
     /// The samples' auxiliary targets (None: none).
     pub aux: Option<crate::aux_state::AuxTargets>,
+    /// The run's observations: a state policy's dataset keeps no pixels
+    /// ([`ObsMode::State`] renders none).
+    pub obs_mode: ObsMode,
 }
 
 /// Samples drawn from the dataset, each field concatenated over them.
@@ -220,6 +227,8 @@ pub struct DatasetBatch {
     pub pixels: Vec<u8>,
     /// Stacked raw proprioception.
     pub proprio: Vec<f32>,
+    /// Raw privileged states, [`corvid_env::STATE_DIM`] each.
+    pub states: Vec<f32>,
     /// The teacher's labels, 4 each.
     pub labels: Vec<f32>,
     /// The auxiliary targets (empty without them).
@@ -270,14 +279,17 @@ impl DaggerDataset {
         self.len() == 0
     }
 
-    /// Adds worker `worker`'s next step: its observation (stacked pixels and raw
-    /// proprioception) and auxiliary targets (empty without them), kept only if [`KeepSteps`]
-    /// keeps the step, its label and the action the worker takes from it.
+    /// Adds worker `worker`'s next step: its observation (stacked pixels — empty for a state
+    /// policy —, raw proprioception and raw privileged state) and auxiliary targets (empty
+    /// without them), kept only if [`KeepSteps`] keeps the step, its label and the action the
+    /// worker takes from it.
+    #[allow(clippy::too_many_arguments)] // one step's parts, each a different kind
     pub fn push(
         &mut self,
         worker: usize,
         pixels: &[u8],
         proprio: &[f32],
+        state: &[f32],
         aux: &[f32],
         label: [f32; 4],
         action: [f32; 4],
@@ -288,6 +300,7 @@ impl DaggerDataset {
             e.kept.push(t);
             e.pixels.extend_from_slice(pixels);
             e.proprio.extend_from_slice(proprio);
+            e.states.extend_from_slice(state);
             e.aux.extend_from_slice(aux);
         }
         e.labels.push(label);
@@ -334,10 +347,13 @@ impl DaggerDataset {
             let t = k - (ends[e] - ep.len());
             let n = ep.len();
             let (pl, rl, al) = (ep.pixels.len() / n, ep.proprio.len() / n, ep.aux.len() / n);
+            let sl = ep.states.len() / n;
             out.pixels
                 .extend_from_slice(&ep.pixels[t * pl..(t + 1) * pl]);
             out.proprio
                 .extend_from_slice(&ep.proprio[t * rl..(t + 1) * rl]);
+            out.states
+                .extend_from_slice(&ep.states[t * sl..(t + 1) * sl]);
             out.labels.extend_from_slice(&ep.labels[ep.kept[t]]);
             out.aux.extend_from_slice(&ep.aux[t * al..(t + 1) * al]);
         }
@@ -369,8 +385,14 @@ impl DaggerDataset {
                 expert_steps: 0,
                 grasp_anchored: false,
             };
-            let obs =
-                replay_observations(tool, envs.stack, &log, envs.shaping_scale_m, envs.start)?;
+            let obs = replay_observations(
+                tool,
+                envs.stack,
+                &log,
+                envs.shaping_scale_m,
+                envs.start,
+                envs.obs_mode,
+            )?;
             e.kept = (0..obs.len()).filter(|&t| keep.keeps(t)).collect();
             e.pixels = e
                 .kept
@@ -381,6 +403,11 @@ impl DaggerDataset {
                 .kept
                 .iter()
                 .flat_map(|&t| obs[t].proprio.iter().copied())
+                .collect();
+            e.states = e
+                .kept
+                .iter()
+                .flat_map(|&t| obs[t].state.iter().copied())
                 .collect();
             e.aux = e
                 .kept
@@ -412,7 +439,15 @@ mod tests {
         for t in 0..5u8 {
             for w in 0..2 {
                 let v = (w as u8) * 100 + t;
-                d.push(w, &[v, v], &[v as f32], &[], [v as f32; 4], [0.0; 4]);
+                d.push(
+                    w,
+                    &[v, v],
+                    &[v as f32],
+                    &[-(v as f32)],
+                    &[],
+                    [v as f32; 4],
+                    [0.0; 4],
+                );
             }
         }
         d
@@ -426,7 +461,7 @@ mod tests {
         assert_eq!((d.finished.len(), d.len()), (1, 10));
         assert_eq!(d.current[0].rng_at_reset, Rng::new(3));
         for t in 0..4u8 {
-            d.push(0, &[t, t], &[0.0], &[], [0.0; 4], [0.0; 4]);
+            d.push(0, &[t, t], &[0.0], &[], &[], [0.0; 4], [0.0; 4]);
         }
         // 14 > 12: the finished episode (worker 0's first) goes; the current ones stay.
         d.end_episode(1, Rng::new(4));
@@ -442,15 +477,20 @@ mod tests {
         let DatasetBatch {
             pixels: px,
             proprio: pr,
+            states: st,
             labels: lb,
             aux,
         } = d.sample(&mut rng, 50);
-        assert_eq!((px.len(), pr.len(), lb.len(), aux.len()), (100, 50, 200, 0));
+        assert_eq!(
+            (px.len(), pr.len(), st.len(), lb.len(), aux.len()),
+            (100, 50, 50, 200, 0)
+        );
         let mut seen = std::collections::HashSet::new();
         for k in 0..50 {
             let v = px[2 * k];
             assert_eq!(px[2 * k + 1], v);
             assert_eq!(pr[k], v as f32);
+            assert_eq!(st[k], -(v as f32));
             assert_eq!(lb[4 * k], v as f32);
             seen.insert(v);
         }
@@ -472,6 +512,7 @@ mod tests {
                 0,
                 &[t, t],
                 &[t as f32],
+                &[],
                 &[-(t as f32)],
                 [t as f32; 4],
                 [t as f32; 4],
@@ -495,7 +536,7 @@ mod tests {
         let mut d2 = d.clone();
         d2.capacity = 12;
         for t in 0..14u8 {
-            d2.push(0, &[t, t], &[0.0], &[], [0.0; 4], [0.0; 4]);
+            d2.push(0, &[t, t], &[0.0], &[], &[], [0.0; 4], [0.0; 4]);
         }
         d2.end_episode(0, Rng::new(3));
         assert_eq!((d2.finished.len(), d2.len()), (2, 12));

@@ -471,7 +471,9 @@ fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
 /// One DAgger step on samples of the aggregated dataset (not the rollout's batch): the
 /// gradient of `coef`·(−mean log π(a*|s)) (and of the auxiliary loss on `aux_targets`, with
 /// `aux_state_coef` and non-empty targets), through a fresh forward pass of `pixels`
-/// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio`, applied by RMSprop. The
+/// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio` — for a state policy
+/// (`actor_sees_state`) of the normalised `state` instead (`[batch, CRITIC_STATE_IN]`; unread,
+/// and may be empty, for a pixel policy) —, applied by RMSprop. The
 /// value head is left alone (the dataset has no returns). Returns the batch's mean
 /// ‖μ(s) − a*‖² / 4 before the step. [`crate::trainer::Trainer::update`] calls it after its
 /// rollout's step, and the learning tests call it on a dataset of their own.
@@ -482,12 +484,17 @@ pub fn imitate(
     config: &TrainConfig,
     pixels: &[u8],
     proprio: &[f32],
+    state: &[f32],
     labels: &[f32],
     aux_targets: &[f32],
     coef: f32,
     batch: usize,
 ) -> f32 {
-    let f = net.forward(pixels, proprio, batch);
+    let mut f = net.forward(pixels, proprio, batch);
+    if net.config.actor_sees_state {
+        // A state policy's mean and σ come from the (normalised) state, not the trunk.
+        net.critic_from_state(&mut f, state);
+    }
     let (dm, ds) = imitation_grads(config.dagger_imitation_loss, &f.mean, &f.std, labels, coef);
     let mse = label_mse(&f.mean, labels);
     let dv = vec![0.0; batch];

@@ -8,6 +8,7 @@ pub mod aux_state;
 pub mod checkpoint;
 pub mod curriculum;
 pub mod dagger;
+pub mod demos;
 pub mod gae;
 pub mod gemm_bench;
 pub mod kfac;

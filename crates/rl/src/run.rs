@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 33] = [
+pub const METRIC_COLUMNS: [&str; 34] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -61,6 +61,7 @@ pub const METRIC_COLUMNS: [&str; 33] = [
     "aux_mse",
     "sac_alpha",
     "sac_q_mean",
+    "sac_demo_filter_share",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -328,7 +329,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 33] {
+pub fn metric_values(m: &Metrics) -> [f64; 34] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -363,6 +364,7 @@ pub fn metric_values(m: &Metrics) -> [f64; 33] {
         m.aux_mse as f64,
         m.sac_alpha as f64,
         m.sac_q_mean as f64,
+        m.sac_demo_filter_share as f64,
     ]
 }
 
@@ -403,6 +405,7 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.aux_mse),
         f(m.sac_alpha),
         f(m.sac_q_mean),
+        f(m.sac_demo_filter_share),
     ]
     .join(",")
 }

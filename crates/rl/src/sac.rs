@@ -58,6 +58,20 @@ pub struct SacConfig {
     /// ends on success, the soft Q pays the policy α·H per step for staying alive, which can
     /// outweigh the success itself (the line task in `tests/sac_learning.rs`).
     pub backup_entropy: bool,
+    /// Demonstration transitions ([`Sac::demos`]) drawn into each gradient step, beside
+    /// `batch` from the replay buffer: into the critics' batch, and into the actor's
+    /// behaviour-cloning term (0 = none).
+    pub demo_batch: usize,
+    /// Weight of the behaviour-cloning term (0 = off): the actor's loss gains
+    /// `bc_coef · mean over the demonstrations of 1[Q(s, a_E) > Q(s, μ(s))]·‖μ(s) − a_E‖²`
+    /// (Q the minimum of the twin critics). An absolute weight, not one relative to the
+    /// critics' scale as TD3+BC's: while the policy finds no reward, Q is near 0 everywhere
+    /// and a relative weight would switch the term off exactly when it is needed (the far
+    /// line in `tests/sac_learning.rs`).
+    pub bc_coef: f32,
+    /// The behaviour-cloning term counts only the demonstrations whose expert action the
+    /// critics rate above the policy's mean (Nair et al.'s Q-filter); off, all of them.
+    pub bc_q_filter: bool,
 }
 
 impl Default for SacConfig {
@@ -73,6 +87,9 @@ impl Default for SacConfig {
             reward_scale: 1.0,
             capacity: 200_000,
             backup_entropy: false,
+            demo_batch: 0,
+            bc_coef: 0.0,
+            bc_q_filter: true,
         }
     }
 }
@@ -350,6 +367,11 @@ pub struct SacReport {
     pub alpha: f32,
     /// The mean of min Q over the batch's states and fresh actions.
     pub q_mean: f32,
+    /// With demonstrations: the mean ‖μ(s) − a_E‖² / 4 over the step's demonstration states
+    /// (before the step), else NaN.
+    pub demo_mse: f32,
+    /// With demonstrations: the share of them that pass the Q-filter, else NaN.
+    pub demo_filter_share: f32,
 }
 
 /// SAC's state beside the run's network: the critics, their targets, the optimisers, α and
@@ -372,6 +394,9 @@ pub struct Sac {
     pub alpha_adam: Adam,
     /// The replay buffer.
     pub replay: Replay,
+    /// Demonstrations (empty without them): fixed for the run, rebuilt from the config
+    /// rather than checkpointed ([`crate::demos`]).
+    pub demos: Replay,
     /// Gradient steps taken.
     pub steps: u64,
 }
@@ -407,6 +432,7 @@ impl Sac {
             log_alpha: config.init_alpha.ln(),
             alpha_adam: Adam::new(config.lr, &[("log_alpha".into(), 1)]),
             replay: Replay::new(config.capacity),
+            demos: Replay::new(usize::MAX),
             steps: 0,
         }
     }
@@ -429,22 +455,39 @@ impl Sac {
             return None;
         }
         let c = self.config;
-        let b = c.batch;
         let d = STATE_DIM;
-        let idx: Vec<usize> = (0..b)
+        // The replay buffer's `batch` transitions, then the demonstrations' `demo_batch`
+        // (their rows last: [nb, b)).
+        let nb = c.batch;
+        let nd = if self.demos.is_empty() {
+            0
+        } else {
+            c.demo_batch
+        };
+        let b = nb + nd;
+        let idx: Vec<usize> = (0..nb)
             .map(|_| rng.below(self.replay.len() as u64) as usize)
             .collect();
-        let gather = |src: &[f32], w: usize| -> Vec<f32> {
-            idx.iter()
-                .flat_map(|&i| &src[i * w..(i + 1) * w])
-                .copied()
-                .collect()
+        let demo_idx: Vec<usize> = (0..nd)
+            .map(|_| rng.below(self.demos.len() as u64) as usize)
+            .collect();
+        let gather = |pick: fn(&Replay) -> &Vec<f32>, w: usize| -> Vec<f32> {
+            let rows = |buf: &Replay, idx: &[usize]| -> Vec<f32> {
+                let src = pick(buf);
+                idx.iter()
+                    .flat_map(|&i| &src[i * w..(i + 1) * w])
+                    .copied()
+                    .collect()
+            };
+            let mut v = rows(&self.replay, &idx);
+            v.extend(rows(&self.demos, &demo_idx));
+            v
         };
-        let s = norm.normalize(&gather(&self.replay.states, d));
-        let s2 = norm.normalize(&gather(&self.replay.next_states, d));
-        let a = gather(&self.replay.actions, ACTION_DIM);
-        let r = gather(&self.replay.rewards, 1);
-        let term = gather(&self.replay.terminated, 1);
+        let s = norm.normalize(&gather(|r| &r.states, d));
+        let s2 = norm.normalize(&gather(|r| &r.next_states, d));
+        let a = gather(|r| &r.actions, ACTION_DIM);
+        let r = gather(|r| &r.rewards, 1);
+        let term = gather(|r| &r.terminated, 1);
         let alpha = self.alpha();
 
         // ── the critics' target, from the next states and fresh actions ──
@@ -532,7 +575,42 @@ impl Sac {
             }
         }
         let q_min: Vec<f32> = (0..b).map(|i| p1.q[i].min(p2.q[i])).collect();
-        let actor_loss = (0..b).map(|i| alpha * logp[i] - q_min[i]).sum::<f32>() / b as f32;
+        let mut actor_loss = (0..b).map(|i| alpha * logp[i] - q_min[i]).sum::<f32>() / b as f32;
+        // Behaviour cloning on the demonstrations, where the critics rate the expert's action
+        // above the policy's mean.
+        let (mut demo_mse, mut demo_filter_share) = (f32::NAN, f32::NAN);
+        if nd > 0 {
+            let rows = nb..b;
+            let s_d = &s[nb * d..];
+            let a_d = &a[nb * ACTION_DIM..];
+            let mu_d = &f.mean[nb * ACTION_DIM..];
+            let q_of = |acts: &[f32]| -> Vec<f32> {
+                let x = concat_rows(s_d, d, acts, ACTION_DIM);
+                let q1 = self.critics[0].values(x.clone(), nd);
+                let q2 = self.critics[1].values(x, nd);
+                q1.iter().zip(&q2).map(|(a, b)| a.min(*b)).collect()
+            };
+            let (q_expert, q_policy) = (q_of(a_d), q_of(mu_d));
+            let w = c.bc_coef / nd as f32;
+            let (mut sq, mut passed, mut bc) = (0.0f32, 0usize, 0.0f32);
+            for (k, i) in rows.enumerate() {
+                let e: f32 = (0..ACTION_DIM)
+                    .map(|j| (mu_d[k * ACTION_DIM + j] - a_d[k * ACTION_DIM + j]).powi(2))
+                    .sum();
+                sq += e;
+                if !c.bc_q_filter || q_expert[k] > q_policy[k] {
+                    passed += 1;
+                    bc += w * e;
+                    for j in 0..ACTION_DIM {
+                        let m = i * ACTION_DIM + j;
+                        d_mean[m] += w * 2.0 * (f.mean[m] - a[m]);
+                    }
+                }
+            }
+            actor_loss += bc;
+            demo_mse = sq / (nd * ACTION_DIM) as f32;
+            demo_filter_share = passed as f32 / nd as f32;
+        }
         let grads = net.backward(&f, &d_mean, &d_std, &vec![0.0; b]);
         self.actor_adam.step(&grads.named, |name, delta| {
             if let Some(p) = net.param_mut(name) {
@@ -574,6 +652,8 @@ impl Sac {
             entropy: policy::entropy(&f.std, ACTION_DIM).iter().sum::<f32>() / b as f32,
             alpha: self.alpha(),
             q_mean: q_min.iter().sum::<f32>() / b as f32,
+            demo_mse,
+            demo_filter_share,
         })
     }
 }

@@ -221,6 +221,29 @@ pub struct TrainConfig {
     /// SAC: gradient steps per update (each update adds num_steps × workers transitions).
     #[serde(default = "sac_default_gradient_steps")]
     pub sac_gradient_steps: usize,
+    /// SAC with demonstrations, a declared training aid that copies the expert (0 = off):
+    /// this many successful scripted-expert episodes from the reset, their tools taken in
+    /// turn from `workers`, held apart from the replay buffer for the whole run
+    /// ([`crate::demos`]; rebuilt from the config on resume, not checkpointed).
+    #[serde(default)]
+    pub sac_demo_episodes: usize,
+    /// SAC: demonstration transitions drawn into each gradient step beside `sac_batch`
+    /// (the critics' batch and the behaviour-cloning term).
+    #[serde(default = "sac_default_demo_batch")]
+    pub sac_demo_batch: usize,
+    /// SAC: the weight of the Q-filtered behaviour-cloning term on the demonstrations (see
+    /// [`crate::sac::SacConfig::bc_coef`]; 0 = the demonstrations only enter the critics'
+    /// batch).
+    #[serde(default)]
+    pub sac_bc_coef: f32,
+    /// SAC: the behaviour-cloning term counts only the demonstrations whose action the
+    /// critics rate above the policy's mean (the Q-filter; on by default); off, all of them.
+    #[serde(default = "yes")]
+    pub sac_bc_q_filter: bool,
+    /// SAC: the demonstrating expert's PD gains scaled by this (1 = the expert; 0.3 gives
+    /// torques that do not chatter, [`Expert::with_gain_scale`]).
+    #[serde(default = "one_f32")]
+    pub sac_demo_gain_scale: f32,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
@@ -501,6 +524,9 @@ fn dagger_default_expert_action_prob() -> f32 {
 fn one_f32() -> f32 {
     1.0
 }
+fn yes() -> bool {
+    true
+}
 
 fn one() -> u64 {
     1
@@ -540,6 +566,9 @@ fn sac_default_capacity() -> usize {
 }
 fn sac_default_learning_starts() -> usize {
     5_000
+}
+fn sac_default_demo_batch() -> usize {
+    64
 }
 fn sac_default_gradient_steps() -> usize {
     1
@@ -645,6 +674,11 @@ impl Default for TrainConfig {
             sac_learning_starts: sac_default_learning_starts(),
             sac_backup_entropy: false,
             sac_gradient_steps: sac_default_gradient_steps(),
+            sac_demo_episodes: 0,
+            sac_demo_batch: sac_default_demo_batch(),
+            sac_bc_coef: 0.0,
+            sac_bc_q_filter: true,
+            sac_demo_gain_scale: 1.0,
             state_independent_std: false,
             log_std_init: 0.0,
             action_noise_correlation: 0.0,
@@ -788,6 +822,29 @@ impl TrainConfig {
                     ));
                 }
             }
+            if !(self.sac_bc_coef >= 0.0 && self.sac_bc_coef.is_finite()) {
+                return Err(format!(
+                    "sac_bc_coef must be a number ≥ 0 (0 = off), got {}",
+                    self.sac_bc_coef
+                ));
+            }
+            if self.sac_bc_coef > 0.0 && self.sac_demo_episodes == 0 {
+                return Err("sac_bc_coef: the behaviour-cloning term is on the demonstrations; set sac_demo_episodes > 0".into());
+            }
+            if self.sac_demo_episodes > 0 && self.sac_demo_batch == 0 {
+                return Err("sac_demo_batch must be at least 1 with sac_demo_episodes".into());
+            }
+            let g = self.sac_demo_gain_scale;
+            if !(g > 0.0 && g.is_finite()) {
+                return Err(format!(
+                    "sac_demo_gain_scale must be a number > 0 (1 = the expert's gains), got {g}"
+                ));
+            }
+        } else if self.sac_demo_episodes > 0 || self.sac_bc_coef != 0.0 {
+            return Err(
+                "sac_demo_episodes / sac_bc_coef: demonstrations are SAC's (set learner = \"sac\")"
+                    .into(),
+            );
         }
         self.expert_starts()
             .validate()
@@ -862,6 +919,9 @@ impl TrainConfig {
         if self.action_repeat > 1 && self.dagger() {
             return Err("action_repeat > 1 with DAgger: the teacher labels every env step; use action_repeat = 1".into());
         }
+        if self.joint_offset_actions && self.dagger() {
+            return Err("joint_offset_actions with DAgger: the teacher's labels are torques, the PD action mode's actions set-point offsets; use torque actions".into());
+        }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
         }
@@ -869,8 +929,8 @@ impl TrainConfig {
             if !self.critic_sees_state {
                 return Err("actor_sees_state: a state policy needs critic_sees_state = true (both heads read the state)".into());
             }
-            if self.dagger() || self.aux_state_coef > 0.0 {
-                return Err("actor_sees_state: a state policy reads no pixels; it does not combine with DAgger (dagger_imitation_coef) or the auxiliary head (aux_state_coef)".into());
+            if self.aux_state_coef > 0.0 {
+                return Err("actor_sees_state: a state policy reads no pixels; it has no trunk for the auxiliary head (aux_state_coef)".into());
             }
         }
         if self.dagger() && (self.curriculum || self.expert_start_probability > 0.0) {
@@ -1077,6 +1137,9 @@ impl TrainConfig {
             reward_scale: self.sac_reward_scale,
             capacity: self.sac_buffer_capacity,
             backup_entropy: self.sac_backup_entropy,
+            demo_batch: self.sac_demo_batch,
+            bc_coef: self.sac_bc_coef,
+            bc_q_filter: self.sac_bc_q_filter,
         }
     }
 
@@ -1175,6 +1238,11 @@ pub struct Metrics {
     /// SAC: the mean over the update's gradient steps of min(Q₁, Q₂) at the batch's states
     /// and fresh actions (NaN as `sac_alpha`).
     pub sac_q_mean: f32,
+    /// SAC with demonstrations: the share of the demonstrations drawn that passed the
+    /// Q-filter (the critics rate the expert's action above the policy's mean), over the
+    /// update's gradient steps (NaN without demonstrations). Their ‖μ − a_E‖²/4 is
+    /// `imitation_mse`.
+    pub sac_demo_filter_share: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -1355,8 +1423,13 @@ impl Trainer {
         let config_teacher = config.dagger_teacher();
         let config_rho = config.action_noise_correlation;
         let rngs_at_reset = venv.logs().iter().map(|l| l.rng_at_reset.clone()).collect();
-        let sac = (config.learner == Learner::Sac)
+        let mut sac = (config.learner == Learner::Sac)
             .then(|| Box::new(crate::sac::Sac::new(config.sac_config(), &net, config.seed)));
+        if let Some(sac) = &mut sac {
+            if config.sac_demo_episodes > 0 {
+                sac.demos = crate::demos::expert_demonstrations(&config)?;
+            }
+        }
         Ok(Trainer {
             sac,
             pixels: first.iter().map(|(s, _)| s.pixels.clone()).collect(),
@@ -1480,17 +1553,19 @@ impl Trainer {
             kl: f32::NAN,
             kl_predicted: f32::NAN,
             kl_value: f32::NAN,
-            imitation_mse: f32::NAN,
+            imitation_mse: avg(|r| r.demo_mse),
             aux_mse: f32::NAN,
             phases_ms: [t1.elapsed().as_secs_f32() * 1e3, 0.0, 0.0, 0.0, 0.0, 0.0],
             ..Default::default()
         };
         let alpha = reports.last().map_or(f32::NAN, |r| r.alpha);
         let q_mean = avg(|r| r.q_mean);
+        let filter_share = avg(|r| r.demo_filter_share);
         self.updates_done += 1;
         self.advance_curriculum(&rollout.finished)?;
         let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
         (m.sac_alpha, m.sac_q_mean) = (alpha, q_mean);
+        m.sac_demo_filter_share = filter_share;
         Ok(m)
     }
 
@@ -1525,12 +1600,19 @@ impl Trainer {
                 break;
             }
             let pr = self.norm.normalize(&b.proprio);
+            // A state policy reads the state, normalised as the rollout's is now.
+            let st = if self.config.actor_sees_state {
+                self.critic_norm.normalize(&b.states)
+            } else {
+                Vec::new()
+            };
             errors.push(learn::imitate(
                 &mut self.net,
                 opt,
                 &self.config,
                 &b.pixels,
                 &pr,
+                &st,
                 &b.labels,
                 &b.aux,
                 self.config.dagger_imitation_coef,
@@ -1643,6 +1725,7 @@ impl Trainer {
                             i,
                             &self.pixels[i],
                             &self.proprio[i],
+                            &self.state[i],
                             &aux_now[i],
                             label,
                             [a[0], a[1], a[2], a[3]],
@@ -1897,6 +1980,7 @@ impl Trainer {
             aux_mse: report.aux_mse,
             sac_alpha: f32::NAN,
             sac_q_mean: f32::NAN,
+            sac_demo_filter_share: f32::NAN,
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],
@@ -2068,6 +2152,112 @@ mod tests {
     }
 
     #[test]
+    fn sac_demonstrations_are_the_experts_successes_and_their_settings_are_checked() {
+        let cfg = TrainConfig {
+            learner: Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            normalize_rewards: false,
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 30,
+            sac_gradient_steps: 2,
+            sac_demo_episodes: 3,
+            sac_demo_batch: 4,
+            sac_bc_coef: 1.0,
+            sac_demo_gain_scale: 0.3,
+            ..Default::default()
+        };
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        let demos = t.sac.as_ref().unwrap().demos.clone();
+        // Three whole successful episodes: each ends with the one terminating transition,
+        // and each transition's next state is the following one's state within an episode.
+        let ends: Vec<usize> = (0..demos.len())
+            .filter(|&i| demos.terminated[i] == 1.0)
+            .collect();
+        assert_eq!(ends.len(), 3, "{} transitions", demos.len());
+        assert_eq!(*ends.last().unwrap(), demos.len() - 1);
+        let d = STATE_DIM;
+        for i in 0..demos.len() - 1 {
+            if demos.terminated[i] == 0.0 {
+                assert_eq!(
+                    demos.next_states[i * d..(i + 1) * d],
+                    demos.states[(i + 1) * d..(i + 2) * d]
+                );
+            }
+        }
+        assert!(demos.actions.iter().all(|a| a.abs() <= 1.0));
+        // The success reward ends each episode (300 + 3 per step left).
+        assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
+        // A function of the config: a second trainer has the same demonstrations.
+        assert_eq!(Trainer::new(cfg.clone()).unwrap().sac.unwrap().demos, demos);
+        // The updates draw them: their error and the Q-filter's share are reported.
+        let m: Vec<Metrics> = (0..2).map(|_| t.update().unwrap()).collect();
+        assert!(m[0].imitation_mse.is_nan() && m[0].sac_demo_filter_share.is_nan());
+        assert!(m[1].imitation_mse.is_finite(), "{}", m[1].imitation_mse);
+        assert!((0.0..=1.0).contains(&m[1].sac_demo_filter_share));
+        // Without demonstrations both stay NaN.
+        let plain = TrainConfig {
+            sac_demo_episodes: 0,
+            sac_bc_coef: 0.0,
+            ..cfg.clone()
+        };
+        let mut p = Trainer::new(plain.clone()).unwrap();
+        assert!(p.sac.as_ref().unwrap().demos.is_empty());
+        let m: Vec<Metrics> = (0..2).map(|_| p.update().unwrap()).collect();
+        assert!(m[1].imitation_mse.is_nan() && m[1].sac_demo_filter_share.is_nan());
+        let refused = |c: TrainConfig, what: &str| {
+            let e = c.validate().expect_err(what);
+            assert!(e.contains(what), "{e}");
+        };
+        refused(
+            TrainConfig {
+                sac_bc_coef: 1.0,
+                ..plain.clone()
+            },
+            "set sac_demo_episodes",
+        );
+        refused(
+            TrainConfig {
+                sac_bc_coef: -1.0,
+                ..cfg.clone()
+            },
+            "sac_bc_coef must be",
+        );
+        refused(
+            TrainConfig {
+                sac_bc_coef: f32::NAN,
+                ..cfg.clone()
+            },
+            "sac_bc_coef must be",
+        );
+        refused(
+            TrainConfig {
+                sac_demo_batch: 0,
+                ..cfg.clone()
+            },
+            "sac_demo_batch",
+        );
+        refused(
+            TrainConfig {
+                sac_demo_gain_scale: 0.0,
+                ..cfg.clone()
+            },
+            "sac_demo_gain_scale",
+        );
+        refused(
+            TrainConfig {
+                learner: Learner::Ppo,
+                sac_bc_coef: 0.0,
+                ..cfg.clone()
+            },
+            "demonstrations are SAC's",
+        );
+    }
+
+    #[test]
     fn the_auxiliary_head_has_one_output_per_target_and_is_opt_in() {
         let on = TrainConfig {
             aux_state_coef: 0.1,
@@ -2217,15 +2407,28 @@ mod tests {
         };
         assert!(state.validate().is_ok());
         assert_eq!(state.obs_mode(), ObsMode::State);
+        // DAgger may teach a state policy (its dataset keeps states, no pixels), but not
+        // through the auxiliary head, which sits on the trunk, nor in the PD action mode.
         let with_dagger = TrainConfig {
             learner: Learner::A2c,
             dagger_imitation_coef: 1.0,
+            dagger_replay_capacity: 1000,
             ..state.clone()
         };
-        assert!(with_dagger
+        assert!(with_dagger.validate().is_ok());
+        let with_aux = TrainConfig {
+            aux_state_coef: 1.0,
+            ..with_dagger.clone()
+        };
+        assert!(with_aux.validate().unwrap_err().contains("aux_state_coef"));
+        let with_pd = TrainConfig {
+            joint_offset_actions: true,
+            ..with_dagger.clone()
+        };
+        assert!(with_pd
             .validate()
             .unwrap_err()
-            .contains("actor_sees_state"));
+            .contains("joint_offset_actions with DAgger"));
         // The PD action mode is a state policy's.
         let pd_pixels = TrainConfig {
             joint_offset_actions: true,

@@ -465,6 +465,7 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
             config,
             &b.pixels,
             &b.proprio,
+            &b.states,
             &b.labels,
             &b.aux,
             config.dagger_imitation_coef,
@@ -496,6 +497,7 @@ fn bar_dataset(
                 0,
                 &px[b * per_px..(b + 1) * per_px],
                 &pr[b * per_pr..(b + 1) * per_pr],
+                &[],
                 &aux,
                 label,
                 [0.0; 4],
@@ -541,7 +543,8 @@ fn aux_head_on_the_bar(config: &TrainConfig, steps: usize, bar_in_targets: bool)
         let b = dataset.sample(&mut draw, BAR_BATCH);
         assert_eq!(b.aux.len(), BAR_BATCH * outputs);
         imitate(
-            &mut net, &mut opt, config, &b.pixels, &b.proprio, &b.labels, &b.aux, 0.0, BAR_BATCH,
+            &mut net, &mut opt, config, &b.pixels, &b.proprio, &b.states, &b.labels, &b.aux, 0.0,
+            BAR_BATCH,
         );
         let (px, pr, target) = bar_batch(&mut task_rng);
         let f = net.forward(&px, &pr, BAR_BATCH);
@@ -640,6 +643,83 @@ fn dagger_replay_learns_the_bar_with_the_squared_error_loss_too() {
         config,
         400,
         imitate_bar_from_a_dataset,
+    );
+}
+
+/// DAgger's dataset teaching a state policy (`actor_sees_state`; the scripted expert's
+/// labels for the privileged teacher): [`REPLAY_SAMPLES`] random state vectors whose label's
+/// first entry is the state's entry [`STATE_BAR_ENTRY`], held in a [`DaggerDataset`] as the
+/// trainer holds them (raw states, no pixels) and drawn, normalised and stepped on as
+/// [`corvid_rl::trainer::Trainer`] does ([`imitate`] with the states). The error is measured
+/// on fresh states. A learner that ignored the states (a pixel forward pass, or the states
+/// dropped from the batch) has nothing that tells the label and stays at its variance.
+fn imitate_state_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
+    use corvid_rl::network::CRITIC_STATE_IN;
+    let mut net = Network::new(net_config(config), config.seed);
+    let Optimizer::Rmsprop(mut opt) = Optimizer::new(config, &net) else {
+        panic!("the dataset's steps are RMSprop's")
+    };
+    let mut task_rng = Rng::new(config.seed.wrapping_mul(31) + 5);
+    let random_states = |rng: &mut Rng, count: usize| -> Vec<f32> {
+        (0..count * CRITIC_STATE_IN)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect()
+    };
+    let mut dataset = DaggerDataset::new(REPLAY_SAMPLES, KeepSteps::ALL, vec![Rng::new(0)]);
+    while dataset.len() < REPLAY_SAMPLES {
+        let states = random_states(&mut task_rng, BAR_BATCH);
+        for st in states.chunks_exact(CRITIC_STATE_IN) {
+            let label = [st[STATE_BAR_ENTRY], 0.0, 0.0, 0.0];
+            dataset.push(0, &[], &[0.0; PROPRIO_IN], st, &[], label, [0.0; 4]);
+        }
+        dataset.end_episode(0, Rng::new(0));
+    }
+    // The trainer normalises the drawn states with its running normaliser; these are
+    // already of unit scale.
+    let mut draw = Rng::new(config.seed ^ 0xC0FFEE);
+    let pr = vec![0.0; BAR_BATCH * PROPRIO_IN];
+    let mut errors = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let b = dataset.sample(&mut draw, BAR_BATCH);
+        assert!(b.pixels.is_empty());
+        assert_eq!(b.states.len(), BAR_BATCH * CRITIC_STATE_IN);
+        imitate(
+            &mut net,
+            &mut opt,
+            config,
+            &[],
+            &b.proprio,
+            &b.states,
+            &b.labels,
+            &[],
+            config.dagger_imitation_coef,
+            BAR_BATCH,
+        );
+        let fresh = random_states(&mut task_rng, BAR_BATCH);
+        let target: Vec<f32> = fresh
+            .chunks_exact(CRITIC_STATE_IN)
+            .map(|st| st[STATE_BAR_ENTRY])
+            .collect();
+        let mut f = net.forward(&[], &pr, BAR_BATCH);
+        net.critic_from_state(&mut f, &fresh);
+        errors.push(bar_error(&f.mean, ACTION_DIM, &target));
+    }
+    errors
+}
+
+#[test]
+fn dagger_replay_teaches_a_state_policy_the_bar_from_its_states_and_nothing_without_its_loss() {
+    let config = TrainConfig {
+        dagger_imitation_coef: 1.0,
+        critic_sees_state: true,
+        actor_sees_state: true,
+        ..bar_config(Learner::A2c)
+    };
+    assert_imitation_learns(
+        "dataset imitation of a state policy (RMSprop)",
+        config,
+        400,
+        imitate_state_bar_from_a_dataset,
     );
 }
 

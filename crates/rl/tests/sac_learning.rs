@@ -215,3 +215,129 @@ fn sac_learns_a_delayed_reward_through_its_bootstrap_and_not_without_it() {
         "the control without the bootstrap reached {myopic:.2}: the test cannot fail"
     );
 }
+
+/// The far line: the line's task with the goal at x ≥ [`FAR_GOAL`] (from starts in
+/// [−0.3, 0], at most 0.1 a step, 30 steps), and a gate: x moves only on steps whose a₁ lies
+/// within [`FAR_GATE`] of 0.5 (a combination the policy's noise hits on ≈ 8 % of its steps at
+/// σ 1), so the goal needs at least 10 such steps in 30 — which the noise alone never takes.
+/// `demos` successful episodes of a demonstrator that pushes right through the gate
+/// (a = (1, 0.5, 0, 0)) are in SAC's demonstration buffer.
+const FAR_GOAL: f32 = 1.2;
+const FAR_GATE: f32 = 0.1;
+
+fn far_state(x: f32, t: usize) -> [f32; STATE_DIM] {
+    let mut s = [0.0; STATE_DIM];
+    s[0] = x / FAR_GOAL;
+    s[1] = t as f32 / LINE_HORIZON as f32;
+    s
+}
+
+/// One step of the far line from `x` with action `a`: (next x, reached).
+fn far_step(x: f32, a: &[f32]) -> (f32, bool) {
+    if (a[1] - 0.5).abs() > FAR_GATE {
+        return (x, false);
+    }
+    let next = (x + LINE_SPEED * a[0].clamp(-1.0, 1.0)).clamp(-2.0, 2.0);
+    (next, next >= FAR_GOAL)
+}
+
+/// SAC on the far line, `iterations` rounds of one step in 16 envs and one gradient step,
+/// with `demos` demonstration episodes. Returns (share of 32 fresh starts that reach the goal
+/// with mean actions, the share of the training episodes that reached it).
+fn train_far_line(config: &TrainConfig, iterations: usize, demos: usize) -> (f32, f32) {
+    let (mut net, mut sac) = sac_for(config);
+    let norm = RunningNorm::new(STATE_DIM);
+    let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task = Rng::new(config.seed.wrapping_mul(17) + 1);
+    for _ in 0..demos {
+        let mut x = line_start(&mut task);
+        for t in 0..LINE_HORIZON {
+            let act = [1.0, 0.5, 0.0, 0.0];
+            let (next, reached) = far_step(x, &act);
+            let r = if reached { 1.0 } else { 0.0 };
+            sac.demos
+                .push(&far_state(x, t), &act, r, &far_state(next, t + 1), reached);
+            if reached {
+                break;
+            }
+            x = next;
+        }
+    }
+    let mut x: Vec<f32> = (0..LINE_ENVS).map(|_| line_start(&mut task)).collect();
+    let mut t = [0usize; LINE_ENVS];
+    let (mut episodes, mut reached_in_training) = (0, 0);
+    for _ in 0..iterations {
+        let s: Vec<f32> = (0..LINE_ENVS).flat_map(|i| far_state(x[i], t[i])).collect();
+        let (mean, std) = policy_at(&net, &s);
+        let a = policy::sample(&mean, &std, &mut task);
+        for i in 0..LINE_ENVS {
+            let act = &a[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let (next_x, reached) = far_step(x[i], act);
+            let r = if reached { 1.0 } else { 0.0 };
+            let next = far_state(next_x, t[i] + 1);
+            sac.replay.push(
+                &s[i * STATE_DIM..(i + 1) * STATE_DIM],
+                act,
+                r,
+                &next,
+                reached,
+            );
+            if reached || t[i] + 1 >= LINE_HORIZON {
+                episodes += 1;
+                reached_in_training += reached as usize;
+                x[i] = line_start(&mut task);
+                t[i] = 0;
+            } else {
+                x[i] = next_x;
+                t[i] += 1;
+            }
+        }
+        if sac.replay.len() >= 500 {
+            sac.step(&mut net, &norm, &mut rng);
+        }
+    }
+    let mut reached = 0;
+    for _ in 0..32 {
+        let mut x = line_start(&mut task);
+        for k in 0..LINE_HORIZON {
+            let (mean, _) = policy_at(&net, &far_state(x, k));
+            let (next, hit) = far_step(x, &mean[..ACTION_DIM]);
+            x = next;
+            if hit {
+                reached += 1;
+                break;
+            }
+        }
+    }
+    (
+        reached as f32 / 32.0,
+        reached_in_training as f32 / episodes.max(1) as f32,
+    )
+}
+
+/// Demonstrations with the Q-filtered behaviour-cloning term (`sac_demo_episodes`,
+/// `sac_bc_coef`) solve a task whose reward the policy's own exploration does not find: the
+/// far line. Without demonstrations the same learner reaches the goal from few or none of
+/// the starts. Measured (seed 3, 1,500 rounds): see the assertions' figures in the notes.
+#[test]
+fn sac_demonstrations_solve_a_task_its_exploration_does_not() {
+    let with = TrainConfig {
+        sac_demo_episodes: 1, // the trainer's own demonstrations are not used here
+        sac_demo_batch: 32,
+        sac_bc_coef: 1.0,
+        ..config(0.99)
+    };
+    let (solved, _) = train_far_line(&with, 1500, 20);
+    let (alone, found) = train_far_line(&config(0.99), 1500, 0);
+    eprintln!(
+        "SAC far line: with demonstrations {solved:.2} of the starts reach the goal; without {alone:.2} (its training episodes reached it {found:.4})"
+    );
+    assert!(
+        solved >= 0.95,
+        "SAC with demonstrations did not learn the far line: {solved:.2}"
+    );
+    assert!(
+        alone <= 0.25,
+        "SAC without demonstrations reached {alone:.2}: the task is not hard to explore"
+    );
+}
