@@ -60,7 +60,7 @@ pub(crate) fn cmd_train(
                 v.iter().sum::<f32>() / v.len() as f32
             }
         };
-        bar.set_message(format!(
+        let mut msg = format!(
             "{:.0} steps/s reward {:.1} length {:.0} grasp {:.2} success T {:.2} L {:.2} I {:.2}",
             avg(&|m| m.env_steps_per_s),
             avg(&|m| m.mean_episode_reward),
@@ -69,7 +69,20 @@ pub(crate) fn cmd_train(
             avg(&|m| m.success_rate_t),
             avg(&|m| m.success_rate_l),
             avg(&|m| m.success_rate_i),
-        ));
+        );
+        // The aids' own progress: the curriculum's frontier and the reset's success, SAC's α.
+        let last = recent.back().expect("pushed above"); // non-empty
+        if last.curriculum_k.is_finite() {
+            msg += &format!(
+                " | curriculum k {:.0} from reset {:.3}",
+                last.curriculum_k,
+                avg(&|m| m.success_rate_from_reset)
+            );
+        }
+        if last.sac_alpha.is_finite() {
+            msg += &format!(" | SAC α {:.4}", last.sac_alpha);
+        }
+        bar.set_message(msg);
         bar.inc(1);
     }
     bar.finish();

@@ -303,6 +303,10 @@ pub struct Expert {
     phase: Phase,
     setpoint: Option<[f32; 3]>,
     last_q_target: Option<[f32; 3]>,
+    /// The rate of the joint target at the last action (rad/s; 0 when it restarted).
+    /// Defaulted: checkpoints of DAgger runs from before it hold their teachers without it.
+    #[serde(default)]
+    last_q_target_rate: [f32; 3],
     phase_steps: u32,
     sweep_sign: f32,
     sweep_bearing: f32,
@@ -553,6 +557,7 @@ impl Expert {
             phase: Phase::Approach,
             setpoint: None,
             last_q_target: None,
+            last_q_target_rate: [0.0; 3],
             phase_steps: 0,
             sweep_sign: 1.0,
             sweep_bearing: 0.0,
@@ -615,6 +620,34 @@ impl Expert {
     /// the set-point's lead over the arm. None before the first action.
     pub fn joint_target_lead(&self, q: [f32; 3]) -> Option<[f32; 3]> {
         self.last_q_target.map(|t| [0, 1, 2].map(|i| t[i] - q[i]))
+    }
+
+    /// The action for `info`'s state as set-point offsets of the PD action mode (a learner's
+    /// `joint_offset_actions`): each joint's offset `(θ* − θ + (K_D/K_P)·θ̇*)` in units of
+    /// `offset_max_rad`, clamped to [−1, 1], where θ* is the joint target [`Expert::act`] aims
+    /// at and θ̇* its rate, so that the PD law τ = K_P·offset − K_D·θ̇ gives the expert's own
+    /// torque wherever neither is clamped; the gripper's command as [`Expert::act`]'s. A
+    /// position-level label: where the torques of the expert change sign from step to step
+    /// (its PD loop at the edge of stability), the target it tracks moves smoothly.
+    pub fn act_as_joint_offsets(
+        &mut self,
+        info: &Info,
+        shape: &ToolShape,
+        offset_max_rad: f32,
+    ) -> [f32; 4] {
+        let torques = self.act(info, shape);
+        // act() may restart the set-point (following the arm) before aiming: the rate is
+        // the one it used, from the target before this step when there was one.
+        let q = info.state.joints;
+        let target = self.last_q_target.unwrap_or(q);
+        let rate = self.last_q_target_rate;
+        let mut a = [0.0; 4];
+        for i in 0..3 {
+            let offset = target[i] - q[i] + KD[i] / KP[i] * rate[i];
+            a[i] = (offset / offset_max_rad).clamp(-1.0, 1.0);
+        }
+        a[3] = torques[3];
+        a
     }
 
     /// The current phase.
@@ -1051,6 +1084,7 @@ impl Expert {
             None => [0.0; 3],
         };
         self.last_q_target = Some(target);
+        self.last_q_target_rate = target_vel;
         let mut a = [0.0; 4];
         for i in 0..3 {
             let g = self.gain_scale.unwrap_or(1.0);

@@ -41,9 +41,21 @@ impl Teacher {
 
     /// The label of the state `info` (true state, tool `shape`): the expert's action clamped to
     /// [−1, 1], its three torques low-pass filtered, label = (1 − α)·label + α·a* (α = 1: the
-    /// expert itself); the gripper's command as it is.
-    pub fn label(&mut self, info: &Info, shape: &ToolShape, alpha: f32) -> [f32; 4] {
-        let a = self.expert.act(info, shape).map(|v| v.clamp(-1.0, 1.0));
+    /// expert itself); the gripper's command as it is. With `joint_offsets` the expert's
+    /// action is in the PD action mode's units instead ([`Expert::act_as_joint_offsets`]).
+    pub fn label(
+        &mut self,
+        info: &Info,
+        shape: &ToolShape,
+        alpha: f32,
+        joint_offsets: bool,
+    ) -> [f32; 4] {
+        let a = if joint_offsets {
+            self.expert
+                .act_as_joint_offsets(info, shape, crate::policy::PD_OFFSET_MAX_RAD)
+        } else {
+            self.expert.act(info, shape).map(|v| v.clamp(-1.0, 1.0))
+        };
         for (l, a) in self.label.iter_mut().zip(&a).take(3) {
             *l = (1.0 - alpha) * *l + alpha * a;
         }
@@ -451,6 +463,56 @@ mod tests {
             }
         }
         d
+    }
+
+    /// The expert's labels in the PD action mode, executed through the mode's PD law, give
+    /// the expert's own torques where nothing clamps, and solve the task as the expert does.
+    #[test]
+    fn the_experts_joint_offset_labels_drive_the_pd_action_mode_as_the_expert() {
+        use corvid_env::{Env, ObsMode};
+        let (mut solved, mut matched, mut compared) = (0, 0, 0);
+        let (mut total_steps, mut label_clamped, mut torque_clamped) = (0, 0, 0);
+        let episodes = 8;
+        for seed in 0..episodes {
+            let tool = ["T", "L_left", "L_right", "I"][seed % 4];
+            let mut env = Env::new(ToolChoice::parse(tool).unwrap());
+            env.set_obs_mode(ObsMode::State);
+            let (mut obs, mut info) = env.reset(Some(seed as u64), None).unwrap();
+            let mut teacher = Teacher::new(Expert::new());
+            let mut twin = Expert::new();
+            loop {
+                let shape = env.tool_shape().cloned().unwrap();
+                let label = teacher.label(&info, &shape, 1.0, true);
+                let torques = twin.act(&info, &shape);
+                let pd = crate::policy::pd_torques(&label, &obs.state);
+                total_steps += 1;
+                label_clamped += label[..3].iter().any(|v| v.abs() >= 0.999) as usize;
+                torque_clamped += torques[..3].iter().any(|v| v.abs() >= 0.999) as usize;
+                if label[..3].iter().all(|v| v.abs() < 0.999)
+                    && torques[..3].iter().all(|v| v.abs() < 0.999)
+                {
+                    compared += 1;
+                    if (0..3).all(|i| (pd[i] - torques[i]).abs() < 1e-3) {
+                        matched += 1;
+                    }
+                }
+                let step = env.step(&pd).unwrap();
+                if step.terminated {
+                    solved += 1;
+                }
+                if step.terminated || step.truncated {
+                    break;
+                }
+                (obs, info) = (step.obs, step.info);
+            }
+        }
+        eprintln!("compared {compared} matched {matched} solved {solved} steps {total_steps} label-clamped {label_clamped} torque-clamped {torque_clamped}");
+        assert!(compared > 100, "{compared} unclamped steps");
+        assert_eq!(
+            matched, compared,
+            "the PD law of the labels is the expert's torque"
+        );
+        assert!(solved >= 6, "{solved} of {episodes} solved");
     }
 
     #[test]

@@ -14,8 +14,11 @@ pub fn standard_normal(rng: &mut Rng) -> f32 {
 
 /// The joint offset (rad) that an action of ±1 asks for in the PD action mode
 /// (`NetConfig::joint_offset_actions`). The expert's proportional gains saturate the joints'
-/// torques beyond ≈ 0.07, 0.075 and 0.13 rad, so ±0.1 rad spans the useful range.
-pub const PD_OFFSET_MAX_RAD: f32 = 0.1;
+/// torques beyond ≈ 0.07, 0.075 and 0.13 rad; the range must also hold the expert's velocity
+/// feed-forward (K_D/K_P·θ̇*, up to ≈ 0.1 rad). Measured (session 19, the expert's own labels
+/// through this PD law, `dagger::tests`): at ±0.1 rad (sessions 15–18) j3 never got its full
+/// torque and the expert solved 0 of 8 episodes; at ±0.3 rad 8 of 8.
+pub const PD_OFFSET_MAX_RAD: f32 = 0.3;
 
 /// The PD action mode (`NetConfig::joint_offset_actions`; not the paper's): the policy's
 /// first three outputs are set-point offsets of the joints from where they are, in units of
@@ -202,9 +205,9 @@ mod tests {
         assert!(braked[0] < 0.0 && braked[2] > 0.0, "{braked:?}");
         assert_eq!(braked[1], 0.0);
         assert_eq!(braked[3], 0.7);
-        // Joints 1 and 2 saturate; the wrist's K_P·0.1 rad is 0.6 of its 0.8 N·m.
+        // Every joint saturates (the wrist's K_P·0.3 rad is 1.8 N·m against its 0.8).
         let full = pd_torques(&[1.0, -1.0, 1.0, -1.0], &[0.0; corvid_env::STATE_DIM]);
-        assert_eq!(full, [1.0, -1.0, 0.75, -1.0]);
+        assert_eq!(full, [1.0, -1.0, 1.0, -1.0]);
         // A small offset on a joint at rest: the proportional law, K_P·offset / τ_max.
         let half = pd_torques(&[0.02, 0.0, 0.0, 0.0], &[0.0; corvid_env::STATE_DIM]);
         let want = corvid_env::expert::KP[0] * 0.02 * PD_OFFSET_MAX_RAD

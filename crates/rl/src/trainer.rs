@@ -298,7 +298,9 @@ pub struct TrainConfig {
     /// three joint outputs are set-point offsets (±1 = ±`policy::PD_OFFSET_MAX_RAD`) and the
     /// env gets the scripted expert's PD torques towards them ([`policy::pd_torques`]), so a
     /// zero action brakes the arm. The learner scores the policy's own outputs; DAgger's
-    /// labels from such a teacher are the torques it commands.
+    /// labels from such a teacher (`dagger_teacher_checkpoint`) are the torques it commands.
+    /// With DAgger from the scripted expert, the expert labels in offsets
+    /// ([`Expert::act_as_joint_offsets`]) at its own gains.
     #[serde(default)]
     pub joint_offset_actions: bool,
     /// A training aid, not the paper's (1 = off): the policy decides every this many env
@@ -919,8 +921,11 @@ impl TrainConfig {
         if self.action_repeat > 1 && self.dagger() {
             return Err("action_repeat > 1 with DAgger: the teacher labels every env step; use action_repeat = 1".into());
         }
-        if self.joint_offset_actions && self.dagger() {
-            return Err("joint_offset_actions with DAgger: the teacher's labels are torques, the PD action mode's actions set-point offsets; use torque actions".into());
+        if self.joint_offset_actions
+            && self.dagger()
+            && (self.dagger_teacher_checkpoint.is_some() || self.dagger_teacher_gain_scale != 1.0)
+        {
+            return Err("joint_offset_actions with DAgger: the scripted expert labels in set-point offsets at its own gains; a dagger_teacher_checkpoint or dagger_teacher_gain_scale does not apply".into());
         }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
@@ -1701,7 +1706,12 @@ impl Trainer {
                             let (Some(info), Some(shape)) = (env.info(), env.tool_shape()) else {
                                 unreachable!("workers are always mid-episode") // reset before the first rollout
                             };
-                            self.teachers[i].label(info, shape, self.config.dagger_label_smoothing)
+                            self.teachers[i].label(
+                                info,
+                                shape,
+                                self.config.dagger_label_smoothing,
+                                self.config.joint_offset_actions,
+                            )
                         }
                     };
                     expert_all.extend_from_slice(&label);
@@ -2425,7 +2435,12 @@ mod tests {
             joint_offset_actions: true,
             ..with_dagger.clone()
         };
-        assert!(with_pd
+        assert!(with_pd.validate().is_ok());
+        let with_pd_gains = TrainConfig {
+            dagger_teacher_gain_scale: 0.3,
+            ..with_pd.clone()
+        };
+        assert!(with_pd_gains
             .validate()
             .unwrap_err()
             .contains("joint_offset_actions with DAgger"));
