@@ -1217,6 +1217,9 @@ mod tests {
                     sac_demo_episodes: 2,
                     sac_demo_batch: 8,
                     sac_bc_coef: 1.0,
+                    // With DART's noise: the targets are rebuilt too.
+                    sac_demo_action_noise: 0.2,
+                    sac_demo_gripper_flip: 0.02,
                     ..small(Learner::Sac)
                 },
             ),

@@ -19,6 +19,7 @@
 use rayon::prelude::*;
 
 use corvid_env::expert::Expert;
+use corvid_env::rng::Rng;
 use corvid_env::{Env, EnvError, ObsMode, ToolChoice};
 
 use crate::sac::Replay;
@@ -32,11 +33,25 @@ const DEMO_SEED_SALT: u64 = 0xDE30_5EED_0000_0000;
 /// of its episodes with any gain scale the config may name that still solves the task).
 const MAX_TRIES_PER_EPISODE: usize = 4;
 
-/// One expert episode from the reset of env seed `seed`: its transitions (raw state, the
-/// expert's action clamped to [−1, 1], the env's reward, the next raw state, terminated), or
-/// `None` if the expert did not succeed.
-type Transition = (Vec<f32>, [f32; 4], f32, Vec<f32>, bool);
+/// Steps a flipped gripper command lasts once begun (`sac_demo_gripper_flip`, only while the
+/// expert's command is to keep the claws open): long enough for the claws to close on nothing
+/// (≈ 10 steps from open to shut).
+pub const GRIPPER_FLIP_STEPS: u32 = 20;
 
+/// Mixed into an episode's env seed for its noise generator.
+const NOISE_SEED_SALT: u64 = 0x0DA7_0000_0000_0001;
+
+/// One transition: raw state, the executed action, the env's reward, the next raw state,
+/// terminated, and the expert's own action there (the behaviour-cloning target).
+type Transition = (Vec<f32>, [f32; 4], f32, Vec<f32>, bool, [f32; 4]);
+
+/// One expert episode from the reset of env seed `seed`: its transitions, or `None` if the
+/// expert did not succeed. With DART's noise (`sac_demo_action_noise`, `sac_demo_gripper_flip`)
+/// the executed action is the expert's perturbed — Gaussian noise on the torques (clamped),
+/// and, before the grasp, spells of [`GRIPPER_FLIP_STEPS`] with the claws shut — while the
+/// target stays the expert's own action: the demonstrations then hold the states a policy
+/// drifts into (claws shut away from the handle, a pose off the expert's path) with the
+/// expert's way back from them.
 fn expert_episode(
     config: &TrainConfig,
     tool: ToolChoice,
@@ -51,13 +66,34 @@ fn expert_episode(
         expert = expert.with_gain_scale(config.sac_demo_gain_scale);
     }
     let (mut obs, mut info) = env.reset(Some(seed), None)?;
+    let mut noise = Rng::new(seed ^ NOISE_SEED_SALT);
+    let (sd, flip) = (config.sac_demo_action_noise, config.sac_demo_gripper_flip);
+    let mut flipped_steps_left = 0u32;
     let mut out = Vec::new();
     loop {
         let shape = env
             .tool_shape()
             .cloned()
             .expect("an env mid-episode has its tool"); // reset above
-        let a = expert.act(&info, &shape).map(|v| v.clamp(-1.0, 1.0));
+        let target = expert.act(&info, &shape).map(|v| v.clamp(-1.0, 1.0));
+        let mut a = target;
+        if sd > 0.0 {
+            for v in &mut a[..3] {
+                *v = (*v + sd * crate::policy::standard_normal(&mut noise)).clamp(-1.0, 1.0);
+            }
+        }
+        if flip > 0.0 {
+            // Spells begin only while the expert keeps the claws open (before its grasp):
+            // the learned teachers' failure is closing them there; a spell that opened the
+            // claws on a held tool would drop it, and few such episodes succeed.
+            if flipped_steps_left == 0 && target[3] < 0.0 && noise.unit() < flip {
+                flipped_steps_left = GRIPPER_FLIP_STEPS;
+            }
+            if flipped_steps_left > 0 {
+                a[3] = -a[3];
+                flipped_steps_left -= 1;
+            }
+        }
         let step = env.step(&a)?;
         out.push((
             obs.state.to_vec(),
@@ -65,6 +101,7 @@ fn expert_episode(
             step.reward,
             step.obs.state.to_vec(),
             step.terminated,
+            target,
         ));
         if step.terminated {
             return Ok(Some(out));
@@ -78,10 +115,12 @@ fn expert_episode(
 
 /// The run's demonstrations: `sac_demo_episodes` successful expert episodes from the reset,
 /// their tools taken in turn from the workers' tool choices, the expert's gains scaled by
-/// `sac_demo_gain_scale`, in the run's reward shaping and start settings. Failed episodes are
-/// skipped (as the curriculum skips them). Deterministic: episode i is env seed
-/// `(seed ^ salt) + i`, and the order of the kept ones is that of i.
-pub fn expert_demonstrations(config: &TrainConfig) -> Result<Replay, EnvError> {
+/// `sac_demo_gain_scale`, in the run's reward shaping and start settings, with DART's noise
+/// if asked. Failed episodes are skipped (as the curriculum skips them). Deterministic:
+/// episode i is env seed `(seed ^ salt) + i`, and the order of the kept ones is that of i.
+/// Returns the transitions (executed actions) and, with noise, their behaviour-cloning
+/// targets (ACTION_DIM each; empty without noise, where the targets are the actions).
+pub fn expert_demonstrations(config: &TrainConfig) -> Result<(Replay, Vec<f32>), EnvError> {
     let wanted = config.sac_demo_episodes;
     let tools: Vec<ToolChoice> = config
         .workers
@@ -90,6 +129,8 @@ pub fn expert_demonstrations(config: &TrainConfig) -> Result<Replay, EnvError> {
         .collect::<Result<_, _>>()?;
     let base = config.seed ^ DEMO_SEED_SALT;
     let mut demos = Replay::new(usize::MAX);
+    let mut targets = Vec::new();
+    let noisy = config.sac_demo_action_noise > 0.0 || config.sac_demo_gripper_flip > 0.0;
     let mut kept = 0;
     let mut next = 0usize;
     // In rounds of `wanted − kept` episodes (in parallel; each is a function of its index).
@@ -110,11 +151,14 @@ pub fn expert_demonstrations(config: &TrainConfig) -> Result<Replay, EnvError> {
             })
             .collect::<Result<_, _>>()?;
         for ep in episodes.into_iter().flatten() {
-            for (s, a, r, s2, t) in &ep {
+            for (s, a, r, s2, t, target) in &ep {
                 demos.push(s, a, *r, s2, *t);
+                if noisy {
+                    targets.extend_from_slice(target);
+                }
             }
             kept += 1;
         }
     }
-    Ok(demos)
+    Ok((demos, targets))
 }

@@ -395,8 +395,13 @@ pub struct Sac {
     /// The replay buffer.
     pub replay: Replay,
     /// Demonstrations (empty without them): fixed for the run, rebuilt from the config
-    /// rather than checkpointed ([`crate::demos`]).
+    /// rather than checkpointed ([`crate::demos`]). Their actions are the executed ones (what
+    /// the critics score).
     pub demos: Replay,
+    /// The behaviour-cloning targets of the demonstrations, ACTION_DIM each, where they
+    /// differ from the executed actions (the expert's own action under executed noise,
+    /// DART's labels); empty: the executed actions are the targets.
+    pub demo_targets: Vec<f32>,
     /// Gradient steps taken.
     pub steps: u64,
 }
@@ -433,6 +438,7 @@ impl Sac {
             alpha_adam: Adam::new(config.lr, &[("log_alpha".into(), 1)]),
             replay: Replay::new(config.capacity),
             demos: Replay::new(usize::MAX),
+            demo_targets: Vec::new(),
             steps: 0,
         }
     }
@@ -582,7 +588,17 @@ impl Sac {
         if nd > 0 {
             let rows = nb..b;
             let s_d = &s[nb * d..];
-            let a_d = &a[nb * ACTION_DIM..];
+            // The targets: DART's clean labels where there are any, else the actions taken.
+            let a_d: Vec<f32> = if self.demo_targets.is_empty() {
+                a[nb * ACTION_DIM..].to_vec()
+            } else {
+                demo_idx
+                    .iter()
+                    .flat_map(|&i| &self.demo_targets[i * ACTION_DIM..(i + 1) * ACTION_DIM])
+                    .copied()
+                    .collect()
+            };
+            let a_d = &a_d[..];
             let mu_d = &f.mean[nb * ACTION_DIM..];
             let q_of = |acts: &[f32]| -> Vec<f32> {
                 let x = concat_rows(s_d, d, acts, ACTION_DIM);
@@ -603,7 +619,7 @@ impl Sac {
                     bc += w * e;
                     for j in 0..ACTION_DIM {
                         let m = i * ACTION_DIM + j;
-                        d_mean[m] += w * 2.0 * (f.mean[m] - a[m]);
+                        d_mean[m] += w * 2.0 * (f.mean[m] - a_d[k * ACTION_DIM + j]);
                     }
                 }
             }

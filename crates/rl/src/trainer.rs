@@ -244,6 +244,18 @@ pub struct TrainConfig {
     /// torques that do not chatter, [`Expert::with_gain_scale`]).
     #[serde(default = "one_f32")]
     pub sac_demo_gain_scale: f32,
+    /// SAC: DART's noise on the demonstrations' torques (σ, 0 = off): the executed torques
+    /// are the expert's plus N(0, σ²), clamped; the behaviour-cloning target stays the
+    /// expert's own action ([`crate::demos`]).
+    #[serde(default)]
+    pub sac_demo_action_noise: f32,
+    /// SAC: the chance per step, while the expert keeps the claws open (before its grasp),
+    /// that the demonstration's claws are shut for the next
+    /// [`crate::demos::GRIPPER_FLIP_STEPS`] steps (0 = off), the target staying the
+    /// expert's: the demonstrations then show claws shut away from the handle, and the
+    /// expert opening them again (the learned teachers close them early and never reopen).
+    #[serde(default)]
+    pub sac_demo_gripper_flip: f32,
     /// Standard deviations from a state-independent log-std (the reference) instead of the
     /// policy head (the paper).
     pub state_independent_std: bool,
@@ -681,6 +693,8 @@ impl Default for TrainConfig {
             sac_bc_coef: 0.0,
             sac_bc_q_filter: true,
             sac_demo_gain_scale: 1.0,
+            sac_demo_action_noise: 0.0,
+            sac_demo_gripper_flip: 0.0,
             state_independent_std: false,
             log_std_init: 0.0,
             action_noise_correlation: 0.0,
@@ -841,6 +855,21 @@ impl TrainConfig {
                 return Err(format!(
                     "sac_demo_gain_scale must be a number > 0 (1 = the expert's gains), got {g}"
                 ));
+            }
+            let sd = self.sac_demo_action_noise;
+            if !(sd >= 0.0 && sd.is_finite()) {
+                return Err(format!(
+                    "sac_demo_action_noise must be a number ≥ 0 (0 = off), got {sd}"
+                ));
+            }
+            let p = self.sac_demo_gripper_flip;
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!(
+                    "sac_demo_gripper_flip must be a probability in [0, 1] (0 = off), got {p}"
+                ));
+            }
+            if (sd > 0.0 || p > 0.0) && self.sac_demo_episodes == 0 {
+                return Err("sac_demo_action_noise / sac_demo_gripper_flip: the noise is on the demonstrations; set sac_demo_episodes > 0".into());
             }
         } else if self.sac_demo_episodes > 0 || self.sac_bc_coef != 0.0 {
             return Err(
@@ -1432,7 +1461,7 @@ impl Trainer {
             .then(|| Box::new(crate::sac::Sac::new(config.sac_config(), &net, config.seed)));
         if let Some(sac) = &mut sac {
             if config.sac_demo_episodes > 0 {
-                sac.demos = crate::demos::expert_demonstrations(&config)?;
+                (sac.demos, sac.demo_targets) = crate::demos::expert_demonstrations(&config)?;
             }
         }
         Ok(Trainer {
@@ -2203,6 +2232,32 @@ mod tests {
         assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
         // A function of the config: a second trainer has the same demonstrations.
         assert_eq!(Trainer::new(cfg.clone()).unwrap().sac.unwrap().demos, demos);
+        assert!(t.sac.as_ref().unwrap().demo_targets.is_empty());
+        // DART's noise: the executed actions are perturbed (the gripper's reversed in
+        // spells), the targets are the expert's own (the gripper's ±1).
+        let noisy = Trainer::new(TrainConfig {
+            sac_demo_action_noise: 0.2,
+            sac_demo_gripper_flip: 0.02,
+            ..cfg.clone()
+        })
+        .unwrap();
+        let ns = noisy.sac.as_ref().unwrap();
+        assert_eq!(ns.demo_targets.len(), ns.demos.actions.len());
+        let pairs: Vec<(&[f32], &[f32])> = ns
+            .demos
+            .actions
+            .chunks_exact(4)
+            .zip(ns.demo_targets.chunks_exact(4))
+            .collect();
+        let moved = pairs.iter().filter(|(a, l)| a[..3] != l[..3]).count();
+        let reversed = pairs.iter().filter(|(a, l)| a[3] == -l[3]).count();
+        assert!(moved * 10 > pairs.len() * 9, "{moved} of {}", pairs.len());
+        assert!(
+            reversed > 0 && reversed < pairs.len() / 2,
+            "{reversed} of {}",
+            pairs.len()
+        );
+        assert!(pairs.iter().all(|(a, l)| a[3] == l[3] || a[3] == -l[3]));
         // The updates draw them: their error and the Q-filter's share are reported.
         let m: Vec<Metrics> = (0..2).map(|_| t.update().unwrap()).collect();
         assert!(m[0].imitation_mse.is_nan() && m[0].sac_demo_filter_share.is_nan());
@@ -2256,6 +2311,27 @@ mod tests {
                 ..cfg.clone()
             },
             "sac_demo_gain_scale",
+        );
+        refused(
+            TrainConfig {
+                sac_demo_action_noise: -0.1,
+                ..cfg.clone()
+            },
+            "sac_demo_action_noise must be",
+        );
+        refused(
+            TrainConfig {
+                sac_demo_gripper_flip: 1.5,
+                ..cfg.clone()
+            },
+            "sac_demo_gripper_flip must be",
+        );
+        refused(
+            TrainConfig {
+                sac_demo_gripper_flip: 0.1,
+                ..plain.clone()
+            },
+            "the noise is on the demonstrations",
         );
         refused(
             TrainConfig {
