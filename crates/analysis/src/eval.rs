@@ -47,6 +47,11 @@ pub enum Agent<'a> {
         /// each episode follows the same AR(1) process as in training, from a stationary
         /// draw (0: i.i.d., the paper's).
         noise_correlation: f32,
+        /// A diagnostic, not an evaluation of the policy: the policy's gripper command is
+        /// replaced by "open unless the pinch is within this distance of the handle (m) or the
+        /// claws hold the tool" (the scripted expert's rule), to measure what the rest of the
+        /// policy does when its claws cannot shut early (`None`: the policy's own command).
+        claws_open_until_m: Option<f32>,
     },
 }
 
@@ -256,6 +261,7 @@ pub fn run_episode_from(
                 state_norm,
                 mode,
                 noise_correlation,
+                claws_open_until_m,
             } => {
                 let pr = norm.normalize(&stacked.proprio);
                 let mut f = net.forward(&stacked.pixels, &pr, 1);
@@ -288,6 +294,16 @@ pub fn run_episode_from(
                 } else {
                     [a[0], a[1], a[2], a[3]]
                 };
+                let mut command = command;
+                if let Some(radius) = claws_open_until_m {
+                    let (g, h) = (info.points.gripper, info.points.handle);
+                    let at_handle = (g[0] - h[0]).hypot(g[1] - h[1]) < *radius;
+                    command[3] = if info.grasping || at_handle {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                }
                 held = Some(command);
                 command
             }
@@ -475,6 +491,7 @@ mod tests {
                 state_norm: None,
                 mode: ActionMode::Sample,
                 noise_correlation: rho,
+                claws_open_until_m: None,
             };
             let tool = ToolChoice::Fixed(ToolKind::I);
             let (trace, _) = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap();
@@ -495,6 +512,46 @@ mod tests {
     }
 
     #[test]
+    fn the_claws_open_diagnostic_replaces_only_the_gripper_command_by_the_experts_rule() {
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let agent = |claws_open_until_m| Agent::Network {
+            net: &net,
+            norm: &norm,
+            state_norm: None,
+            mode: ActionMode::Mean,
+            noise_correlation: 0.0,
+            claws_open_until_m,
+        };
+        let tool = ToolChoice::Fixed(ToolKind::T);
+        // Handed over at the handle (the expert's closing step), then 300 steps of the network.
+        let run = |a: &Agent| {
+            let handover = Some(Handover::BeforeGrasp { max_rewind: 0 });
+            run_episode_from(a, tool.clone(), 4, handover, &StartSettings::V0).unwrap()
+        };
+        let (own, handed) = run(&agent(None));
+        let (ruled, handed_ruled) = run(&agent(Some(0.03)));
+        assert_eq!(handed, handed_ruled);
+        let h = handed as usize;
+        // The untrained policy's own command is a real number, not the rule's ±1.
+        assert!(own.steps[h..].iter().any(|s| s.action[3].abs() < 0.99));
+        // With the rule: its first command closes (the pinch is at the handle); each command
+        // follows the step before it; the torques are the policy's own where the states agree.
+        assert_eq!(ruled.steps[h].action[3], 1.0);
+        assert_eq!(ruled.steps[h].action[..3], own.steps[h].action[..3]);
+        for k in h + 1..ruled.steps.len() {
+            let before = &ruled.steps[k - 1].info;
+            let (g, hd) = (before.points.gripper, before.points.handle);
+            let near = (g[0] - hd[0]).hypot(g[1] - hd[1]) < 0.03;
+            let rule = if before.grasping || near { 1.0 } else { -1.0 };
+            assert_eq!(ruled.steps[k].action[3], rule, "step {k}");
+        }
+        // At radius 0 the claws never close on the bar, so they never hold it: always open.
+        let (never, _) = run(&agent(Some(0.0)));
+        assert!(never.steps[h..].iter().all(|s| s.action[3] == -1.0));
+    }
+
+    #[test]
     fn a_handover_starts_at_the_handle_and_is_deterministic() {
         let net = Network::new(NetConfig::default(), 3);
         let norm = RunningNorm::new(PROPRIO_IN);
@@ -504,6 +561,7 @@ mod tests {
             state_norm: None,
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
+            claws_open_until_m: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)
@@ -566,6 +624,7 @@ mod tests {
             state_norm: None,
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
+            claws_open_until_m: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let success = expert_success_step(tool.clone(), 4, &StartSettings::V0)
@@ -616,6 +675,7 @@ mod tests {
             state_norm,
             mode: ActionMode::Sample,
             noise_correlation: 0.0,
+            claws_open_until_m: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let run = |a: &Agent| run_episode_from(a, tool.clone(), 2, None, &StartSettings::V0);
@@ -638,6 +698,7 @@ mod tests {
             state_norm: Some(&state_norm),
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
+            claws_open_until_m: None,
         };
         let (pd_trace, _) = run(&pd_agent).unwrap();
         let first = pd_trace.steps[0].action;
@@ -662,6 +723,7 @@ mod tests {
             state_norm: Some(&state_norm),
             mode: ActionMode::Sample,
             noise_correlation: 0.0,
+            claws_open_until_m: None,
         };
         let handover = Some(Handover::BeforeSuccess { steps: 40 });
         let (trace, from) =

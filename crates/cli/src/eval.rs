@@ -17,6 +17,7 @@ pub(crate) fn cmd_eval(
     policy: &str,
     seed: u64,
     expert_handover: Option<corvid_analysis::eval::Handover>,
+    claws_open_until_m: Option<f32>,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
@@ -24,6 +25,11 @@ pub(crate) fn cmd_eval(
     use corvid_analysis::eval::{self, ActionMode, Agent, ToolGroup};
     if expert_handover.is_some() && use_expert {
         bail!("--expert-handover and --handover-before-success evaluate a checkpoint from the expert's states, not the expert");
+    }
+    if let Some(m) = claws_open_until_m {
+        if !(m.is_finite() && m >= 0.0) {
+            bail!("--claws-open-until must be a distance in metres (finite, ≥ 0), got {m}");
+        }
     }
     if episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -77,6 +83,7 @@ pub(crate) fn cmd_eval(
                 mode,
                 // Sampled actions explore as the run did.
                 noise_correlation: loaded.0.action_noise_correlation,
+                claws_open_until_m,
             },
             dir.display().to_string(),
         )
@@ -93,6 +100,8 @@ pub(crate) fn cmd_eval(
         // Before: "expert_handover_max_rewind": N. Now {"before_grasp": {"max_rewind": N}} or
         // {"before_success": {"steps": K}}, or null.
         "expert_handover": expert_handover,
+        // A diagnostic override of the policy's gripper command (m), or null.
+        "claws_open_until_m": claws_open_until_m,
         "noise_correlation": match &agent {
             Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
             _ => 0.0,

@@ -166,6 +166,12 @@ enum Command {
         /// expert fails starts from the reset). Not the paper's evaluation.
         #[arg(long, value_name = "K")]
         handover_before_success: Option<u32>,
+        /// A diagnostic, not the paper's evaluation: replace the policy's gripper command by
+        /// the scripted expert's rule, open unless the pinch is within M metres of the handle
+        /// or the claws hold the tool (e.g. 0.03, req1's radius). Measures what the rest of
+        /// the policy does when its claws cannot shut early.
+        #[arg(long, value_name = "M", conflicts_with = "expert")]
+        claws_open_until: Option<f32>,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -547,6 +553,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
             expert_handover,
             handover_before_success,
+            claws_open_until,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -565,6 +572,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 (None, None) => None,
             },
+            claws_open_until,
             &start.settings()?,
             &out,
             json,

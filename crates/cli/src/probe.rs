@@ -28,6 +28,7 @@ pub(crate) fn cmd_probe_grasp(
             state_norm: state_norm.as_ref(),
             mode: ActionMode::Sample,
             noise_correlation: config.action_noise_correlation,
+            claws_open_until_m: None,
         };
         probe_network(&agent, episodes, seed, start)?
     } else {

@@ -50,6 +50,7 @@ pub(crate) fn cmd_report(
             "mean",
             0,
             None,
+            None,
             &start,
             &eval_dir,
             false,

@@ -42,6 +42,18 @@ fn analysis_commands_reject_bad_input_clearly() {
     fails_with(
         &[
             "eval",
+            "--checkpoint",
+            e,
+            "--claws-open-until",
+            "NaN",
+            "--out",
+            o,
+        ],
+        "--claws-open-until",
+    );
+    fails_with(
+        &[
+            "eval",
             "--expert",
             "--tool-file",
             "/nonexistent.toml",
