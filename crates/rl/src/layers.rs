@@ -355,9 +355,54 @@ pub fn leaky_relu_backward(x: &[f32], dy: &[f32]) -> Vec<f32> {
         .collect()
 }
 
-/// tanh, elementwise.
+/// tanh, elementwise, by [`tanh_rational`]: the libm `tanhf` is a scalar call through
+/// `expm1f`, and on the state policy's small head it took 27 % of a SAC run's time (perf,
+/// session 20); this one vectorises (≈ 3.4× faster on 87k values at the x86-64 baseline).
 pub fn tanh(x: &[f32]) -> Vec<f32> {
-    x.iter().map(|v| v.tanh()).collect()
+    x.iter().map(|&v| tanh_rational(v)).collect()
+}
+
+/// tanh(x) as a 13/6 rational function of x (the minimax fit of Eigen's
+/// `generic_fast_tanh_float`) evaluated in f64, ±1 past |x| = 7.9053111 (where f32's tanh is
+/// within 3e-7 of ±1), x itself where |x| < 0.0004. Within 2.8e-7 of the exact value and
+/// monotone (tested against f64; evaluated in f32 the same fit errs by 4e-7 and is not
+/// monotone near 6), NaN in gives NaN out; no fused multiply-adds, so every processor gives
+/// the same bits.
+#[inline]
+pub fn tanh_rational(x: f32) -> f32 {
+    const CLAMP: f64 = 7.905_311_107_635_498;
+    const TINY: f64 = 0.0004;
+    const A: [f64; 7] = [
+        4.893_524_558_917_86e-3,
+        6.372_619_288_754_36e-4,
+        1.485_722_357_179_79e-5,
+        5.122_297_090_371_14e-8,
+        -8.604_671_522_137_35e-11,
+        2.000_187_904_824_77e-13,
+        -2.760_768_477_423_55e-16,
+    ];
+    const B: [f64; 4] = [
+        4.893_525_185_543_85e-3,
+        2.268_434_632_439e-3,
+        1.185_347_056_866_54e-4,
+        1.198_258_394_667_02e-6,
+    ];
+    let x = x as f64;
+    let c = x.clamp(-CLAMP, CLAMP);
+    let x2 = c * c;
+    let mut p = A[6];
+    for a in A[..6].iter().rev() {
+        p = p * x2 + a;
+    }
+    let q = ((B[3] * x2 + B[2]) * x2 + B[1]) * x2 + B[0];
+    let y = if x.abs() < TINY {
+        x
+    } else if x.abs() >= CLAMP {
+        1.0f64.copysign(x)
+    } else {
+        p * c / q
+    };
+    y as f32
 }
 
 /// Gradient of [`tanh`] from its forward output `y`.
@@ -407,6 +452,55 @@ pub fn standardise_backward(y: &[f32], inv_std: &[f32], dy: &[f32], dim: usize) 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn the_rational_tanh_is_within_a_few_ulp_of_the_exact_one_everywhere() {
+        let mut worst_rel = 0.0f64;
+        let mut worst_abs = 0.0f64;
+        let mut check = |x: f32| {
+            let y = tanh_rational(x) as f64;
+            let exact = (x as f64).tanh();
+            assert!(y.abs() <= 1.0, "tanh({x}) = {y}");
+            let abs = (y - exact).abs();
+            worst_abs = worst_abs.max(abs);
+            if exact.abs() > 1e-30 {
+                worst_rel = worst_rel.max(abs / exact.abs());
+            }
+        };
+        for i in -2_000_000..=2_000_000 {
+            check(i as f32 * 5e-6); // [−10, 10]
+        }
+        for x in [
+            0.0,
+            -0.0,
+            1e-38,
+            3e-4,
+            4e-4,
+            7.905_311,
+            9.0,
+            1e30,
+            f32::MAX,
+            f32::INFINITY,
+        ] {
+            check(x);
+            check(-x);
+        }
+        // f32's own rounding is up to 6e-8 relative.
+        assert!(worst_rel < 3e-7, "worst relative error {worst_rel:e}");
+        assert!(worst_abs < 3e-7, "worst absolute error {worst_abs:e}");
+        eprintln!("worst relative error {worst_rel:e}, absolute {worst_abs:e}");
+        assert!(tanh_rational(f32::NAN).is_nan());
+        // Odd, and monotone on a fine grid.
+        let (mut last, mut worst_drop) = (-1.0f32, 0.0f32);
+        for i in -100_000..=100_000 {
+            let x = i as f32 * 1e-4;
+            let y = tanh_rational(x);
+            assert_eq!(y, -tanh_rational(-x));
+            worst_drop = worst_drop.max(last - y);
+            last = y;
+        }
+        assert_eq!(worst_drop, 0.0, "falls by {worst_drop:e}");
+    }
 
     /// ‖a − b‖ / max(‖a + b‖, tiny): the usual relative error of a gradient check.
     pub fn rel_err(a: &[f32], b: &[f32]) -> f32 {
