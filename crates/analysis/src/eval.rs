@@ -49,7 +49,8 @@ pub enum Agent<'a> {
         noise_correlation: f32,
         /// A diagnostic, not an evaluation of the policy: the policy's gripper command is
         /// replaced by "open unless the pinch is within this distance of the handle (m) or the
-        /// claws hold the tool" (the scripted expert's rule), to measure what the rest of the
+        /// claws hold the tool" (a simpler rule than the scripted expert's aim point on the
+        /// tool's axis), to measure what the rest of the
         /// policy does when its claws cannot shut early (`None`: the policy's own command).
         claws_open_until_m: Option<f32>,
     },

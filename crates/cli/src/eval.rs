@@ -118,12 +118,19 @@ pub(crate) fn cmd_eval(
         say!("{report}");
     } else {
         say!(
-            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant})",
+            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant}{claws})",
             policy = if use_expert { "expert" } else { policy },
             variant = if start.is_v0() {
                 String::new()
             } else {
                 format!("; start-state variant {start:?}")
+            },
+            // A diagnostic's table must not pass for the policy's own.
+            claws = match claws_open_until_m {
+                Some(m) => format!(
+                    "; DIAGNOSTIC: gripper overridden, claws open until the pinch is within {m} m of the handle"
+                ),
+                None => String::new(),
             }
         );
         say!("{}", eval::table1_text(&table));

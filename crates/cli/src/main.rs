@@ -167,7 +167,8 @@ enum Command {
         #[arg(long, value_name = "K")]
         handover_before_success: Option<u32>,
         /// A diagnostic, not the paper's evaluation: replace the policy's gripper command by
-        /// the scripted expert's rule, open unless the pinch is within M metres of the handle
+        /// a simple rule (the scripted expert closes at an aim point on the tool's axis, and
+        /// within req1 as a fallback): open unless the pinch is within M metres of the handle
         /// or the claws hold the tool (e.g. 0.03, req1's radius). Measures what the rest of
         /// the policy does when its claws cannot shut early.
         #[arg(long, value_name = "M", conflicts_with = "expert")]
