@@ -50,8 +50,8 @@ pub enum Agent<'a> {
         /// A diagnostic, not an evaluation of the policy: the policy's gripper command is
         /// replaced by "open unless the pinch is within this distance of the handle (m) or the
         /// claws hold the tool" (a simpler rule than the scripted expert's aim point on the
-        /// tool's axis), to measure what the rest of the
-        /// policy does when its claws cannot shut early (`None`: the policy's own command).
+        /// tool's axis), to measure what the rest of the policy does when its claws cannot
+        /// shut early (`None`: the policy's own command).
         claws_open_until_m: Option<f32>,
     },
 }
@@ -525,7 +525,7 @@ mod tests {
             claws_open_until_m,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
-        // Handed over at the handle (the expert's closing step), then 300 steps of the network.
+        // Handed over at the handle (the expert's closing step), the network to the episode's end.
         let run = |a: &Agent| {
             let handover = Some(Handover::BeforeGrasp { max_rewind: 0 });
             run_episode_from(a, tool.clone(), 4, handover, &StartSettings::V0).unwrap()
