@@ -146,6 +146,76 @@ pub fn reward_with_scale(pts: &TaskPoints, req: &Requirements, step: u32, k_w: f
     }
 }
 
+/// Offset of the insertion's target from the handle per unit of misalignment: how far behind
+/// the handle (m, along the tool's axis) the gripper is drawn while it is out of line. The
+/// scripted expert's pre-grasp pose is this far behind.
+pub const INSERTION_PREGRASP_M: f32 = PREGRASP_DISTANCE_M;
+/// Lever of the gripper's angle error in [`insertion_distance`] (m per rad): an error of
+/// 0.1 rad counts as 5 mm.
+pub const INSERTION_ANGLE_LEVER_M: f32 = 0.05;
+/// Misalignment (m: lateral offset plus the angle's lever) at which the insertion's path runs
+/// all the way back through the pre-grasp point: within it the bar lies between the open
+/// claws (2.25 cm of clearance each side of the 2.5 cm bar).
+pub const INSERTION_FUNNEL_M: f32 = 0.02;
+
+/// A training aid, not the paper's: how far the gripper is from sliding onto the handle
+/// (m). The paper's r_c1 reads only ‖p_G − p_H‖, which is as small for a pinch beside the bar
+/// or across it as for one behind it in line; but the open claws can only slide onto the
+/// stem's end along the tool's axis (as the scripted expert does: its pre-grasp pose is
+/// [`INSERTION_PREGRASP_M`] behind the handle, in line, then it slides in). With o the pinch's
+/// offset from the handle, v its part across the tool's axis, e the gripper's angle error
+/// against the axis and p the pre-grasp point, D is the length of the path through p while
+/// the gripper is out of line, the straight distance once it is in line, and a blend between:
+///
+/// m = clamp((|v| + L·|e|) / W, 0, 1), D = m·(‖o − p‖ + d) + (1 − m)·‖o‖ + L·|e|,
+///
+/// with L = [`INSERTION_ANGLE_LEVER_M`], W = [`INSERTION_FUNNEL_M`], d =
+/// [`INSERTION_PREGRASP_M`]. D is continuous, 0 only at the handle in line, falls along the
+/// expert's insertion, and is larger beside the bar or across it than behind it in line.
+/// `grip_angle` is the gripper's heading (j1 + j2 + j3) and `tool_angle` the tool's (its axis
+/// points from the stem's end through the handle), in radians.
+pub fn insertion_distance(pts: &TaskPoints, grip_angle: f32, tool_angle: f32) -> f32 {
+    let (c, s) = (tool_angle.cos(), tool_angle.sin());
+    let o = [
+        pts.gripper[0] - pts.handle[0],
+        pts.gripper[1] - pts.handle[1],
+    ];
+    let v = -o[0] * s + o[1] * c;
+    let e = (grip_angle - tool_angle)
+        .sin()
+        .atan2((grip_angle - tool_angle).cos());
+    let lever = INSERTION_ANGLE_LEVER_M * e.abs();
+    let m = ((v.abs() + lever) / INSERTION_FUNNEL_M).clamp(0.0, 1.0);
+    let d = INSERTION_PREGRASP_M;
+    let via_pregrasp = ((o[0] + d * c).powi(2) + (o[1] + d * s).powi(2)).sqrt() + d;
+    let direct = (o[0] * o[0] + o[1] * o[1]).sqrt();
+    m * via_pregrasp + (1.0 - m) * direct + lever
+}
+
+/// r_ins = 1 − tanh²(D / k_w) of [`insertion_distance`]: the closeness that an insertion-shaped
+/// reward puts in r_c1's place (a training aid; see the trainer's `reward_insertion_shaping`).
+pub fn insertion_closeness(pts: &TaskPoints, grip_angle: f32, tool_angle: f32, k_w: f32) -> f32 {
+    closeness(insertion_distance(pts, grip_angle, tool_angle), k_w)
+}
+
+/// The staged reward of a step whose terms are `terms`, with the insertion-shaped reach
+/// term in place of r_c1: 0.125·r_ins where the paper gives 0.125·r_c1 (stage 0), the paper's
+/// reward at every other stage. A training aid (see [`insertion_distance`]); `k_w` is the
+/// shaping scale the terms were computed with.
+pub fn insertion_shaped_reward(
+    terms: &RewardTerms,
+    pts: &TaskPoints,
+    grip_angle: f32,
+    tool_angle: f32,
+    k_w: f32,
+) -> f32 {
+    if terms.stage == 0 {
+        0.125 * insertion_closeness(pts, grip_angle, tool_angle, k_w)
+    } else {
+        terms.reward
+    }
+}
+
 /// Whether the gripper holds the tool: both claws touch it and req2 holds.
 pub fn is_grasping(req: &Requirements, contacts: &Contacts) -> bool {
     req.grasp_tool && contacts.claws_tool()
@@ -175,6 +245,85 @@ mod tests {
         p.left_claw = [0.3, 0.618];
         p.right_claw = [0.3, 0.582]; // gap 0.036
         p
+    }
+
+    /// The task points with the pinch at `pinch` and the handle at the origin region.
+    fn pinch_at(pinch: P2) -> TaskPoints {
+        let mut p = far();
+        p.handle = [0.5, 0.5];
+        p.gripper = pinch;
+        p
+    }
+
+    #[test]
+    fn the_insertion_distance_is_zero_only_in_line_at_the_handle_and_falls_along_the_insertion() {
+        // A tool pointing along +x (θ = 0): the stem's end is at −x of the handle, the
+        // gripper slides on heading +x from behind.
+        let h = [0.5f32, 0.5];
+        let d = |pinch: P2, grip: f32| insertion_distance(&pinch_at(pinch), grip, 0.0);
+        assert!(d(h, 0.0) < 1e-6);
+        // In line, the distance is the distance to the handle, falling as the gripper slides in.
+        let mut last = f32::MAX;
+        for k in 0..=16 {
+            let behind = 0.16 - 0.01 * k as f32;
+            let now = d([h[0] - behind, h[1]], 0.0);
+            assert!((now - behind).abs() < 1e-5, "{behind}: {now}");
+            assert!(now < last);
+            last = now;
+        }
+        // Beside the bar, as near the handle as the pre-grasp point: far worse than in line.
+        let beside = d([h[0], h[1] + 0.04], 0.0);
+        let pregrasp = d([h[0] - INSERTION_PREGRASP_M, h[1]], 0.0);
+        assert!(beside > pregrasp + 0.03, "{beside} vs {pregrasp}");
+        // Sliding across onto the handle from beside it is worse than sliding in along the axis
+        // from as far.
+        assert!(d([h[0], h[1] + 0.05], 0.0) > d([h[0] - 0.05, h[1]], 0.0) + 0.05);
+        // At the handle with the gripper turned 0.5 rad: worse than the pre-grasp in line.
+        assert!(d(h, 0.5) > pregrasp, "{}", d(h, 0.5));
+        // The angle error wraps: 2π is none, and −0.3 counts as 0.3.
+        assert!((d([h[0] - 0.05, h[1]], std::f32::consts::TAU) - 0.05).abs() < 1e-5);
+        assert!((d(h, -0.3) - d(h, 0.3)).abs() < 1e-6);
+        // The frame turns with the tool: a tool along +y is slid onto from below.
+        let up = insertion_distance(
+            &pinch_at([h[0], h[1] - 0.05]),
+            std::f32::consts::FRAC_PI_2,
+            std::f32::consts::FRAC_PI_2,
+        );
+        assert!((up - 0.05).abs() < 1e-5, "{up}");
+    }
+
+    #[test]
+    fn the_insertion_distance_is_continuous_across_the_funnels_edge() {
+        // Across the misalignment at which the target reaches the pre-grasp point, and across
+        // the axis itself, small moves make small changes.
+        let h = [0.5f32, 0.5];
+        for grip in [0.0f32, 0.2, -0.4] {
+            let mut prev: Option<f32> = None;
+            for k in 0..=1200 {
+                let v = -0.06 + 0.0001 * k as f32;
+                let now = insertion_distance(&pinch_at([h[0] - 0.03, h[1] + v]), grip, 0.0);
+                if let Some(p) = prev {
+                    assert!((now - p).abs() < 0.0015, "{grip} {v}: {p} -> {now}");
+                }
+                prev = Some(now);
+            }
+        }
+        let r = insertion_closeness(&pinch_at(h), 0.0, 0.0, 0.1);
+        assert!((r - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_insertion_shaped_reward_changes_only_the_reach_stage() {
+        let p = far();
+        let req = requirements(&p, 0.12);
+        let r = reward_with_scale(&p, &req, 1, 0.1);
+        let shaped = insertion_shaped_reward(&r, &p, 0.3, 0.0, 0.1);
+        assert!((shaped - 0.125 * insertion_closeness(&p, 0.3, 0.0, 0.1)).abs() < 1e-7);
+        assert!(shaped != r.reward);
+        let g = grasped();
+        let rg = reward_with_scale(&g, &requirements(&g, 0.12), 10, 0.1);
+        assert_eq!(rg.stage, 2);
+        assert_eq!(insertion_shaped_reward(&rg, &g, 2.0, 0.0, 0.1), rg.reward);
     }
 
     #[test]

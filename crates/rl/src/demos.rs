@@ -41,7 +41,8 @@ pub const GRIPPER_FLIP_STEPS: u32 = 20;
 /// Mixed into an episode's env seed for its noise generator.
 const NOISE_SEED_SALT: u64 = 0x0DA7_0000_0000_0001;
 
-/// One transition: raw state, the executed action, the env's reward, the next raw state,
+/// One transition: raw state, the executed action, the learner's reward (the env's, or the
+/// insertion-shaped one: `TrainConfig::learner_reward`), the next raw state,
 /// terminated, and the expert's own action there (the behaviour-cloning target).
 type Transition = (Vec<f32>, [f32; 4], f32, Vec<f32>, bool, [f32; 4]);
 
@@ -98,7 +99,7 @@ fn expert_episode(
         out.push((
             obs.state.to_vec(),
             a,
-            step.reward,
+            config.learner_reward(step.reward, &step.info),
             step.obs.state.to_vec(),
             step.terminated,
             target,

@@ -356,6 +356,15 @@ pub struct TrainConfig {
     /// the paper's reward beside the one trained on (`mean_episode_reward_paper`).
     #[serde(default = "paper_shaping_scale")]
     pub reward_shaping_scale_m: f32,
+    /// A training aid, not the paper's (off by default): the learner's reward takes the
+    /// insertion-shaped reach term, 0.125·r_ins (`corvid_env::task::insertion_distance`: the
+    /// path onto the handle along the tool's axis, through a pre-grasp point behind it while
+    /// the gripper is out of line), where the paper's gives 0.125·r_c1; every other stage is
+    /// the paper's, at `reward_shaping_scale_m`. The env's own reward, the metrics' episode
+    /// rewards and evaluation are unchanged. SAC's demonstrations are scored the same way.
+    /// Needs `action_repeat = 1`.
+    #[serde(default)]
+    pub reward_insertion_shaping: bool,
     /// A training aid, not the paper's (0 = off): the share of episodes in which the scripted
     /// expert plays the approach and the learner takes over shortly before the expert would close
     /// the claws on the handle (`corvid_env::vec_env::ExpertStarts`). The metrics split grasp and
@@ -703,6 +712,7 @@ impl Default for TrainConfig {
             normalize_rewards: false,
             normalize_advantages: false,
             reward_shaping_scale_m: task::K_W_M,
+            reward_insertion_shaping: false,
             expert_start_probability: 0.0,
             expert_start_max_rewind_steps: 0,
             curriculum: false,
@@ -737,6 +747,23 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The reward the learner trains on for an env step that gave `env_reward` and ended in
+    /// `info`: the env's, or with `reward_insertion_shaping` the insertion-shaped one
+    /// (`corvid_env::task::insertion_shaped_reward`).
+    pub fn learner_reward(&self, env_reward: f32, info: &corvid_env::Info) -> f32 {
+        if !self.reward_insertion_shaping {
+            return env_reward;
+        }
+        let q = info.state.joints;
+        task::insertion_shaped_reward(
+            &info.terms,
+            &info.points,
+            q[0] + q[1] + q[2],
+            info.state.tool_pose[2],
+            self.reward_shaping_scale_m,
+        )
+    }
+
     /// Checks the values; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
         if self.workers.is_empty() {
@@ -943,6 +970,9 @@ impl TrainConfig {
                 corvid_env::vec_env::MAX_ACTION_REPEAT,
                 self.action_repeat
             ));
+        }
+        if self.reward_insertion_shaping && self.action_repeat != 1 {
+            return Err("reward_insertion_shaping needs action_repeat = 1: the shaped reach term is read from each env step's own state".into());
         }
         if self.action_repeat > 1 && self.joint_offset_actions {
             return Err("action_repeat > 1 with joint_offset_actions: the PD torques would be computed once and held, which the PD law does not survive; use torque actions".into());
@@ -1904,12 +1934,16 @@ impl Trainer {
     /// The rewards the learner sees: the env's, or scaled by the running standard deviation of
     /// the discounted return (`normalize_rewards`).
     fn learner_rewards(&mut self, out: &[corvid_env::vec_env::VecStep]) -> Vec<f32> {
+        let env_rewards: Vec<f32> = out
+            .iter()
+            .map(|o| self.config.learner_reward(o.reward, &o.info))
+            .collect();
         if !self.config.normalize_rewards {
-            return out.iter().map(|o| o.reward).collect();
+            return env_rewards;
         }
         let gamma = self.config.gamma as f64;
-        for (g, o) in self.discounted_return.iter_mut().zip(out) {
-            *g = *g * gamma + o.reward as f64;
+        for (g, r) in self.discounted_return.iter_mut().zip(&env_rewards) {
+            *g = *g * gamma + *r as f64;
         }
         let rets: Vec<f32> = self.discounted_return.iter().map(|g| *g as f32).collect();
         self.return_norm.update(&rets);
@@ -1919,8 +1953,9 @@ impl Trainer {
                 *g = 0.0;
             }
         }
-        out.iter()
-            .map(|o| ((o.reward as f64 / sd) as f32).clamp(-10.0, 10.0))
+        env_rewards
+            .iter()
+            .map(|r| ((*r as f64 / sd) as f32).clamp(-10.0, 10.0))
             .collect()
     }
 
@@ -2084,6 +2119,48 @@ mod tests {
         assert!(without.len() < text.lines().count());
         let old: TrainConfig = toml::from_str(&without.join("\n")).unwrap();
         assert_eq!((old.ppo_epochs, old.ppo_minibatches), (4, 4));
+    }
+
+    #[test]
+    fn the_insertion_shaped_reward_is_the_learners_only_when_asked_and_needs_no_action_repeat() {
+        let mut env = corvid_env::Env::new(ToolChoice::Fixed(ToolKind::T));
+        env.set_shaping_scale(0.1).unwrap();
+        env.reset(Some(3), None).unwrap();
+        let step = env.step(&[0.2, -0.1, 0.0, -1.0]).unwrap();
+        assert_eq!(
+            step.info.terms.stage, 0,
+            "the reset's gripper is far from the handle"
+        );
+        let off = TrainConfig {
+            reward_shaping_scale_m: 0.1,
+            ..Default::default()
+        };
+        assert_eq!(off.learner_reward(step.reward, &step.info), step.reward);
+        let on = TrainConfig {
+            reward_insertion_shaping: true,
+            ..off.clone()
+        };
+        on.validate().unwrap();
+        let q = step.info.state.joints;
+        let want = 0.125
+            * task::insertion_closeness(
+                &step.info.points,
+                q[0] + q[1] + q[2],
+                step.info.state.tool_pose[2],
+                0.1,
+            );
+        let got = on.learner_reward(step.reward, &step.info);
+        assert!(
+            (got - want).abs() < 1e-7 && got != step.reward,
+            "{got} {want}"
+        );
+        let e = TrainConfig {
+            action_repeat: 2,
+            ..on
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("reward_insertion_shaping"), "{e}");
     }
 
     #[test]
