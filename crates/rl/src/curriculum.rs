@@ -9,7 +9,11 @@
 //! last `window_episodes` expert-start episodes reaches `advance_threshold`, and forward again
 //! when it falls below `retreat_threshold` (never below its start). A share `reset_share` of the
 //! episodes always starts from the reset; once the frontier passes `max_k` (the expert's
-//! episodes are shorter than that), the last phase is the reset alone.
+//! episodes are shorter than that), the last phase is the reset alone. With
+//! `graduation_reset_success` above 0 it graduates only when the episodes started from the
+//! reset also succeed that often (over their own window): the frontier's success is averaged
+//! over every rewind in `[k − width, k]`, and the easy ones near the end can carry it past
+//! `max_k` while the reset itself is still unsolved (`results/state_teacher_sac_demos_kw01_seed1`).
 
 use std::collections::VecDeque;
 
@@ -43,6 +47,11 @@ pub struct CurriculumConfig {
     /// Their largest rewind before the expert's closing step.
     #[serde(default)]
     pub grasp_max_rewind: u32,
+    /// Success rate over the last `window_episodes` reset-start episodes needed to enter the
+    /// reset-only phase (0 = none, as before; absent in older checkpoints): until then the
+    /// frontier holds at `max_k`.
+    #[serde(default)]
+    pub graduation_reset_success: f32,
 }
 
 impl CurriculumConfig {
@@ -75,6 +84,15 @@ impl CurriculumConfig {
                 self.grasp_share
             ));
         }
+        if !(0.0..=1.0).contains(&self.graduation_reset_success) {
+            return Err(format!(
+                "curriculum_graduation_reset_success must be in [0, 1] (0 = off), got {}",
+                self.graduation_reset_success
+            ));
+        }
+        if self.graduation_reset_success > 0.0 && self.reset_share == 0.0 {
+            return Err("curriculum_graduation_reset_success reads the episodes started from the reset: set curriculum_reset_share > 0".into());
+        }
         if self.max_k < self.start_k {
             return Err(format!(
                 "curriculum_max_k {} is below curriculum_start_k {}",
@@ -96,6 +114,10 @@ pub struct Curriculum {
     pub outcomes: VecDeque<bool>,
     /// The last phase: every episode from the reset.
     pub reset_only: bool,
+    /// Outcomes (success) of the latest reset-start episodes, oldest first (for
+    /// `graduation_reset_success`; absent in older checkpoints).
+    #[serde(default)]
+    pub reset_outcomes: VecDeque<bool>,
 }
 
 impl Curriculum {
@@ -106,6 +128,7 @@ impl Curriculum {
             k: config.start_k,
             outcomes: VecDeque::new(),
             reset_only: false,
+            reset_outcomes: VecDeque::new(),
         }
     }
 
@@ -133,6 +156,32 @@ impl Curriculum {
         self.outcomes.iter().filter(|s| **s).count() as f32 / self.outcomes.len() as f32
     }
 
+    /// The success rate over the last `window_episodes` reset-start episodes (NaN until the
+    /// window is full).
+    pub fn reset_success_rate(&self) -> f32 {
+        if self.reset_outcomes.len() < self.config.window_episodes as usize {
+            return f32::NAN;
+        }
+        self.reset_outcomes.iter().filter(|s| **s).count() as f32 / self.reset_outcomes.len() as f32
+    }
+
+    /// Folds in a finished episode that started from the reset (for the graduation gate).
+    pub fn record_reset(&mut self, success: bool) {
+        if self.reset_only {
+            return;
+        }
+        self.reset_outcomes.push_back(success);
+        while self.reset_outcomes.len() > self.config.window_episodes as usize {
+            self.reset_outcomes.pop_front();
+        }
+    }
+
+    /// Whether the reset's own success lets the schedule graduate to the reset alone.
+    fn may_graduate(&self) -> bool {
+        let need = self.config.graduation_reset_success;
+        need <= 0.0 || self.reset_success_rate() >= need
+    }
+
     /// Folds in a finished expert-start episode; returns whether the frontier moved.
     pub fn record(&mut self, success: bool) -> bool {
         if self.reset_only {
@@ -148,6 +197,12 @@ impl Curriculum {
         }
         let c = self.config;
         if rate >= c.advance_threshold {
+            if self.k + c.step_k > c.max_k && !self.may_graduate() {
+                // The frontier is at the end of the expert's episodes, but the reset itself
+                // is not yet solved: hold, and judge a fresh window.
+                self.outcomes.clear();
+                return false;
+            }
             self.k += c.step_k;
             if self.k > c.max_k {
                 self.reset_only = true;
@@ -179,7 +234,70 @@ mod tests {
             max_k: 60,
             grasp_share: 0.0,
             grasp_max_rewind: 20,
+            graduation_reset_success: 0.0,
         }
+    }
+
+    #[test]
+    fn the_graduation_gate_holds_the_frontier_until_the_reset_succeeds() {
+        let mut c = Curriculum::new(CurriculumConfig {
+            graduation_reset_success: 0.5,
+            ..config()
+        });
+        assert!(c.validate_ok());
+        let all_succeed = |c: &mut Curriculum| {
+            for _ in 0..10 {
+                c.record(true);
+            }
+        };
+        // Up to max_k it advances as before.
+        all_succeed(&mut c);
+        all_succeed(&mut c);
+        assert_eq!(c.k, 60);
+        // Past it only once the reset succeeds half the time over a full window.
+        for _ in 0..4 {
+            all_succeed(&mut c);
+        }
+        assert_eq!((c.k, c.reset_only), (60, false));
+        assert!(c.reset_success_rate().is_nan());
+        for i in 0..10 {
+            c.record_reset(i >= 6);
+        }
+        assert_eq!(c.reset_success_rate(), 0.4);
+        all_succeed(&mut c);
+        assert_eq!(
+            (c.k, c.reset_only),
+            (60, false),
+            "4 of 10 from the reset: hold"
+        );
+        c.record_reset(true);
+        assert_eq!(
+            c.reset_success_rate(),
+            0.5,
+            "the oldest fell out of the window"
+        );
+        all_succeed(&mut c);
+        assert_eq!((c.k, c.reset_only), (80, true));
+        // A collapse of the expert starts still retreats while it holds.
+        let mut d = Curriculum::new(CurriculumConfig {
+            graduation_reset_success: 0.5,
+            ..config()
+        });
+        all_succeed(&mut d);
+        all_succeed(&mut d);
+        for _ in 0..10 {
+            d.record(false);
+        }
+        assert_eq!(d.k, 40);
+        // An older checkpoint's curriculum has neither field: the gate is off.
+        let mut json: serde_json::Value = serde_json::to_value(Curriculum::new(config())).unwrap();
+        json.as_object_mut().unwrap().remove("reset_outcomes");
+        json["config"]
+            .as_object_mut()
+            .unwrap()
+            .remove("graduation_reset_success");
+        let old: Curriculum = serde_json::from_value(json).unwrap();
+        assert_eq!(old, Curriculum::new(config()));
     }
 
     #[test]
@@ -251,6 +369,25 @@ mod tests {
                 .unwrap_err()
                 .contains("curriculum_grasp_share"));
         }
+        for need in [-0.1, 1.5, f32::NAN] {
+            let bad = CurriculumConfig {
+                graduation_reset_success: need,
+                ..config()
+            };
+            assert!(bad
+                .validate()
+                .unwrap_err()
+                .contains("curriculum_graduation_reset_success"));
+        }
+        let no_resets = CurriculumConfig {
+            graduation_reset_success: 0.3,
+            reset_share: 0.0,
+            ..config()
+        };
+        assert!(no_resets
+            .validate()
+            .unwrap_err()
+            .contains("curriculum_reset_share"));
         let grasp = CurriculumConfig {
             grasp_share: 0.3,
             ..config()

@@ -76,7 +76,14 @@ fn expert_episode(
             .tool_shape()
             .cloned()
             .expect("an env mid-episode has its tool"); // reset above
-        let target = expert.act(&info, &shape).map(|v| v.clamp(-1.0, 1.0));
+                                                        // In the PD action mode the policy's actions (and so the demonstrations' actions and
+                                                        // targets) are set-point offsets, which the PD law turns into the env's torques.
+        let target = if config.joint_offset_actions {
+            expert.act_as_joint_offsets(&info, &shape, crate::policy::PD_OFFSET_MAX_RAD)
+        } else {
+            expert.act(&info, &shape)
+        }
+        .map(|v| v.clamp(-1.0, 1.0));
         let mut a = target;
         if sd > 0.0 {
             for v in &mut a[..3] {
@@ -95,7 +102,12 @@ fn expert_episode(
                 flipped_steps_left -= 1;
             }
         }
-        let step = env.step(&a)?;
+        let executed = if config.joint_offset_actions {
+            crate::policy::pd_torques(&a, &obs.state)
+        } else {
+            a
+        };
+        let step = env.step(&executed)?;
         out.push((
             obs.state.to_vec(),
             a,

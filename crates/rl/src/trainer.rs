@@ -416,6 +416,12 @@ pub struct TrainConfig {
     /// The grasp-anchored starts' largest rewind (steps before the expert's closing step).
     #[serde(default = "curriculum_default_grasp_rewind")]
     pub curriculum_grasp_max_rewind_steps: u32,
+    /// The curriculum graduates to the reset alone only once the episodes started from the
+    /// reset succeed this often over `curriculum_window_episodes` of them (0 = off: the
+    /// frontier's own success is enough); until then the frontier holds at
+    /// `curriculum_max_k`. Needs `curriculum_reset_share` > 0.
+    #[serde(default)]
+    pub curriculum_graduation_reset_success: f32,
     /// A training aid, not the paper's (0 = off): DAgger from the scripted expert (Ross et al.
     /// 2011). Each worker runs an expert that follows the worker's own episode and labels every
     /// visited state with its action a*; the loss gains this weight times −mean log π(a*|s), so
@@ -726,6 +732,7 @@ impl Default for TrainConfig {
             curriculum_max_k: curriculum_default_max_k(),
             curriculum_grasp_share: 0.0,
             curriculum_grasp_max_rewind_steps: curriculum_default_grasp_rewind(),
+            curriculum_graduation_reset_success: 0.0,
             dagger_imitation_coef: 0.0,
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
@@ -986,6 +993,12 @@ impl TrainConfig {
         {
             return Err("joint_offset_actions with DAgger: the scripted expert labels in set-point offsets at its own gains; a dagger_teacher_checkpoint or dagger_teacher_gain_scale does not apply".into());
         }
+        if self.joint_offset_actions
+            && self.sac_demo_episodes > 0
+            && self.sac_demo_gain_scale != 1.0
+        {
+            return Err("sac_demo_gain_scale with joint_offset_actions: the demonstrations are the expert's set-point offsets through the PD law at its own gains; set sac_demo_gain_scale = 1".into());
+        }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
         }
@@ -1220,6 +1233,7 @@ impl TrainConfig {
             max_k: self.curriculum_max_k,
             grasp_share: self.curriculum_grasp_share,
             grasp_max_rewind: self.curriculum_grasp_max_rewind_steps,
+            graduation_reset_success: self.curriculum_graduation_reset_success,
         }
     }
 }
@@ -1637,11 +1651,12 @@ impl Trainer {
     fn advance_curriculum(&mut self, finished: &[Finished]) -> Result<(), EnvError> {
         if let Some(c) = &mut self.curriculum {
             let mut moved = false;
-            for e in finished
-                .iter()
-                .filter(|e| e.expert_start && !e.grasp_anchored)
-            {
-                moved |= c.record(e.success);
+            for e in finished {
+                if !e.expert_start {
+                    c.record_reset(e.success);
+                } else if !e.grasp_anchored {
+                    moved |= c.record(e.success);
+                }
             }
             if moved {
                 self.venv.set_expert_starts(c.expert_starts())?;
@@ -2265,6 +2280,49 @@ mod tests {
         assert!(m[0].sac_alpha.is_nan() && m[1].sac_alpha.is_finite());
         let sac = t.sac.as_ref().unwrap();
         assert_eq!((sac.replay.len(), sac.steps), (40, 2));
+    }
+
+    #[test]
+    fn sac_demonstrations_in_the_pd_action_mode_are_the_experts_offsets_and_still_succeed() {
+        let cfg = TrainConfig {
+            learner: Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            joint_offset_actions: true,
+            num_steps: 10,
+            workers: vec!["T".into(), "L_left".into()],
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 30,
+            sac_demo_episodes: 2,
+            sac_demo_batch: 4,
+            sac_bc_coef: 1.0,
+            ..Default::default()
+        };
+        let t = Trainer::new(cfg.clone()).unwrap();
+        let demos = &t.sac.as_ref().unwrap().demos;
+        let ends: Vec<usize> = (0..demos.len())
+            .filter(|&i| demos.terminated[i] == 1.0)
+            .collect();
+        assert_eq!(ends.len(), 2, "both episodes succeed through the PD law");
+        assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
+        // The actions are offsets, not the torques: executed through the PD law from the
+        // transition's own state they give torques that differ from the offsets themselves.
+        let d = STATE_DIM;
+        let differs = (0..demos.len()).any(|i| {
+            let a = &demos.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let st: [f32; STATE_DIM] = demos.states[i * d..(i + 1) * d].try_into().unwrap();
+            let tau = policy::pd_torques(a, &st);
+            (0..3).any(|j| (tau[j] - a[j]).abs() > 1e-3)
+        });
+        assert!(differs);
+        let e = TrainConfig {
+            sac_demo_gain_scale: 0.3,
+            ..cfg
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("sac_demo_gain_scale"), "{e}");
     }
 
     #[test]
