@@ -107,6 +107,18 @@ const fn bounds(sign: f32) -> [f32; STATE_DIM] {
     b
 }
 
+/// [`crate::task::insertion_distance`] read from a state vector (the pinch, the handle, the
+/// joints' sum as the gripper's heading and the tool's angle from its cosine and sine), so a
+/// learner can score any state it stored.
+pub fn insertion_distance_of_state(v: &[f32; STATE_DIM]) -> f32 {
+    crate::task::insertion_distance_at(
+        [v[8], v[9]],
+        [v[17], v[18]],
+        v[0] + v[1] + v[2],
+        v[13].atan2(v[12]),
+    )
+}
+
 /// The state vector of a step's info: the joints and claw (as in the proprioception), the
 /// gripper's pinch point, the tool's frame origin, angle (cos, sin), velocity and angular rate,
 /// the handle's point (req1's target), the tool's kind one-hot (all zero for a custom shape), and
@@ -193,6 +205,24 @@ mod tests {
         assert!(ObsMode::parse("depth").is_err());
         for (i, (lo, hi)) in STATE_LOW.iter().zip(&STATE_HIGH).enumerate() {
             assert!(lo < hi && (lo..=hi).contains(&&v[i]), "{}", STATE_NAMES[i]);
+        }
+    }
+
+    #[test]
+    fn the_insertion_distance_of_a_state_vector_is_the_infos() {
+        let mut env = Env::new(ToolChoice::Fixed(ToolKind::I));
+        env.set_obs_mode(ObsMode::State);
+        env.reset(Some(11), None).unwrap();
+        for t in 0..30 {
+            let s = env.step(&[0.4, -0.2, 0.1 * t as f32 - 1.0, -1.0]).unwrap();
+            let q = s.info.state.joints;
+            let want = crate::task::insertion_distance(
+                &s.info.points,
+                q[0] + q[1] + q[2],
+                s.info.state.tool_pose[2],
+            );
+            let got = insertion_distance_of_state(&s.obs.state);
+            assert!((got - want).abs() < 1e-5, "step {t}: {got} vs {want}");
         }
     }
 }

@@ -175,11 +175,13 @@ pub const INSERTION_FUNNEL_M: f32 = 0.02;
 /// `grip_angle` is the gripper's heading (j1 + j2 + j3) and `tool_angle` the tool's (its axis
 /// points from the stem's end through the handle), in radians.
 pub fn insertion_distance(pts: &TaskPoints, grip_angle: f32, tool_angle: f32) -> f32 {
+    insertion_distance_at(pts.gripper, pts.handle, grip_angle, tool_angle)
+}
+
+/// [`insertion_distance`] of a pinch point `pinch` and a handle `handle` (m).
+pub fn insertion_distance_at(pinch: P2, handle: P2, grip_angle: f32, tool_angle: f32) -> f32 {
     let (c, s) = (tool_angle.cos(), tool_angle.sin());
-    let o = [
-        pts.gripper[0] - pts.handle[0],
-        pts.gripper[1] - pts.handle[1],
-    ];
+    let o = [pinch[0] - handle[0], pinch[1] - handle[1]];
     let v = -o[0] * s + o[1] * c;
     let e = (grip_angle - tool_angle)
         .sin()

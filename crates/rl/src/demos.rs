@@ -111,7 +111,8 @@ fn expert_episode(
         out.push((
             obs.state.to_vec(),
             a,
-            config.learner_reward(step.reward, &step.info),
+            config.learner_reward(step.reward, &step.info)
+                + config.insertion_potential_term(&obs.state, &step.obs.state, step.terminated),
             step.obs.state.to_vec(),
             step.terminated,
             target,

@@ -365,6 +365,15 @@ pub struct TrainConfig {
     /// Needs `action_repeat = 1`.
     #[serde(default)]
     pub reward_insertion_shaping: bool,
+    /// A training aid, not the paper's (0 = off): potential-based shaping (Ng et al. 1999) on
+    /// the insertion's distance D (`corvid_env::task::insertion_distance`, read from the
+    /// state vectors), Φ(s) = −c·D(s) with c this many reward units per metre, so the learner's
+    /// reward gains γ·Φ(s′) − Φ(s) (Φ = 0 after a success). It leaves the optimal policy
+    /// unchanged and pays for progress onto the handle along the tool's axis: at c = 10 a
+    /// centimetre is 0.1, against the reach term's 0.125 per step at most. The env's reward,
+    /// the metrics and evaluation are unchanged; SAC's demonstrations get it too.
+    #[serde(default)]
+    pub reward_insertion_potential_per_m: f32,
     /// A training aid, not the paper's (0 = off): the share of episodes in which the scripted
     /// expert plays the approach and the learner takes over shortly before the expert would close
     /// the claws on the handle (`corvid_env::vec_env::ExpertStarts`). The metrics split grasp and
@@ -719,6 +728,7 @@ impl Default for TrainConfig {
             normalize_advantages: false,
             reward_shaping_scale_m: task::K_W_M,
             reward_insertion_shaping: false,
+            reward_insertion_potential_per_m: 0.0,
             expert_start_probability: 0.0,
             expert_start_max_rewind_steps: 0,
             curriculum: false,
@@ -769,6 +779,28 @@ impl TrainConfig {
             info.state.tool_pose[2],
             self.reward_shaping_scale_m,
         )
+    }
+
+    /// The potential-based shaping term of a transition from the raw state `before` to
+    /// `after` (`reward_insertion_potential_per_m`; 0 when off): γ·Φ(after) − Φ(before) with
+    /// Φ = −c·D, and Φ(after) = 0 when the transition `terminated` (a success).
+    pub fn insertion_potential_term(
+        &self,
+        before: &[f32; STATE_DIM],
+        after: &[f32; STATE_DIM],
+        terminated: bool,
+    ) -> f32 {
+        let c = self.reward_insertion_potential_per_m;
+        if c == 0.0 {
+            return 0.0;
+        }
+        let d_before = corvid_env::state_obs::insertion_distance_of_state(before);
+        let d_after = if terminated {
+            0.0
+        } else {
+            corvid_env::state_obs::insertion_distance_of_state(after)
+        };
+        c * (d_before - self.gamma * d_after)
     }
 
     /// Checks the values; the message names the field.
@@ -976,6 +1008,12 @@ impl TrainConfig {
                 "action_repeat must be 1 (off) to {} env steps, got {}",
                 corvid_env::vec_env::MAX_ACTION_REPEAT,
                 self.action_repeat
+            ));
+        }
+        let c = self.reward_insertion_potential_per_m;
+        if !(c.is_finite() && c >= 0.0) {
+            return Err(format!(
+                "reward_insertion_potential_per_m must be a number ≥ 0 (0 = off), got {c}"
             ));
         }
         if self.reward_insertion_shaping && self.action_repeat != 1 {
@@ -1949,9 +1987,17 @@ impl Trainer {
     /// The rewards the learner sees: the env's, or scaled by the running standard deviation of
     /// the discounted return (`normalize_rewards`).
     fn learner_rewards(&mut self, out: &[corvid_env::vec_env::VecStep]) -> Vec<f32> {
+        // `self.state` still holds the states the actions were taken in.
         let env_rewards: Vec<f32> = out
             .iter()
-            .map(|o| self.config.learner_reward(o.reward, &o.info))
+            .zip(&self.state)
+            .map(|(o, before)| {
+                let after = o.final_obs.as_ref().map_or(&o.obs.state, |f| &f.state);
+                self.config.learner_reward(o.reward, &o.info)
+                    + self
+                        .config
+                        .insertion_potential_term(before, after, o.terminated)
+            })
             .collect();
         if !self.config.normalize_rewards {
             return env_rewards;
@@ -2176,6 +2222,42 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(e.contains("reward_insertion_shaping"), "{e}");
+    }
+
+    #[test]
+    fn the_insertion_potential_pays_for_progress_onto_the_handle_and_nothing_when_off() {
+        let mut env = corvid_env::Env::new(ToolChoice::Fixed(ToolKind::LRight));
+        env.set_obs_mode(ObsMode::State);
+        let (obs, _) = env.reset(Some(5), None).unwrap();
+        let step = env.step(&[0.5, 0.3, -0.2, -1.0]).unwrap();
+        let (before, after) = (obs.state, step.obs.state);
+        let d = corvid_env::state_obs::insertion_distance_of_state;
+        let off = TrainConfig::default();
+        assert_eq!(off.insertion_potential_term(&before, &after, false), 0.0);
+        let on = TrainConfig {
+            reward_insertion_potential_per_m: 10.0,
+            gamma: 0.99,
+            ..Default::default()
+        };
+        on.validate().unwrap();
+        let want = 10.0 * (d(&before) - 0.99 * d(&after));
+        let got = on.insertion_potential_term(&before, &after, false);
+        assert!((got - want).abs() < 1e-6 && got != 0.0, "{got} {want}");
+        // A success ends the potential: the whole of Φ(before) is paid back.
+        let end = on.insertion_potential_term(&before, &after, true);
+        assert!((end - 10.0 * d(&before)).abs() < 1e-6);
+        // Standing still far from the handle costs c·(1 − γ)·D per step.
+        let still = on.insertion_potential_term(&before, &before, false);
+        assert!((still - 10.0 * 0.01 * d(&before)).abs() < 1e-5);
+        for bad in [-1.0, f32::NAN, f32::INFINITY] {
+            let e = TrainConfig {
+                reward_insertion_potential_per_m: bad,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.contains("reward_insertion_potential_per_m"), "{e}");
+        }
     }
 
     #[test]
