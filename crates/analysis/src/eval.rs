@@ -290,12 +290,7 @@ pub fn run_episode_from(
                     }
                     ActionMode::Sample => policy::sample(&f.mean, &f.std, &mut rng),
                 };
-                let command = if net.config.joint_offset_actions {
-                    policy::pd_torques(&a, &stacked.state)
-                } else {
-                    [a[0], a[1], a[2], a[3]]
-                };
-                let mut command = command;
+                let mut command = policy::env_command(&net.config, &a, &stacked.state);
                 if let Some(radius) = claws_open_until_m {
                     let (g, h) = (info.points.gripper, info.points.handle);
                     let at_handle = (g[0] - h[0]).hypot(g[1] - h[1]) < *radius;

@@ -116,13 +116,13 @@ impl StatePolicyTeacher {
             .forward(&[], &vec![0.0; n * crate::network::PROPRIO_IN], n);
         self.net
             .critic_from_state(&mut f, &self.norm.normalize(&raw));
-        if self.net.config.joint_offset_actions {
+        if self.net.config.joint_offset_actions || self.net.config.joint_target_actions {
             // The torques the teacher commands: what the student's torque outputs must copy.
             return f
                 .mean
                 .chunks_exact(4)
                 .zip(states)
-                .flat_map(|(a, st)| crate::policy::pd_torques(a, st))
+                .flat_map(|(a, st)| crate::policy::env_command(&self.net.config, a, st))
                 .collect();
         }
         f.mean.iter().map(|v| v.clamp(-1.0, 1.0)).collect()

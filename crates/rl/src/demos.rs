@@ -78,7 +78,11 @@ fn expert_episode(
             .expect("an env mid-episode has its tool"); // reset above
                                                         // In the PD action mode the policy's actions (and so the demonstrations' actions and
                                                         // targets) are set-point offsets, which the PD law turns into the env's torques.
-        let target = if config.joint_offset_actions {
+        let target = if config.joint_target_actions {
+            let (q, gripper) = expert.act_as_joint_targets(&info, &shape);
+            let a = crate::policy::action_of_joint_target(q);
+            [a[0], a[1], a[2], gripper]
+        } else if config.joint_offset_actions {
             expert.act_as_joint_offsets(&info, &shape, crate::policy::PD_OFFSET_MAX_RAD)
         } else {
             expert.act(&info, &shape)
@@ -102,11 +106,7 @@ fn expert_episode(
                 flipped_steps_left -= 1;
             }
         }
-        let executed = if config.joint_offset_actions {
-            crate::policy::pd_torques(&a, &obs.state)
-        } else {
-            a
-        };
+        let executed = crate::policy::env_command(&config.net_config(), &a, &obs.state);
         let step = env.step(&executed)?;
         out.push((
             obs.state.to_vec(),

@@ -64,6 +64,11 @@ pub struct NetConfig {
     /// expert's PD law ([`crate::policy::pd_torques`]) wherever the policy acts (training,
     /// evaluation, DAgger's labels). The network itself is unchanged.
     pub joint_offset_actions: bool,
+    /// The joint-target action mode (not the paper's; a state policy's only): the policy's first three outputs are absolute joint targets, ±1 at the
+    /// joints' limits, turned into torques by the expert's PD law
+    /// ([`crate::policy::joint_target_torques`]): position control, where a held action holds
+    /// a pose. The network itself is unchanged.
+    pub joint_target_actions: bool,
     /// The policy decides every this many env steps and its action is held between (the
     /// trainer's `action_repeat`; 1 = every step, the paper's). The network is unchanged;
     /// whoever runs the policy holds its actions.
@@ -135,6 +140,7 @@ impl Default for NetConfig {
             aux_outputs: 0,
             actor_sees_state: false,
             joint_offset_actions: false,
+            joint_target_actions: false,
             action_repeat: 1,
         }
     }
@@ -1231,6 +1237,7 @@ mod tests {
             aux_outputs: 0,
             actor_sees_state: false,
             joint_offset_actions: false,
+            joint_target_actions: false,
             action_repeat: 1,
         });
     }

@@ -39,6 +39,69 @@ pub fn pd_torques(action: &[f32], state: &[f32; corvid_env::STATE_DIM]) -> [f32;
     out
 }
 
+/// The joint-target action mode (`NetConfig::joint_target_actions`; not the paper's): the
+/// policy's first three outputs are absolute joint targets, −1 and +1 at each joint's limits
+/// ([`joint_target_of_action`]), and the env's torque commands are the scripted expert's PD law
+/// towards them, τ = K_P·(q* − q) − K_D·q̇, as a share of each joint's maximum torque, clamped
+/// to [−1, 1]. The gripper's command passes through. `state` is the env's raw state vector.
+/// Position control: a held action holds a pose, and the pose of a grasp is a smooth function
+/// of where the handle lies.
+pub fn joint_target_torques(action: &[f32], state: &[f32; corvid_env::STATE_DIM]) -> [f32; 4] {
+    use corvid_env::expert::{KD, KP};
+    use corvid_env::params::MAX_JOINT_TORQUE_NM;
+    let target = joint_target_of_action(action);
+    let mut out = [0.0; 4];
+    for i in 0..3 {
+        let tau = KP[i] * (target[i] - state[i]) - KD[i] * state[4 + i];
+        out[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
+    }
+    out[3] = action[3];
+    out
+}
+
+/// Each joint's limits (rad): j1's absolute angle, j2's and j3's relative ones.
+fn joint_limits(i: usize) -> [f32; 2] {
+    use corvid_env::params::{J1_LIMITS_RAD, J23_LIMITS_RAD};
+    if i == 0 {
+        J1_LIMITS_RAD
+    } else {
+        J23_LIMITS_RAD
+    }
+}
+
+/// The joint targets (rad) of a joint-target action: ±1 at the limits, clamped.
+pub fn joint_target_of_action(action: &[f32]) -> [f32; 3] {
+    [0, 1, 2].map(|i| {
+        let [lo, hi] = joint_limits(i);
+        lo + (action[i].clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+    })
+}
+
+/// The joint-target action (each in [−1, 1]) that asks for joint targets `target` (rad).
+pub fn action_of_joint_target(target: [f32; 3]) -> [f32; 3] {
+    [0, 1, 2].map(|i| {
+        let [lo, hi] = joint_limits(i);
+        (2.0 * (target[i] - lo) / (hi - lo) - 1.0).clamp(-1.0, 1.0)
+    })
+}
+
+/// The env's command for a policy's action `a` in state `state`, in the action mode of
+/// `config`: the torques themselves (the paper's), the PD law towards a set-point offset
+/// ([`pd_torques`]) or towards an absolute joint target ([`joint_target_torques`]).
+pub fn env_command(
+    config: &crate::network::NetConfig,
+    a: &[f32],
+    state: &[f32; corvid_env::STATE_DIM],
+) -> [f32; 4] {
+    if config.joint_target_actions {
+        joint_target_torques(a, state)
+    } else if config.joint_offset_actions {
+        pd_torques(a, state)
+    } else {
+        [a[0], a[1], a[2], a[3]]
+    }
+}
+
 /// Samples `a = μ + σ·ε` for every row.
 pub fn sample(mean: &[f32], std: &[f32], rng: &mut Rng) -> Vec<f32> {
     mean.iter()
@@ -216,6 +279,51 @@ mod tests {
     }
 
     use super::*;
+
+    #[test]
+    fn joint_targets_span_the_limits_and_their_pd_law_holds_a_pose() {
+        use corvid_env::params::{J1_LIMITS_RAD, J23_LIMITS_RAD};
+        assert_eq!(
+            joint_target_of_action(&[-1.0, 1.0, 0.0, 0.0]),
+            [J1_LIMITS_RAD[0], J23_LIMITS_RAD[1], 0.0]
+        );
+        // Clamped outside ±1; and the inverse maps back.
+        assert_eq!(
+            joint_target_of_action(&[-3.0, 0.0, 0.0, 0.0])[0],
+            J1_LIMITS_RAD[0]
+        );
+        let q = [0.7, -1.1, 2.0];
+        let a = action_of_joint_target(q);
+        let back = joint_target_of_action(&[a[0], a[1], a[2], 0.0]);
+        assert!((0..3).all(|i| (back[i] - q[i]).abs() < 1e-5), "{back:?}");
+        // At its own target and at rest the arm gets no torque; displaced, it is pulled back.
+        let mut state = [0.0; corvid_env::STATE_DIM];
+        state[..3].copy_from_slice(&q);
+        let hold = joint_target_torques(&[a[0], a[1], a[2], 0.4], &state);
+        assert!(hold[..3].iter().all(|t| t.abs() < 1e-4), "{hold:?}");
+        assert_eq!(hold[3], 0.4);
+        state[2] = 1.98;
+        let pulled = joint_target_torques(&[a[0], a[1], a[2], 0.4], &state);
+        let want = corvid_env::expert::KP[2] * 0.02 / corvid_env::params::MAX_JOINT_TORQUE_NM[2];
+        assert!((pulled[2] - want).abs() < 1e-4, "{} {want}", pulled[2]);
+        // A moving joint at its target is braked.
+        state[2] = 2.0;
+        state[4] = 1.5;
+        assert!(joint_target_torques(&[a[0], a[1], a[2], 0.0], &state)[0] < 0.0);
+        let cfg = crate::network::NetConfig {
+            joint_target_actions: true,
+            ..Default::default()
+        };
+        assert_eq!(
+            env_command(&cfg, &[a[0], a[1], a[2], 0.0], &state),
+            joint_target_torques(&[a[0], a[1], a[2], 0.0], &state)
+        );
+        let torque = crate::network::NetConfig::default();
+        assert_eq!(
+            env_command(&torque, &[0.1, 0.2, 0.3, 0.4], &state),
+            [0.1, 0.2, 0.3, 0.4]
+        );
+    }
 
     #[test]
     fn log_prob_gradients_match_finite_differences_and_sampling_is_gaussian() {

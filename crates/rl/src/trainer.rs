@@ -315,6 +315,15 @@ pub struct TrainConfig {
     /// ([`Expert::act_as_joint_offsets`]) at its own gains.
     #[serde(default)]
     pub joint_offset_actions: bool,
+    /// The joint-target action mode for a state policy (off; needs `actor_sees_state`; not
+    /// with `joint_offset_actions`): the policy's three joint outputs are absolute joint
+    /// targets, ±1 at each joint's limits, and the env gets the scripted expert's PD torques
+    /// towards them ([`policy::joint_target_torques`]): position control, where a held action
+    /// holds a pose. SAC's demonstrations are then the expert's own targets
+    /// ([`Expert::act_as_joint_targets`]). A DAgger student of such a teacher copies the
+    /// torques it commands.
+    #[serde(default)]
+    pub joint_target_actions: bool,
     /// A training aid, not the paper's (1 = off): the policy decides every this many env
     /// steps and its action is held between (`VecEnv::set_action_repeat`; rewards summed over
     /// the held steps), so a rollout step is this many env steps (`global_step` counts env
@@ -686,6 +695,7 @@ impl Default for TrainConfig {
             critic_sees_state: false,
             actor_sees_state: false,
             joint_offset_actions: false,
+            joint_target_actions: false,
             action_repeat: 1,
             aux_state_coef: 0.0,
             aux_state_targets: AuxTargetSet::Scene,
@@ -1037,6 +1047,25 @@ impl TrainConfig {
         {
             return Err("sac_demo_gain_scale with joint_offset_actions: the demonstrations are the expert's set-point offsets through the PD law at its own gains; set sac_demo_gain_scale = 1".into());
         }
+        if self.joint_target_actions {
+            if self.joint_offset_actions {
+                return Err(
+                    "joint_target_actions and joint_offset_actions: choose one action mode".into(),
+                );
+            }
+            if !self.actor_sees_state {
+                return Err("joint_target_actions: the joint-target action mode is a state policy's (set actor_sees_state = true)".into());
+            }
+            if self.action_repeat > 1 {
+                return Err("action_repeat > 1 with joint_target_actions: the PD torques would be computed once and held; use torque actions".into());
+            }
+            if self.dagger() {
+                return Err("joint_target_actions with DAgger: the scripted expert labels only torques or offsets; train such a policy with RL".into());
+            }
+            if self.sac_demo_episodes > 0 && self.sac_demo_gain_scale != 1.0 {
+                return Err("sac_demo_gain_scale with joint_target_actions: the demonstrations are the expert's joint targets through the PD law at its own gains; set sac_demo_gain_scale = 1".into());
+            }
+        }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
         }
@@ -1209,6 +1238,7 @@ impl TrainConfig {
             critic_sees_state: self.critic_sees_state,
             actor_sees_state: self.actor_sees_state,
             joint_offset_actions: self.joint_offset_actions,
+            joint_target_actions: self.joint_target_actions,
             action_repeat: self.action_repeat,
             aux_outputs: if self.aux_state_coef > 0.0 {
                 self.aux_state_targets.outputs()
@@ -1855,17 +1885,10 @@ impl Trainer {
                     }
                 }
             }
-            let pd = self.config.joint_offset_actions;
             let acts: Vec<[f32; 4]> = actions
                 .chunks_exact(ACTION_DIM)
                 .zip(&self.state)
-                .map(|(a, st)| {
-                    if pd {
-                        policy::pd_torques(a, st)
-                    } else {
-                        [a[0], a[1], a[2], a[3]]
-                    }
-                })
+                .map(|(a, st)| policy::env_command(&self.net.config, a, st))
                 .collect();
             let states_before = self.sac.is_some().then(|| self.state.clone());
             let out = self.venv.step(&acts)?;
@@ -2362,6 +2385,70 @@ mod tests {
         assert!(m[0].sac_alpha.is_nan() && m[1].sac_alpha.is_finite());
         let sac = t.sac.as_ref().unwrap();
         assert_eq!((sac.replay.len(), sac.steps), (40, 2));
+    }
+
+    #[test]
+    fn sac_demonstrations_in_the_joint_target_mode_are_the_experts_targets_and_still_succeed() {
+        let cfg = TrainConfig {
+            learner: Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            joint_target_actions: true,
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 30,
+            sac_demo_episodes: 2,
+            sac_demo_batch: 4,
+            sac_bc_coef: 1.0,
+            ..Default::default()
+        };
+        let t = Trainer::new(cfg.clone()).unwrap();
+        assert!(t.net.config.joint_target_actions);
+        let demos = &t.sac.as_ref().unwrap().demos;
+        let ends: Vec<usize> = (0..demos.len())
+            .filter(|&i| demos.terminated[i] == 1.0)
+            .collect();
+        assert_eq!(ends.len(), 2, "both episodes succeed through the PD law");
+        // The actions are joint targets: near the arm's own pose, not torques.
+        let d = STATE_DIM;
+        for i in (0..demos.len()).step_by(17) {
+            let a = &demos.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let q = policy::joint_target_of_action(a);
+            let st = &demos.states[i * d..(i + 1) * d];
+            assert!(
+                (0..3).all(|j| (q[j] - st[j]).abs() < 0.6),
+                "{q:?} {:?}",
+                &st[..3]
+            );
+        }
+        for (bad, what) in [
+            (
+                TrainConfig {
+                    joint_offset_actions: true,
+                    ..cfg.clone()
+                },
+                "choose one",
+            ),
+            (
+                TrainConfig {
+                    sac_demo_gain_scale: 0.3,
+                    ..cfg.clone()
+                },
+                "sac_demo_gain_scale",
+            ),
+            (
+                TrainConfig {
+                    action_repeat: 2,
+                    ..cfg.clone()
+                },
+                "action_repeat",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(what), "{e}");
+        }
     }
 
     #[test]
