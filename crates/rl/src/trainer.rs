@@ -2387,30 +2387,43 @@ mod tests {
         assert_eq!((sac.replay.len(), sac.steps), (40, 2));
     }
 
-    #[test]
-    fn sac_demonstrations_in_the_joint_target_mode_are_the_experts_targets_and_still_succeed() {
+    /// A small SAC run with two demonstrations in the action mode `cfg` asks for, and the
+    /// demonstrations' episode ends (each must be a success).
+    fn two_sac_demonstrations(cfg: &TrainConfig) -> (Trainer, Vec<usize>) {
         let cfg = TrainConfig {
             learner: Learner::Sac,
             critic_sees_state: true,
             actor_sees_state: true,
-            joint_target_actions: true,
             num_steps: 10,
-            workers: vec!["T".into(), "I".into()],
             sac_hidden: 16,
             sac_batch: 8,
             sac_learning_starts: 30,
             sac_demo_episodes: 2,
             sac_demo_batch: 4,
             sac_bc_coef: 1.0,
-            ..Default::default()
+            ..cfg.clone()
         };
-        let t = Trainer::new(cfg.clone()).unwrap();
-        assert!(t.net.config.joint_target_actions);
+        let t = Trainer::new(cfg).unwrap();
         let demos = &t.sac.as_ref().unwrap().demos;
         let ends: Vec<usize> = (0..demos.len())
             .filter(|&i| demos.terminated[i] == 1.0)
             .collect();
         assert_eq!(ends.len(), 2, "both episodes succeed through the PD law");
+        assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
+        (t, ends)
+    }
+
+    #[test]
+    fn sac_demonstrations_in_the_joint_target_mode_are_the_experts_targets_and_still_succeed() {
+        let cfg = TrainConfig {
+            joint_target_actions: true,
+            workers: vec!["T".into(), "I".into()],
+            ..Default::default()
+        };
+        let (t, _) = two_sac_demonstrations(&cfg);
+        let cfg = t.config.clone();
+        assert!(t.net.config.joint_target_actions);
+        let demos = &t.sac.as_ref().unwrap().demos;
         // The actions are joint targets: near the arm's own pose, not torques.
         let d = STATE_DIM;
         for i in (0..demos.len()).step_by(17) {
@@ -2454,27 +2467,13 @@ mod tests {
     #[test]
     fn sac_demonstrations_in_the_pd_action_mode_are_the_experts_offsets_and_still_succeed() {
         let cfg = TrainConfig {
-            learner: Learner::Sac,
-            critic_sees_state: true,
-            actor_sees_state: true,
             joint_offset_actions: true,
-            num_steps: 10,
             workers: vec!["T".into(), "L_left".into()],
-            sac_hidden: 16,
-            sac_batch: 8,
-            sac_learning_starts: 30,
-            sac_demo_episodes: 2,
-            sac_demo_batch: 4,
-            sac_bc_coef: 1.0,
             ..Default::default()
         };
-        let t = Trainer::new(cfg.clone()).unwrap();
+        let (t, _) = two_sac_demonstrations(&cfg);
+        let cfg = t.config.clone();
         let demos = &t.sac.as_ref().unwrap().demos;
-        let ends: Vec<usize> = (0..demos.len())
-            .filter(|&i| demos.terminated[i] == 1.0)
-            .collect();
-        assert_eq!(ends.len(), 2, "both episodes succeed through the PD law");
-        assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
         // The actions are offsets, not the torques: executed through the PD law from the
         // transition's own state they give torques that differ from the offsets themselves.
         let d = STATE_DIM;
