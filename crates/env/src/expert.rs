@@ -635,11 +635,12 @@ impl Expert {
         shape: &ToolShape,
         offset_max_rad: f32,
     ) -> [f32; 4] {
-        let (target, gripper) = self.act_as_joint_targets(info, shape);
+        let (target, rate, gripper) = self.act_for_set_point(info, shape);
         let q = info.state.joints;
         let mut a = [0.0; 4];
         for i in 0..3 {
-            a[i] = ((target[i] - q[i]) / offset_max_rad).clamp(-1.0, 1.0);
+            let offset = target[i] - q[i] + KD[i] / KP[i] * rate[i];
+            a[i] = (offset / offset_max_rad).clamp(-1.0, 1.0);
         }
         a[3] = gripper;
         a
@@ -650,16 +651,21 @@ impl Expert {
     /// and θ̇* its rate, so that the PD law τ = K_P·(target − θ) − K_D·θ̇ is the expert's own
     /// (wherever the torque is not clamped). For a learner's position-control action modes.
     pub fn act_as_joint_targets(&mut self, info: &Info, shape: &ToolShape) -> ([f32; 3], f32) {
+        let (target, rate, gripper) = self.act_for_set_point(info, shape);
+        (
+            [0, 1, 2].map(|i| target[i] + KD[i] / KP[i] * rate[i]),
+            gripper,
+        )
+    }
+
+    /// Acts, and returns the joint target it aimed at (rad), that target's rate (rad/s) and
+    /// the gripper's command.
+    fn act_for_set_point(&mut self, info: &Info, shape: &ToolShape) -> ([f32; 3], [f32; 3], f32) {
         let torques = self.act(info, shape);
         // act() may restart the set-point (following the arm) before aiming: the rate is
         // the one it used, from the target before this step when there was one.
-        let q = info.state.joints;
-        let target = self.last_q_target.unwrap_or(q);
-        let rate = self.last_q_target_rate;
-        (
-            [0, 1, 2].map(|i| target[i] + KD[i] / KP[i] * rate[i]),
-            torques[3],
-        )
+        let target = self.last_q_target.unwrap_or(info.state.joints);
+        (target, self.last_q_target_rate, torques[3])
     }
 
     /// The current phase.

@@ -151,7 +151,8 @@ pub fn reward_with_scale(pts: &TaskPoints, req: &Requirements, step: u32, k_w: f
 /// scripted expert's pre-grasp pose is this far behind.
 pub const INSERTION_PREGRASP_M: f32 = PREGRASP_DISTANCE_M;
 /// Lever of the gripper's angle error in [`insertion_distance`] (m per rad): an error of
-/// 0.1 rad counts as 5 mm.
+/// 0.1 rad adds 5 mm, and opens the funnel as 5 mm of lateral offset would (at the handle
+/// itself D is then ≈ 4.5 cm).
 pub const INSERTION_ANGLE_LEVER_M: f32 = 0.05;
 /// Misalignment (m: lateral offset plus the angle's lever) at which the insertion's path runs
 /// all the way back through the pre-grasp point: within it the bar lies between the open

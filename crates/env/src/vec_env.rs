@@ -56,6 +56,12 @@ pub struct EpisodeLog {
     /// success-anchored ones and the reset.
     #[serde(default)]
     pub grasp_anchored: bool,
+    /// The episode was drawn to start from the reset: not drawn as an expert start (false
+    /// for an expert start whose expert failed and so began at the reset too, and in older
+    /// checkpoints). A curriculum's graduation reads only these, an unbiased sample of
+    /// placements; the expert's failures are the hardest ones.
+    #[serde(default)]
+    pub drawn_from_reset: bool,
 }
 
 /// A training aid, off unless set (not the paper's): some episodes begin with the scripted
@@ -164,6 +170,7 @@ impl VecEnv {
                     actions: Vec::new(),
                     expert_steps: 0,
                     grasp_anchored: false,
+                    drawn_from_reset: true,
                 })
                 .collect(),
             expert_starts: ExpertStarts::default(),
@@ -427,6 +434,7 @@ fn start_episode(
     log.actions.clear();
     log.expert_steps = 0;
     log.grasp_anchored = false;
+    log.drawn_from_reset = true;
     let (obs, info) = env.reset(None, None)?;
     let first = (stack.reset(&obs), info);
     if starts.probability <= 0.0 {
@@ -437,6 +445,7 @@ fn start_episode(
     if draw.unit() >= starts.probability {
         return Ok(first);
     }
+    log.drawn_from_reset = false;
     let span = starts
         .max_rewind_steps
         .saturating_sub(starts.min_rewind_steps);

@@ -365,8 +365,13 @@ fn success_anchored_starts_begin_k_steps_before_the_experts_success() {
             }
             None => assert_eq!(log.expert_steps, 0, "a failed expert episode is no start"),
         }
+        // Drawn as an expert start, whether or not the expert got there.
+        assert!(!log.drawn_from_reset, "env {i}");
     }
     assert!(started >= 3, "only {started} of 4 experts succeeded");
+    let mut plain = VecEnv::new(tools(), PAPER_STACK);
+    plain.reset(5).unwrap();
+    assert!(plain.logs().iter().all(|l| l.drawn_from_reset));
     // Replaying the expert's last k actions from the handover succeeds.
     let mut replay = VecEnv::new(tools(), PAPER_STACK);
     replay.set_expert_starts(starts).unwrap();

@@ -103,6 +103,10 @@ struct EnvState {
     /// false).
     #[serde(default)]
     grasp_anchored: bool,
+    /// The unfinished episode was drawn to start from the reset (absent in older
+    /// checkpoints: false, so it does not count towards a curriculum's graduation).
+    #[serde(default)]
+    drawn_from_reset: bool,
     tool: Option<ToolKind>,
 }
 
@@ -547,6 +551,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 return_paper: Some(trainer.episode_return_paper[i]),
                 expert_steps: log.expert_steps,
                 grasp_anchored: log.grasp_anchored,
+                drawn_from_reset: log.drawn_from_reset,
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -903,6 +908,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 .collect(),
             expert_steps: e.expert_steps,
             grasp_anchored: e.grasp_anchored,
+            drawn_from_reset: e.drawn_from_reset,
         });
     }
     let tools = cfg
@@ -948,6 +954,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.tools[i] = json.envs[i].tool;
         t.episode_expert_start[i] = json.envs[i].expert_steps > 0;
         t.episode_grasp_anchored[i] = json.envs[i].grasp_anchored;
+        t.episode_drawn_from_reset[i] = json.envs[i].drawn_from_reset;
     }
     if cfg.dagger() {
         let json_path = dir.join("state.json");

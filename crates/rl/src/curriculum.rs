@@ -49,7 +49,7 @@ pub struct CurriculumConfig {
     pub grasp_max_rewind: u32,
     /// Success rate over the last `window_episodes` reset-start episodes needed to enter the
     /// reset-only phase (0 = none, as before; absent in older checkpoints): until then the
-    /// frontier holds at `max_k`.
+    /// frontier holds where one more step would pass `max_k`.
     #[serde(default)]
     pub graduation_reset_success: f32,
 }

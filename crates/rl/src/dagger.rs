@@ -396,6 +396,7 @@ impl DaggerDataset {
                 actions: e.actions[..e.steps().saturating_sub(1)].to_vec(),
                 expert_steps: 0,
                 grasp_anchored: false,
+                drawn_from_reset: true,
             };
             let obs = replay_observations(
                 tool,

@@ -27,7 +27,7 @@ use crate::trainer::TrainConfig;
 
 /// Mixed into the run's seed for the demonstration episodes' env seeds (apart from the
 /// workers' own episodes, which are seeded from `seed · 1000`).
-const DEMO_SEED_SALT: u64 = 0xDE30_5EED_0000_0000;
+pub(crate) const DEMO_SEED_SALT: u64 = 0xDE30_5EED_0000_0000;
 
 /// Episodes tried per demonstration wanted before giving up (the expert succeeds in 88–96 %
 /// of its episodes with any gain scale the config may name that still solves the task).
@@ -76,8 +76,9 @@ fn expert_episode(
             .tool_shape()
             .cloned()
             .expect("an env mid-episode has its tool"); // reset above
-                                                        // In the PD action mode the policy's actions (and so the demonstrations' actions and
-                                                        // targets) are set-point offsets, which the PD law turns into the env's torques.
+                                                        // In the PD offset and joint-target modes the policy's actions (and so the
+                                                        // demonstrations' actions and targets) are set-points, which the PD law turns into
+                                                        // the env's torques.
         let target = if config.joint_target_actions {
             let (q, gripper) = expert.act_as_joint_targets(&info, &shape);
             let a = crate::policy::action_of_joint_target(q);

@@ -436,7 +436,8 @@ pub struct TrainConfig {
     pub curriculum_grasp_max_rewind_steps: u32,
     /// The curriculum graduates to the reset alone only once the episodes started from the
     /// reset succeed this often over `curriculum_window_episodes` of them (0 = off: the
-    /// frontier's own success is enough); until then the frontier holds at
+    /// frontier's own success is enough); until then the frontier holds where one more step
+    /// would pass
     /// `curriculum_max_k`. Needs `curriculum_reset_share` > 0.
     #[serde(default)]
     pub curriculum_graduation_reset_success: f32,
@@ -1041,6 +1042,9 @@ impl TrainConfig {
         {
             return Err("joint_offset_actions with DAgger: the scripted expert labels in set-point offsets at its own gains; a dagger_teacher_checkpoint or dagger_teacher_gain_scale does not apply".into());
         }
+        if self.joint_offset_actions && self.sac_demo_action_noise > 0.0 {
+            return Err("sac_demo_action_noise with joint_offset_actions: DART's noise is in torque units; the demonstrations here are set-point offsets".into());
+        }
         if self.joint_offset_actions
             && self.sac_demo_episodes > 0
             && self.sac_demo_gain_scale != 1.0
@@ -1061,6 +1065,9 @@ impl TrainConfig {
             }
             if self.dagger() {
                 return Err("joint_target_actions with DAgger: the scripted expert labels only torques or offsets; train such a policy with RL".into());
+            }
+            if self.sac_demo_action_noise > 0.0 {
+                return Err("sac_demo_action_noise with joint_target_actions: DART's noise is in torque units; the demonstrations here are joint targets".into());
             }
             if self.sac_demo_episodes > 0 && self.sac_demo_gain_scale != 1.0 {
                 return Err("sac_demo_gain_scale with joint_target_actions: the demonstrations are the expert's joint targets through the PD law at its own gains; set sac_demo_gain_scale = 1".into());
@@ -1436,6 +1443,9 @@ pub struct Trainer {
     pub(crate) episode_expert_start: Vec<bool>,
     /// Whether each env's current episode is a grasp-anchored expert start.
     pub(crate) episode_grasp_anchored: Vec<bool>,
+    /// Whether each worker's current episode was drawn to start from the reset
+    /// (`EpisodeLog::drawn_from_reset`).
+    pub(crate) episode_drawn_from_reset: Vec<bool>,
     /// Each worker's unfinished return under the paper's reward.
     pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
@@ -1493,6 +1503,8 @@ struct Finished {
     success: bool,
     expert_start: bool,
     grasp_anchored: bool,
+    /// Drawn to start from the reset (not an expert start whose expert failed).
+    drawn_from_reset: bool,
     tool: Option<ToolKind>,
 }
 
@@ -1562,6 +1574,7 @@ impl Trainer {
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
         let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
         let episode_grasp_anchored = venv.logs().iter().map(|l| l.grasp_anchored).collect();
+        let episode_drawn_from_reset = venv.logs().iter().map(|l| l.drawn_from_reset).collect();
         let n = first.len();
         let config_seed = config.seed;
         let config_replay = config.dagger_replay_capacity;
@@ -1588,6 +1601,7 @@ impl Trainer {
             episode_reached: vec![false; n],
             episode_expert_start,
             episode_grasp_anchored,
+            episode_drawn_from_reset,
             episode_return_paper: vec![0.0; n],
             config,
             net,
@@ -1720,9 +1734,9 @@ impl Trainer {
         if let Some(c) = &mut self.curriculum {
             let mut moved = false;
             for e in finished {
-                if !e.expert_start {
+                if e.drawn_from_reset {
                     c.record_reset(e.success);
-                } else if !e.grasp_anchored {
+                } else if e.expert_start && !e.grasp_anchored {
                     moved |= c.record(e.success);
                 }
             }
@@ -1960,10 +1974,12 @@ impl Trainer {
                         success: o.terminated,
                         expert_start: self.episode_expert_start[i],
                         grasp_anchored: self.episode_grasp_anchored[i],
+                        drawn_from_reset: self.episode_drawn_from_reset[i],
                         tool: self.tools[i],
                     });
                     self.episode_expert_start[i] = self.venv.logs()[i].expert_steps > 0;
                     self.episode_grasp_anchored[i] = self.venv.logs()[i].grasp_anchored;
+                    self.episode_drawn_from_reset[i] = self.venv.logs()[i].drawn_from_reset;
                     self.episode_return[i] = 0.0;
                     self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
@@ -2410,6 +2426,26 @@ mod tests {
             .collect();
         assert_eq!(ends.len(), 2, "both episodes succeed through the PD law");
         assert!(ends.iter().all(|&i| demos.rewards[i] >= 300.0));
+        // The stored actions are what, through the action mode's PD law, made the stored
+        // transitions: replaying the first episode from its seed with them gives its states.
+        let mut env = corvid_env::Env::new(ToolChoice::parse(&t.config.workers[0]).unwrap());
+        env.set_obs_mode(ObsMode::State);
+        let (obs, _) = env
+            .reset(Some(t.config.seed ^ crate::demos::DEMO_SEED_SALT), None)
+            .unwrap();
+        let d = STATE_DIM;
+        assert_eq!(obs.state[..], demos.states[..d]);
+        let net = t.config.net_config();
+        for i in 0..60 {
+            let st: [f32; STATE_DIM] = demos.states[i * d..(i + 1) * d].try_into().unwrap();
+            let a = &demos.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let step = env.step(&policy::env_command(&net, a, &st)).unwrap();
+            assert_eq!(
+                step.obs.state[..],
+                demos.next_states[i * d..(i + 1) * d],
+                "step {i}"
+            );
+        }
         (t, ends)
     }
 
@@ -2458,6 +2494,22 @@ mod tests {
                 },
                 "action_repeat",
             ),
+            (
+                TrainConfig {
+                    sac_demo_action_noise: 0.1,
+                    ..cfg.clone()
+                },
+                "sac_demo_action_noise",
+            ),
+            (
+                TrainConfig {
+                    joint_target_actions: false,
+                    joint_offset_actions: true,
+                    sac_demo_action_noise: 0.1,
+                    ..cfg.clone()
+                },
+                "sac_demo_action_noise",
+            ),
         ] {
             let e = bad.validate().unwrap_err();
             assert!(e.contains(what), "{e}");
@@ -2473,17 +2525,6 @@ mod tests {
         };
         let (t, _) = two_sac_demonstrations(&cfg);
         let cfg = t.config.clone();
-        let demos = &t.sac.as_ref().unwrap().demos;
-        // The actions are offsets, not the torques: executed through the PD law from the
-        // transition's own state they give torques that differ from the offsets themselves.
-        let d = STATE_DIM;
-        let differs = (0..demos.len()).any(|i| {
-            let a = &demos.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
-            let st: [f32; STATE_DIM] = demos.states[i * d..(i + 1) * d].try_into().unwrap();
-            let tau = policy::pd_torques(a, &st);
-            (0..3).any(|j| (tau[j] - a[j]).abs() > 1e-3)
-        });
-        assert!(differs);
         let e = TrainConfig {
             sac_demo_gain_scale: 0.3,
             ..cfg
