@@ -19,6 +19,9 @@ pub(crate) struct ExpertVariant {
     /// The expert's command is taken every this many steps and held between (what a policy
     /// acting at 100 / N Hz, an action repeat of N, could do); 1 = every step.
     pub hold_steps: u32,
+    /// The final approach and the insertion as a function of the state
+    /// (`Expert::with_stateless_insert`).
+    pub stateless_insert: bool,
 }
 
 /// What a policy whose mean is the expert's would achieve with a Gaussian policy's i.i.d.
@@ -76,7 +79,12 @@ impl ExpertVariant {
         } else {
             expert::Expert::new()
         };
-        e.with_gain_scale(self.gain_scale)
+        let e = e.with_gain_scale(self.gain_scale);
+        if self.stateless_insert {
+            e.with_stateless_insert()
+        } else {
+            e
+        }
     }
 }
 
@@ -228,6 +236,7 @@ pub(crate) fn cmd_expert(
                 "torque_noise": variant.torque_noise,
                 "noise_before_success": variant.noise_before_success,
                 "hold_steps": variant.hold_steps,
+                "stateless_insert": variant.stateless_insert,
                 "tools": report,
             })
         );

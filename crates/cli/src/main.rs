@@ -68,6 +68,10 @@ enum Command {
         /// Take the expert's command every N steps and hold it between (an action repeat of N).
         #[arg(long, default_value_t = 1)]
         hold_steps: u32,
+        /// The final approach leg and the insertion as a function of the state (a teacher
+        /// whose labels a policy can fit; not the shipped expert).
+        #[arg(long)]
+        stateless_insert: bool,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -503,6 +507,7 @@ fn run(cli: Cli) -> Result<()> {
             torque_noise,
             noise_before_success,
             hold_steps,
+            stateless_insert,
             json,
         } => {
             let controller = ExpertVariant {
@@ -511,6 +516,7 @@ fn run(cli: Cli) -> Result<()> {
                 torque_noise,
                 noise_before_success,
                 hold_steps,
+                stateless_insert,
             };
             cmd_expert(episodes, &start.settings()?, &tool, seed, controller, json)
         }

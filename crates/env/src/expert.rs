@@ -338,7 +338,17 @@ pub struct Expert {
     /// Scale of the PD law's gains (see [`Expert::with_gain_scale`]); `None` is 1.
     #[serde(default)]
     gain_scale: Option<f32>,
+    /// The final approach and the insertion as a function of the state (see
+    /// [`Expert::with_stateless_insert`]); off in the expert.
+    #[serde(default)]
+    stateless_insert: bool,
 }
+
+/// [`Expert::with_stateless_insert`]: how far ahead of the arm's pose the insertion's joint
+/// target is put, as this many seconds of the insertion's speed. Measured (40 episodes a
+/// tool, seeds 0–39): 0.03 s 17.5–27.5 % success, 0.05 s 50–57.5 %, 0.1 s 52.5–60 %, 0.2 s
+/// 65–72.5 %, 0.4 s 57.5–62.5 %; the expert 90–100 %.
+pub const STATELESS_LOOKAHEAD_S: f32 = 0.2;
 
 impl Default for Expert {
     fn default() -> Self {
@@ -576,6 +586,23 @@ impl Expert {
             long_turn: Vec::new(),
             follow_arm_rad: None,
             gain_scale: None,
+            stateless_insert: false,
+        }
+    }
+
+    /// The same controller with its final approach leg and its insertion as a function of
+    /// the state (a teacher whose labels a policy could fit; not the shipped expert, and it
+    /// solves less: 65–72.5 % of episodes against 90–100 %): the goal is the funnel point of
+    /// [`crate::task::insertion_distance`] — the handle itself once the gripper is in line
+    /// with the tool's axis, up to the pre-grasp point behind it while it is not — heading
+    /// along the axis, and the joint target is the inverse kinematics of a pose a bounded
+    /// step from the arm's own towards it ([`STATELESS_LOOKAHEAD_S`] of the insertion's
+    /// speed), with no set-point, velocity or target carried from step to step (the claws
+    /// close on the expert's own test). The phases before and after are the expert's.
+    pub fn with_stateless_insert(self) -> Expert {
+        Expert {
+            stateless_insert: true,
+            ..self
         }
     }
 
@@ -789,6 +816,10 @@ impl Expert {
                         plan_approach(current, handle, tool_angle, shape, s.tool_pose, pts.object);
                     self.plan_handle = handle;
                 }
+                if self.stateless_insert && self.plan.len() == 1 {
+                    // The last leg is the insertion's funnel from the next step on.
+                    self.enter(Phase::Insert);
+                }
                 let goal = self.plan[0];
                 let at_setpoint = self.setpoint.is_some_and(|sp| {
                     (sp[0] - goal[0]).abs() < 1e-4 && wrap(sp[1] - goal[1]).abs() < 1e-4
@@ -812,7 +843,20 @@ impl Expert {
                     handle[0] - INSERT_SHORT_M * axis[0],
                     handle[1] - INSERT_SHORT_M * axis[1],
                 ];
-                let (r, b) = polar(aim);
+                // Statelessly: further back, up to the pre-grasp point, the more the gripper
+                // is out of line (the funnel of `task::insertion_distance`).
+                let goal_point = if self.stateless_insert {
+                    let o = [pinch[0] - handle[0], pinch[1] - handle[1]];
+                    let lateral = (o[1] * axis[0] - o[0] * axis[1]).abs();
+                    let lever =
+                        crate::task::INSERTION_ANGLE_LEVER_M * wrap(grip_angle - tool_angle).abs();
+                    let m = ((lateral + lever) / crate::task::INSERTION_FUNNEL_M).clamp(0.0, 1.0);
+                    let back = INSERT_SHORT_M + (PREGRASP_DISTANCE_M - INSERT_SHORT_M) * m;
+                    [handle[0] - back * axis[0], handle[1] - back * axis[1]]
+                } else {
+                    aim
+                };
+                let (r, b) = polar(goal_point);
                 // The handle lies between the claws and deep enough in: close. (Chasing the
                 // last millimetres only pushes the tool about once a claw touches it.)
                 let off = [aim[0] - pinch[0], aim[1] - pinch[1]];
@@ -1014,7 +1058,50 @@ impl Expert {
         } else {
             1.0
         };
+        if self.stateless_insert && self.phase == Phase::Insert {
+            return self.stateless_torques(q, s.joint_velocities, current, goal, speed);
+        }
         self.torques(q, s.joint_velocities, current, goal, close, speed)
+    }
+
+    /// [`Expert::with_stateless_insert`]'s law: the PD torques towards the inverse kinematics of
+    /// a pose a bounded step from `current` towards `goal`, with no target rate (claws open).
+    fn stateless_torques(
+        &mut self,
+        q: [f32; 3],
+        qd: [f32; 3],
+        current: [f32; 3],
+        goal: [f32; 3],
+        speed: f32,
+    ) -> [f32; 4] {
+        let delta = free_delta(current, goal);
+        let mut f: f32 = 1.0;
+        for i in 0..3 {
+            let bound = speed * SPEED[i] * STATELESS_LOOKAHEAD_S;
+            f = f.max(delta[i].abs() / bound);
+        }
+        let sp = [0, 1, 2].map(|i| current[i] + delta[i] / f);
+        // Close holds the pose where the insertion ended.
+        self.setpoint = Some(sp);
+        self.setpoint_vel = [0.0; 3];
+        let ik = |pinch: P2, angle: f32| match self.elbow {
+            Some(e) => kinematics::inverse_with_elbow(pinch, angle, q, e).or_else(|| {
+                kinematics::inverse(pinch, angle, q)
+                    .filter(|t| (0..3).all(|i| (t[i] - q[i]).abs() < SWING_RAD))
+            }),
+            None => kinematics::inverse(pinch, angle, q),
+        };
+        let target = ik(from_polar(sp[0], sp[1]), sp[2]).unwrap_or(q);
+        self.last_q_target = Some(target);
+        self.last_q_target_rate = [0.0; 3];
+        let mut a = [0.0; 4];
+        for i in 0..3 {
+            let g = self.gain_scale.unwrap_or(1.0);
+            let tau = g * (KP[i] * (target[i] - q[i]) - KD[i] * qd[i]);
+            a[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
+        }
+        a[3] = -1.0;
+        a
     }
 
     fn torques(
@@ -1283,6 +1370,44 @@ mod tests {
             }
         };
         assert!(solved);
+    }
+
+    #[test]
+    fn the_stateless_insertion_acts_on_the_state_alone_and_still_solves() {
+        let mut env = crate::Env::new(crate::ToolChoice::Fixed(crate::ToolKind::T));
+        let mut solved = 0;
+        let mut compared = 0;
+        for seed in 0..6 {
+            let (_, mut info) = env.reset(Some(seed), None).unwrap();
+            let shape = env.tool_shape().unwrap().clone();
+            let mut expert = Expert::new().with_stateless_insert();
+            loop {
+                if expert.phase() == Phase::Insert {
+                    // What the expert carries between steps does not change its action.
+                    let mut other = expert.clone();
+                    other.setpoint = Some([0.3, 1.0, -2.0]);
+                    other.setpoint_vel = [5.0, -5.0, 5.0];
+                    other.last_q_target = Some([2.0, -2.0, 2.0]);
+                    other.last_q_target_rate = [9.0; 3];
+                    let mut same = expert.clone();
+                    let (a, b) = (other.act(&info, &shape), same.act(&info, &shape));
+                    // (On the step that closes, the claws' phase holds the last pose.)
+                    if same.phase() == Phase::Insert {
+                        assert_eq!(a, b);
+                        compared += 1;
+                    }
+                }
+                let a = expert.act(&info, &shape);
+                let step = env.step(&a).unwrap();
+                info = step.info;
+                if step.terminated || step.truncated {
+                    solved += step.terminated as u32;
+                    break;
+                }
+            }
+        }
+        assert!(compared > 100, "{compared} insertion steps");
+        assert!(solved >= 2, "solved {solved} of 6");
     }
 
     #[test]
