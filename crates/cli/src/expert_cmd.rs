@@ -19,7 +19,7 @@ pub(crate) struct ExpertVariant {
     /// The expert's command is taken every this many steps and held between (what a policy
     /// acting at 100 / N Hz, an action repeat of N, could do); 1 = every step.
     pub hold_steps: u32,
-    /// The final approach and the insertion as a function of the state
+    /// The insertion, from near the pre-grasp point, as a function of the state
     /// (`Expert::with_stateless_insert`).
     pub stateless_insert: bool,
 }

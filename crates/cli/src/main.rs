@@ -68,7 +68,7 @@ enum Command {
         /// Take the expert's command every N steps and hold it between (an action repeat of N).
         #[arg(long, default_value_t = 1)]
         hold_steps: u32,
-        /// The final approach leg and the insertion as a function of the state (a teacher
+        /// The insertion, from near the pre-grasp point, as a function of the state (a teacher
         /// whose labels a policy can fit; not the shipped expert).
         #[arg(long)]
         stateless_insert: bool,

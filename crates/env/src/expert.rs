@@ -338,17 +338,24 @@ pub struct Expert {
     /// Scale of the PD law's gains (see [`Expert::with_gain_scale`]); `None` is 1.
     #[serde(default)]
     gain_scale: Option<f32>,
-    /// The final approach and the insertion as a function of the state (see
+    /// The insertion as a function of the state (see
     /// [`Expert::with_stateless_insert`]); off in the expert.
     #[serde(default)]
     stateless_insert: bool,
 }
 
 /// [`Expert::with_stateless_insert`]: how far ahead of the arm's pose the insertion's joint
-/// target is put, as this many seconds of the insertion's speed. Measured (40 episodes a
-/// tool, seeds 0–39): 0.03 s 17.5–27.5 % success, 0.05 s 50–57.5 %, 0.1 s 52.5–60 %, 0.2 s
-/// 65–72.5 %, 0.4 s 57.5–62.5 %; the expert 90–100 %.
+/// target is put, as this many seconds of the insertion's speed. Measured with the funnel
+/// taken from anywhere on the last leg (40 episodes a tool, seeds 0–39): 0.03 s 17.5–27.5 %
+/// success, 0.05 s 50–57.5 %, 0.1 s 52.5–60 %, 0.2 s 65–72.5 %, 0.4 s 57.5–62.5 %.
 pub const STATELESS_LOOKAHEAD_S: f32 = 0.2;
+/// [`Expert::with_stateless_insert`]: the funnel takes over once the pinch is this close to the
+/// pre-grasp point (m). Taken from anywhere on the approach's last leg, it heads straight for
+/// the funnel point off the route `plan_approach` checked for clearance (65–72.5 % success);
+/// measured over seeds 0–79, 40 a tool and seed
+/// block: 6 cm 72.5–77.5 % (seeds 0–39), 3 cm 88.75–92.5 %, 1.5 cm 88.75–96.25 %, the expert
+/// 90–96.25 %.
+pub const STATELESS_ENTRY_M: f32 = 0.03;
 
 impl Default for Expert {
     fn default() -> Self {
@@ -590,9 +597,10 @@ impl Expert {
         }
     }
 
-    /// The same controller with its final approach leg and its insertion as a function of
-    /// the state (a teacher whose labels a policy could fit; not the shipped expert, and it
-    /// solves less: 65–72.5 % of episodes against 90–100 %): the goal is the funnel point of
+    /// The same controller with its insertion as a function of the state, from
+    /// [`STATELESS_ENTRY_M`] of the pre-grasp point on (a teacher whose labels a policy could
+    /// fit there; not the shipped expert; it solves 88.75–92.5 % of episodes per tool against
+    /// the expert's 90–96.25 %, seeds 0–79): the goal is the funnel point of
     /// [`crate::task::insertion_distance`] — the handle itself once the gripper is in line
     /// with the tool's axis, up to the pre-grasp point behind it while it is not — heading
     /// along the axis, and the joint target is the inverse kinematics of a pose a bounded
@@ -816,15 +824,18 @@ impl Expert {
                         plan_approach(current, handle, tool_angle, shape, s.tool_pose, pts.object);
                     self.plan_handle = handle;
                 }
-                if self.stateless_insert && self.plan.len() == 1 {
-                    // The last leg is the insertion's funnel from the next step on.
-                    self.enter(Phase::Insert);
-                }
                 let goal = self.plan[0];
                 let at_setpoint = self.setpoint.is_some_and(|sp| {
                     (sp[0] - goal[0]).abs() < 1e-4 && wrap(sp[1] - goal[1]).abs() < 1e-4
                 });
                 let pinch_goal = from_polar(goal[0], goal[1]);
+                if self.stateless_insert
+                    && self.plan.len() == 1
+                    && dist(pinch, pinch_goal) < STATELESS_ENTRY_M
+                {
+                    // Near the pre-grasp point: the insertion's funnel from the next step on.
+                    self.enter(Phase::Insert);
+                }
                 if self.plan.len() > 1 {
                     if at_setpoint && dist(pinch, pinch_goal) < 0.04 {
                         self.plan.remove(0);
