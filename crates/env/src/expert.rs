@@ -1095,23 +1095,51 @@ impl Expert {
         // Close holds the pose where the insertion ended.
         self.setpoint = Some(sp);
         self.setpoint_vel = [0.0; 3];
-        let ik = |pinch: P2, angle: f32| match self.elbow {
-            Some(e) => kinematics::inverse_with_elbow(pinch, angle, q, e).or_else(|| {
-                kinematics::inverse(pinch, angle, q)
-                    .filter(|t| (0..3).all(|i| (t[i] - q[i]).abs() < SWING_RAD))
-            }),
-            None => kinematics::inverse(pinch, angle, q),
-        };
-        let target = ik(from_polar(sp[0], sp[1]), sp[2]).unwrap_or(q);
+        let target = self
+            .joint_target_ik(from_polar(sp[0], sp[1]), sp[2], q, false)
+            .unwrap_or(q);
         self.last_q_target = Some(target);
         self.last_q_target_rate = [0.0; 3];
+        self.pd_command(q, qd, target, [0.0; 3], false)
+    }
+
+    /// The joints that put the pinch at `pinch` with heading `angle`, nearest `near`, on the
+    /// episode's elbow side; the other side only while `holding`, or when reaching it moves no
+    /// joint more than [`SWING_RAD`] (an empty gripper sweeping the workspace at full torque
+    /// knocks the tool away).
+    fn joint_target_ik(
+        &self,
+        pinch: P2,
+        angle: f32,
+        near: [f32; 3],
+        holding: bool,
+    ) -> Option<[f32; 3]> {
+        match self.elbow {
+            Some(e) => kinematics::inverse_with_elbow(pinch, angle, near, e).or_else(|| {
+                kinematics::inverse(pinch, angle, near)
+                    .filter(|t| holding || (0..3).all(|i| (t[i] - near[i]).abs() < SWING_RAD))
+            }),
+            None => kinematics::inverse(pinch, angle, near),
+        }
+    }
+
+    /// The PD law towards `target` moving at `target_vel` (gains × the gain scale), as shares
+    /// of each joint's maximum torque, and the gripper's command.
+    fn pd_command(
+        &self,
+        q: [f32; 3],
+        qd: [f32; 3],
+        target: [f32; 3],
+        target_vel: [f32; 3],
+        close: bool,
+    ) -> [f32; 4] {
         let mut a = [0.0; 4];
         for i in 0..3 {
             let g = self.gain_scale.unwrap_or(1.0);
-            let tau = g * (KP[i] * (target[i] - q[i]) - KD[i] * qd[i]);
+            let tau = g * (KP[i] * (target[i] - q[i]) + KD[i] * (target_vel[i] - qd[i]));
             a[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
         }
-        a[3] = -1.0;
+        a[3] = if close { 1.0 } else { -1.0 };
         a
     }
 
@@ -1177,15 +1205,7 @@ impl Expert {
         self.setpoint_vel = vel;
         self.setpoint = Some(sp);
         let near = self.last_q_target.unwrap_or(q);
-        let ik = |pinch: P2, angle: f32| match self.elbow {
-            Some(e) => kinematics::inverse_with_elbow(pinch, angle, near, e).or_else(|| {
-                // The other side, unless reaching it swings the arm round (an empty gripper
-                // sweeping the workspace at full torque knocks the tool away).
-                kinematics::inverse(pinch, angle, near)
-                    .filter(|t| holding || (0..3).all(|i| (t[i] - near[i]).abs() < SWING_RAD))
-            }),
-            None => kinematics::inverse(pinch, angle, near),
-        };
+        let ik = |pinch: P2, angle: f32| self.joint_target_ik(pinch, angle, near, holding);
         let target = ik(from_polar(sp[0], sp[1]), sp[2])
             .or_else(|| {
                 // Out of reach: aim at the nearest reachable radius on the same bearing.
@@ -1201,14 +1221,7 @@ impl Expert {
         };
         self.last_q_target = Some(target);
         self.last_q_target_rate = target_vel;
-        let mut a = [0.0; 4];
-        for i in 0..3 {
-            let g = self.gain_scale.unwrap_or(1.0);
-            let tau = g * (KP[i] * (target[i] - q[i]) + KD[i] * (target_vel[i] - qd[i]));
-            a[i] = (tau / MAX_JOINT_TORQUE_NM[i]).clamp(-1.0, 1.0);
-        }
-        a[3] = if close { 1.0 } else { -1.0 };
-        a
+        self.pd_command(q, qd, target, target_vel, close)
     }
 }
 
