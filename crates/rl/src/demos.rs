@@ -70,6 +70,8 @@ fn expert_episode(
     let mut noise = Rng::new(seed ^ NOISE_SEED_SALT);
     let (sd, flip) = (config.sac_demo_action_noise, config.sac_demo_gripper_flip);
     let mut flipped_steps_left = 0u32;
+    // The action mode that turns a demonstration's action into the env's command.
+    let net = config.net_config();
     let mut out = Vec::new();
     loop {
         let shape = env
@@ -107,7 +109,7 @@ fn expert_episode(
                 flipped_steps_left -= 1;
             }
         }
-        let executed = crate::policy::env_command(&config.net_config(), &a, &obs.state);
+        let executed = crate::policy::env_command(&net, &a, &obs.state);
         let step = env.step(&executed)?;
         out.push((
             obs.state.to_vec(),
