@@ -385,6 +385,52 @@ fn free_delta(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [b[0] - a[0], dpsi, dpsi + dalpha]
 }
 
+/// The insertion's aim (a little short of the handle: the palm is only 5 mm behind the stem's
+/// end when the pinch is on the handle, and overshooting pushes the tool away), the point the
+/// set-point heads for, and whether the handle lies between the claws deep enough in to close
+/// (chasing the last millimetres only pushes the tool about once a claw touches it). With
+/// `funnel` (the stateless insertion) the point is further back, up to the pre-grasp point,
+/// the more the gripper is out of line (the funnel of `task::insertion_distance`); else it
+/// is the aim.
+fn insertion_aim(
+    pinch: P2,
+    grip_angle: f32,
+    handle: P2,
+    tool_angle: f32,
+    funnel: bool,
+) -> (P2, P2, bool) {
+    let axis = [tool_angle.cos(), tool_angle.sin()];
+    let aim = [
+        handle[0] - INSERT_SHORT_M * axis[0],
+        handle[1] - INSERT_SHORT_M * axis[1],
+    ];
+    let goal_point = if funnel {
+        let o = [pinch[0] - handle[0], pinch[1] - handle[1]];
+        let lateral = (o[1] * axis[0] - o[0] * axis[1]).abs();
+        let lever = crate::task::INSERTION_ANGLE_LEVER_M * wrap(grip_angle - tool_angle).abs();
+        let m = ((lateral + lever) / crate::task::INSERTION_FUNNEL_M).clamp(0.0, 1.0);
+        let back = INSERT_SHORT_M + (PREGRASP_DISTANCE_M - INSERT_SHORT_M) * m;
+        [handle[0] - back * axis[0], handle[1] - back * axis[1]]
+    } else {
+        aim
+    };
+    let off = [aim[0] - pinch[0], aim[1] - pinch[1]];
+    let along = off[0] * axis[0] + off[1] * axis[1];
+    let lateral = (off[1] * axis[0] - off[0] * axis[1]).abs();
+    let inside = along < INSERT_ALONG_TOL_M && lateral < INSERT_LATERAL_TOL_M;
+    (aim, goal_point, inside)
+}
+
+/// [`Expert::insertion_label`]'s answer: the joint target (rad) the insertion aims the arm at,
+/// and its action (torque shares and the gripper's command, as [`Expert::act`]'s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InsertionLabel {
+    /// The joint target (rad).
+    pub joint_target: [f32; 3],
+    /// The action: three torque shares and the gripper's command.
+    pub action: [f32; 4],
+}
+
 /// Whether grasping on elbow side `side` lets the arm carry the tool through the plan without
 /// changing sides: the pre-grasp and grasp poses are reachable on that side, and so is every
 /// pose of the pull-in to [`RETRACT_RADIUS_M`] and the turn to the sweep's `start` bearing
@@ -732,7 +778,6 @@ impl Expert {
         };
         self.phase_steps += 1;
         let handle = pts.handle;
-        let axis = [tool_angle.cos(), tool_angle.sin()];
         let (rho_o, phi_o) = polar(pts.object);
 
         // Which way to sweep, how far the tool reaches past the pinch, and where to hold it.
@@ -848,32 +893,9 @@ impl Expert {
                 (goal, false)
             }
             Phase::Insert => {
-                // Aim a little short of the handle: the palm is only 5 mm behind the stem's
-                // end when the pinch is on the handle, and overshooting pushes the tool away.
-                let aim = [
-                    handle[0] - INSERT_SHORT_M * axis[0],
-                    handle[1] - INSERT_SHORT_M * axis[1],
-                ];
-                // Statelessly: further back, up to the pre-grasp point, the more the gripper
-                // is out of line (the funnel of `task::insertion_distance`).
-                let goal_point = if self.stateless_insert {
-                    let o = [pinch[0] - handle[0], pinch[1] - handle[1]];
-                    let lateral = (o[1] * axis[0] - o[0] * axis[1]).abs();
-                    let lever =
-                        crate::task::INSERTION_ANGLE_LEVER_M * wrap(grip_angle - tool_angle).abs();
-                    let m = ((lateral + lever) / crate::task::INSERTION_FUNNEL_M).clamp(0.0, 1.0);
-                    let back = INSERT_SHORT_M + (PREGRASP_DISTANCE_M - INSERT_SHORT_M) * m;
-                    [handle[0] - back * axis[0], handle[1] - back * axis[1]]
-                } else {
-                    aim
-                };
+                let (aim, goal_point, inside) =
+                    insertion_aim(pinch, grip_angle, handle, tool_angle, self.stateless_insert);
                 let (r, b) = polar(goal_point);
-                // The handle lies between the claws and deep enough in: close. (Chasing the
-                // last millimetres only pushes the tool about once a claw touches it.)
-                let off = [aim[0] - pinch[0], aim[1] - pinch[1]];
-                let along = off[0] * axis[0] + off[1] * axis[1];
-                let lateral = (off[1] * axis[0] - off[0] * axis[1]).abs();
-                let inside = along < INSERT_ALONG_TOL_M && lateral < INSERT_LATERAL_TOL_M;
                 if dist(pinch, aim) < 0.008 || inside {
                     self.enter(Phase::Close);
                 } else if self.phase_steps > INSERT_MAX_STEPS {
@@ -1085,6 +1107,25 @@ impl Expert {
         goal: [f32; 3],
         speed: f32,
     ) -> [f32; 4] {
+        let (sp, target) = self.stateless_step(q, current, goal, speed);
+        // Close holds the pose where the insertion ended.
+        self.setpoint = Some(sp);
+        self.setpoint_vel = [0.0; 3];
+        self.last_q_target = Some(target);
+        self.last_q_target_rate = [0.0; 3];
+        self.pd_command(q, qd, target, [0.0; 3], false)
+    }
+
+    /// The stateless insertion's step: the pose a bounded step from `current` towards `goal`
+    /// (at most [`STATELESS_LOOKAHEAD_S`] of each coordinate's speed × `speed`), and its joint
+    /// target (the arm's own joints `q` where it has none).
+    fn stateless_step(
+        &self,
+        q: [f32; 3],
+        current: [f32; 3],
+        goal: [f32; 3],
+        speed: f32,
+    ) -> ([f32; 3], [f32; 3]) {
         let delta = free_delta(current, goal);
         let mut f: f32 = 1.0;
         for i in 0..3 {
@@ -1092,15 +1133,59 @@ impl Expert {
             f = f.max(delta[i].abs() / bound);
         }
         let sp = [0, 1, 2].map(|i| current[i] + delta[i] / f);
-        // Close holds the pose where the insertion ended.
-        self.setpoint = Some(sp);
-        self.setpoint_vel = [0.0; 3];
         let target = self
             .joint_target_ik(from_polar(sp[0], sp[1]), sp[2], q, false)
             .unwrap_or(q);
-        self.last_q_target = Some(target);
-        self.last_q_target_rate = [0.0; 3];
-        self.pd_command(q, qd, target, [0.0; 3], false)
+        (sp, target)
+    }
+
+    /// The stateless insertion's label for a state vector (a learner's own state, for
+    /// behaviour cloning on the states it visits; [`crate::state_obs`]'s layout), or `None`
+    /// outside the insertion's domain: where the insertion's distance
+    /// ([`crate::state_obs::insertion_distance_of_state`]) is above `max_distance_m`, or where
+    /// the claws are already shut on the bar (the pinch within req1's radius of the handle
+    /// and the claws closed to less than the bar's half-width `bar_width_m / 2` + 12 mm: a
+    /// grasp, or its closing, which the insertion no longer steers). Inside, the label is the
+    /// insertion's: the PD torques towards a bounded step along the funnel with the claws
+    /// open, or, with the handle between the claws and deep enough in, the claws closing and
+    /// the arm held still. The expert's gains (× its gain scale) and its elbow side if it
+    /// has one, else the IK solution nearest the arm's pose.
+    pub fn insertion_label(
+        &self,
+        v: &[f32; crate::state_obs::STATE_DIM],
+        bar_width_m: f32,
+        max_distance_m: f32,
+    ) -> Option<InsertionLabel> {
+        // (A NaN distance is outside too.)
+        let distance = crate::state_obs::insertion_distance_of_state(v);
+        if distance.is_nan() || distance > max_distance_m {
+            return None;
+        }
+        let q = [v[0], v[1], v[2]];
+        let qd = [v[4], v[5], v[6]];
+        let handle = [v[17], v[18]];
+        let tool_angle = v[13].atan2(v[12]);
+        let (pinch, grip_angle) = kinematics::forward(q);
+        if dist(pinch, handle) < HALF_CLAW_LENGTH_M && v[3] < bar_width_m / 2.0 + 0.012 {
+            return None;
+        }
+        let (aim, goal_point, inside) = insertion_aim(pinch, grip_angle, handle, tool_angle, true);
+        if dist(pinch, aim) < 0.008 || inside {
+            return Some(InsertionLabel {
+                joint_target: q,
+                action: self.pd_command(q, qd, q, [0.0; 3], true),
+            });
+        }
+        let current = {
+            let (r, b) = polar(pinch);
+            [r, b, grip_angle]
+        };
+        let (r, b) = polar(goal_point);
+        let (_, target) = self.stateless_step(q, current, [r, b, tool_angle], INSERT_SPEED_SCALE);
+        Some(InsertionLabel {
+            joint_target: target,
+            action: self.pd_command(q, qd, target, [0.0; 3], false),
+        })
     }
 
     /// The joints that put the pinch at `pinch` with heading `angle`, nearest `near`, on the
@@ -1432,6 +1517,51 @@ mod tests {
         }
         assert!(compared > 100, "{compared} insertion steps");
         assert!(solved >= 2, "solved {solved} of 6");
+    }
+
+    #[test]
+    fn the_insertion_label_of_a_state_vector_is_the_stateless_insertions_action() {
+        let mut env = crate::Env::new(crate::ToolChoice::Fixed(crate::ToolKind::I));
+        let bar = crate::tool::ToolKind::I.shape().handle_width_m();
+        let labeller = Expert::new().with_gain_scale(0.3);
+        let (mut same, mut compared, mut far, mut held) = (0, 0, 0, 0);
+        for seed in 0..4 {
+            let (_, mut info) = env.reset(Some(seed), None).unwrap();
+            let shape = env.tool_shape().unwrap().clone();
+            let mut expert = Expert::new().with_gain_scale(0.3).with_stateless_insert();
+            loop {
+                let v = crate::state_obs::state_vector(&info);
+                let label = labeller.insertion_label(&v, bar, 0.12);
+                let before = expert.phase();
+                let a = expert.act(&info, &shape);
+                if before == Phase::Insert && expert.phase() == Phase::Insert {
+                    // Read from the state vector alone, the label is what the expert did
+                    // (where the nearest IK solution is the expert's elbow side; the expert
+                    // also inserts from further out, where the label's domain ends).
+                    if let Some(l) = label {
+                        compared += 1;
+                        same += (l.action == a) as u32;
+                    }
+                }
+                if crate::state_obs::insertion_distance_of_state(&v) > 0.12 {
+                    assert_eq!(label, None);
+                    far += 1;
+                }
+                if info.grasping {
+                    // A held tool is outside the insertion's domain.
+                    assert_eq!(label, None, "seed {seed}");
+                    held += 1;
+                }
+                let step = env.step(&a).unwrap();
+                info = step.info;
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+        }
+        assert!(compared > 50, "{compared} insertion steps");
+        assert_eq!(same, compared, "{same} of {compared} the same");
+        assert!(far > 100 && held > 100, "{far} far, {held} held");
     }
 
     #[test]

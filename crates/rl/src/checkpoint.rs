@@ -1129,6 +1129,7 @@ mod tests {
             m.sac_alpha,
             m.sac_q_mean,
             m.sac_demo_filter_share,
+            m.sac_relabel_share,
             m.policy_loss,
             m.value_loss,
             m.entropy,

@@ -66,6 +66,9 @@ fn expert_episode(
     if config.sac_demo_gain_scale != 1.0 {
         expert = expert.with_gain_scale(config.sac_demo_gain_scale);
     }
+    if config.sac_demo_stateless_insert {
+        expert = expert.with_stateless_insert();
+    }
     let (mut obs, mut info) = env.reset(Some(seed), None)?;
     let mut noise = Rng::new(seed ^ NOISE_SEED_SALT);
     let (sd, flip) = (config.sac_demo_action_noise, config.sac_demo_gripper_flip);

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 34] = [
+pub const METRIC_COLUMNS: [&str; 35] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -62,6 +62,7 @@ pub const METRIC_COLUMNS: [&str; 34] = [
     "sac_alpha",
     "sac_q_mean",
     "sac_demo_filter_share",
+    "sac_relabel_share",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -329,7 +330,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 34] {
+pub fn metric_values(m: &Metrics) -> [f64; 35] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -365,6 +366,7 @@ pub fn metric_values(m: &Metrics) -> [f64; 34] {
         m.sac_alpha as f64,
         m.sac_q_mean as f64,
         m.sac_demo_filter_share as f64,
+        m.sac_relabel_share as f64,
     ]
 }
 
@@ -406,6 +408,7 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.sac_alpha),
         f(m.sac_q_mean),
         f(m.sac_demo_filter_share),
+        f(m.sac_relabel_share),
     ]
     .join(",")
 }

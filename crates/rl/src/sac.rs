@@ -72,6 +72,12 @@ pub struct SacConfig {
     /// The behaviour-cloning term counts only the demonstrations whose expert action the
     /// critics rate above the policy's mean (Nair et al.'s Q-filter); off, all of them.
     pub bc_q_filter: bool,
+    /// Weight of the cloning on the replay buffer's own states towards a state teacher's
+    /// labels ([`Sac::step_with_teacher`]; 0 = off): the actor's loss gains
+    /// `relabel_coef · mean over the batch's states that the teacher labels of ‖μ(s) − a_T(s)‖²`.
+    /// DAgger's relabelling inside SAC: the labels are on the states the policy reaches, not
+    /// only on the demonstrations' (whose states a learned policy drifts away from).
+    pub relabel_coef: f32,
 }
 
 impl Default for SacConfig {
@@ -90,6 +96,7 @@ impl Default for SacConfig {
             demo_batch: 0,
             bc_coef: 0.0,
             bc_q_filter: true,
+            relabel_coef: 0.0,
         }
     }
 }
@@ -372,7 +379,16 @@ pub struct SacReport {
     pub demo_mse: f32,
     /// With demonstrations: the share of them that pass the Q-filter, else NaN.
     pub demo_filter_share: f32,
+    /// With a teacher: the mean ‖μ(s) − a_T(s)‖² / 4 over the replay states it labels
+    /// (before the step; NaN where it labels none), else NaN.
+    pub relabel_mse: f32,
+    /// With a teacher: the share of the replay batch's states it labels, else NaN.
+    pub relabel_share: f32,
 }
+
+/// A state teacher for [`Sac::step_with_teacher`]: the label (an action of the policy's action
+/// mode) of a raw state vector, or `None` where it has none.
+pub type StateTeacher<'a> = &'a (dyn Fn(&[f32; STATE_DIM]) -> Option<[f32; ACTION_DIM]> + Sync);
 
 /// SAC's state beside the run's network: the critics, their targets, the optimisers, α and
 /// the replay buffer.
@@ -457,6 +473,19 @@ impl Sac {
         norm: &RunningNorm,
         rng: &mut Rng,
     ) -> Option<SacReport> {
+        self.step_with_teacher(net, norm, rng, None)
+    }
+
+    /// [`Sac::step`], and with `teacher` (and `relabel_coef` > 0) a cloning term on the replay
+    /// batch's states towards the teacher's labels (see [`SacConfig::relabel_coef`]). The
+    /// teacher draws no random numbers: without it, or with it, the step's draws are the same.
+    pub fn step_with_teacher(
+        &mut self,
+        net: &mut Network,
+        norm: &RunningNorm,
+        rng: &mut Rng,
+        teacher: Option<StateTeacher>,
+    ) -> Option<SacReport> {
         if self.replay.is_empty() {
             return None;
         }
@@ -489,7 +518,8 @@ impl Sac {
             v.extend(rows(&self.demos, &demo_idx));
             v
         };
-        let s = norm.normalize(&gather(|r| &r.states, d));
+        let s_raw = gather(|r| &r.states, d);
+        let s = norm.normalize(&s_raw);
         let s2 = norm.normalize(&gather(|r| &r.next_states, d));
         let a = gather(|r| &r.actions, ACTION_DIM);
         let r = gather(|r| &r.rewards, 1);
@@ -627,6 +657,33 @@ impl Sac {
             demo_mse = sq / (nd * ACTION_DIM) as f32;
             demo_filter_share = passed as f32 / nd as f32;
         }
+        // Cloning towards the teacher on the replay's own states (not the demonstrations').
+        let (mut relabel_mse, mut relabel_share) = (f32::NAN, f32::NAN);
+        if let (Some(teach), true) = (teacher, c.relabel_coef > 0.0) {
+            let labels: Vec<(usize, [f32; ACTION_DIM])> = (0..nb)
+                .filter_map(|i| {
+                    let st: &[f32; STATE_DIM] = s_raw[i * d..(i + 1) * d]
+                        .try_into()
+                        .expect("a state row is STATE_DIM wide");
+                    teach(st).map(|l| (i, l))
+                })
+                .collect();
+            relabel_share = labels.len() as f32 / nb as f32;
+            if !labels.is_empty() {
+                let w = c.relabel_coef / labels.len() as f32;
+                let mut sq = 0.0f32;
+                for (i, label) in &labels {
+                    for (j, target) in label.iter().enumerate() {
+                        let m = i * ACTION_DIM + j;
+                        let diff = f.mean[m] - target;
+                        sq += diff * diff;
+                        d_mean[m] += w * 2.0 * diff;
+                    }
+                }
+                actor_loss += w * sq;
+                relabel_mse = sq / (labels.len() * ACTION_DIM) as f32;
+            }
+        }
         let grads = net.backward(&f, &d_mean, &d_std, &vec![0.0; b]);
         self.actor_adam.step(&grads.named, |name, delta| {
             if let Some(p) = net.param_mut(name) {
@@ -670,6 +727,8 @@ impl Sac {
             q_mean: q_min.iter().sum::<f32>() / b as f32,
             demo_mse,
             demo_filter_share,
+            relabel_mse,
+            relabel_share,
         })
     }
 }

@@ -244,6 +244,29 @@ pub struct TrainConfig {
     /// torques that do not chatter, [`Expert::with_gain_scale`]).
     #[serde(default = "one_f32")]
     pub sac_demo_gain_scale: f32,
+    /// SAC: the demonstrating expert inserts with its stateless law
+    /// ([`Expert::with_stateless_insert`]: from 3 cm of the pre-grasp point on, its action is
+    /// a function of the state, with no set-point memory), so that the demonstrations' slide
+    /// onto the handle is a label a policy of the state can fit (off = the expert's own
+    /// set-point insertion).
+    #[serde(default)]
+    pub sac_demo_stateless_insert: bool,
+    /// SAC: the weight of a cloning term on the replay buffer's own states towards the
+    /// stateless insertion's labels (0 = off; [`crate::sac::SacConfig::relabel_coef`]):
+    /// wherever a stored state lies inside the insertion's domain
+    /// ([`Expert::insertion_label`]: the insertion's distance at most
+    /// `sac_bc_relabel_max_distance_m`, the claws not yet shut on the bar), the policy's mean
+    /// is pulled towards what the stateless insertion does there, in the run's action mode.
+    /// DAgger inside SAC, for the slide onto the handle: the demonstrations show it only from
+    /// the expert's own, aligned pre-grasp pose, which the learned teachers reach out of line
+    /// (LEARNER_NOTES, session 21).
+    #[serde(default)]
+    pub sac_bc_relabel_coef: f32,
+    /// SAC: where the relabelled cloning's domain ends (m of the insertion's distance,
+    /// `corvid_env::task::insertion_distance`: 8 cm at the pre-grasp point in line, plus
+    /// 5 cm per radian of heading error).
+    #[serde(default = "sac_default_relabel_max_distance_m")]
+    pub sac_bc_relabel_max_distance_m: f32,
     /// SAC: DART's noise on the demonstrations' torques (σ, 0 = off): the executed torques
     /// are the expert's plus N(0, σ²), clamped; the behaviour-cloning target stays the
     /// expert's own action ([`crate::demos`]).
@@ -615,6 +638,40 @@ fn sac_default_capacity() -> usize {
 fn sac_default_learning_starts() -> usize {
     5_000
 }
+fn sac_default_relabel_max_distance_m() -> f32 {
+    0.15
+}
+
+/// A state teacher of SAC's relabelled cloning ([`crate::sac::StateTeacher`]), owned.
+type InsertionTeacher = dyn Fn(&[f32; STATE_DIM]) -> Option<[f32; ACTION_DIM]> + Sync;
+
+/// The state teacher of `sac_bc_relabel_coef`: the stateless insertion's label
+/// ([`Expert::insertion_label`], the expert's gains × `sac_demo_gain_scale`) of a raw state
+/// vector, as an action of `net`'s action mode — torque shares, PD set-point offsets (the
+/// joint target less the joints, in units of [`policy::PD_OFFSET_MAX_RAD`]) or joint targets
+/// — with the gripper's command.
+fn insertion_teacher(config: &TrainConfig, net: NetConfig) -> Box<InsertionTeacher> {
+    let expert = Expert::new().with_gain_scale(config.sac_demo_gain_scale);
+    let bar = config
+        .start_settings()
+        .handle_width_m
+        .unwrap_or(corvid_env::params::TOOL_BAR_WIDTH_M);
+    let max_distance = config.sac_bc_relabel_max_distance_m;
+    Box::new(move |v: &[f32; STATE_DIM]| {
+        let l = expert.insertion_label(v, bar, max_distance)?;
+        let gripper = l.action[3];
+        let joints = if net.joint_target_actions {
+            policy::action_of_joint_target(l.joint_target)
+        } else if net.joint_offset_actions {
+            [0, 1, 2]
+                .map(|i| ((l.joint_target[i] - v[i]) / policy::PD_OFFSET_MAX_RAD).clamp(-1.0, 1.0))
+        } else {
+            [l.action[0], l.action[1], l.action[2]]
+        };
+        Some([joints[0], joints[1], joints[2], gripper])
+    })
+}
+
 fn sac_default_demo_batch() -> usize {
     64
 }
@@ -728,6 +785,9 @@ impl Default for TrainConfig {
             sac_bc_coef: 0.0,
             sac_bc_q_filter: true,
             sac_demo_gain_scale: 1.0,
+            sac_demo_stateless_insert: false,
+            sac_bc_relabel_coef: 0.0,
+            sac_bc_relabel_max_distance_m: sac_default_relabel_max_distance_m(),
             sac_demo_action_noise: 0.0,
             sac_demo_gripper_flip: 0.0,
             state_independent_std: false,
@@ -944,6 +1004,23 @@ impl TrainConfig {
                 return Err(format!(
                     "sac_demo_gripper_flip must be a probability in [0, 1] (0 = off), got {p}"
                 ));
+            }
+            let (w, r) = (self.sac_bc_relabel_coef, self.sac_bc_relabel_max_distance_m);
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(format!(
+                    "sac_bc_relabel_coef must be a number ≥ 0 (0 = off), got {w}"
+                ));
+            }
+            if !(r > 0.0 && r.is_finite()) {
+                return Err(format!(
+                    "sac_bc_relabel_max_distance_m must be a distance > 0 (m), got {r}"
+                ));
+            }
+            if w > 0.0 && self.action_repeat != 1 {
+                return Err("sac_bc_relabel_coef: the insertion's labels are per env step; set action_repeat = 1".into());
+            }
+            if self.sac_demo_stateless_insert && self.sac_demo_episodes == 0 {
+                return Err("sac_demo_stateless_insert: the stateless insertion is the demonstrations' expert's; set sac_demo_episodes > 0".into());
             }
             if (sd > 0.0 || p > 0.0) && self.sac_demo_episodes == 0 {
                 return Err("sac_demo_action_noise / sac_demo_gripper_flip: the noise is on the demonstrations; set sac_demo_episodes > 0".into());
@@ -1292,6 +1369,7 @@ impl TrainConfig {
             demo_batch: self.sac_demo_batch,
             bc_coef: self.sac_bc_coef,
             bc_q_filter: self.sac_bc_q_filter,
+            relabel_coef: self.sac_bc_relabel_coef,
         }
     }
 
@@ -1396,6 +1474,10 @@ pub struct Metrics {
     /// update's gradient steps (NaN without demonstrations). Their ‖μ − a_E‖²/4 is
     /// `imitation_mse`.
     pub sac_demo_filter_share: f32,
+    /// SAC with `sac_bc_relabel_coef`: the share of the replay batches' states inside the
+    /// stateless insertion's domain, over the update's gradient steps (NaN without it). Their
+    /// ‖μ − a_T‖²/4 is `imitation_replay_mse`.
+    pub sac_relabel_share: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -1695,9 +1777,16 @@ impl Trainer {
         let t1 = std::time::Instant::now();
         let sac = self.sac.as_mut().expect("update_sac runs SAC"); // checked by the caller
         let mut reports = Vec::new();
+        let teacher = (self.config.sac_bc_relabel_coef > 0.0)
+            .then(|| insertion_teacher(&self.config, self.net.config));
         if sac.replay.len() >= self.config.sac_learning_starts {
             for _ in 0..self.config.sac_gradient_steps {
-                reports.extend(sac.step(&mut self.net, &self.critic_norm, &mut self.rng));
+                reports.extend(sac.step_with_teacher(
+                    &mut self.net,
+                    &self.critic_norm,
+                    &mut self.rng,
+                    teacher.as_deref(),
+                ));
             }
         }
         let avg = |f: fn(&crate::sac::SacReport) -> f32| mean(reports.iter().map(f));
@@ -1721,11 +1810,20 @@ impl Trainer {
         let alpha = reports.last().map_or(f32::NAN, |r| r.alpha);
         let q_mean = avg(|r| r.q_mean);
         let filter_share = avg(|r| r.demo_filter_share);
+        // NaN-free means: a step whose batch held no state in the teacher's domain has none.
+        let finite_mean = |f: fn(&crate::sac::SacReport) -> f32| {
+            mean(reports.iter().map(f).filter(|v| v.is_finite()))
+        };
+        let (relabel_mse, relabel_share) =
+            (finite_mean(|r| r.relabel_mse), avg(|r| r.relabel_share));
         self.updates_done += 1;
         self.advance_curriculum(&rollout.finished)?;
         let mut m = self.metrics(&rollout.finished, &report, rollout_ms, t0);
         (m.sac_alpha, m.sac_q_mean) = (alpha, q_mean);
         m.sac_demo_filter_share = filter_share;
+        if self.config.sac_bc_relabel_coef > 0.0 {
+            (m.imitation_replay_mse, m.sac_relabel_share) = (relabel_mse, relabel_share);
+        }
         Ok(m)
     }
 
@@ -2155,6 +2253,7 @@ impl Trainer {
             sac_alpha: f32::NAN,
             sac_q_mean: f32::NAN,
             sac_demo_filter_share: f32::NAN,
+            sac_relabel_share: f32::NAN,
             phases_ms: Phases {
                 rollout: rollout_ms,
                 forward_backward: p[0],
@@ -2447,6 +2546,118 @@ mod tests {
             );
         }
         (t, ends)
+    }
+
+    #[test]
+    fn sac_demonstrations_with_the_stateless_insertion_succeed_and_differ_only_from_the_insert_on()
+    {
+        let base = TrainConfig {
+            workers: vec!["T".into(), "I".into()],
+            sac_demo_gain_scale: 0.3,
+            ..Default::default()
+        };
+        let (plain, _) = two_sac_demonstrations(&base);
+        let (stateless, _) = two_sac_demonstrations(&TrainConfig {
+            sac_demo_stateless_insert: true,
+            ..base.clone()
+        });
+        let (p, s) = (
+            &plain.sac.as_ref().unwrap().demos,
+            &stateless.sac.as_ref().unwrap().demos,
+        );
+        // The same expert until its insertion (in this episode it begins after step 30; the
+        // first 20 steps are the reach), another law from there on, so the episodes part.
+        let a = ACTION_DIM;
+        assert_eq!(p.actions[..20 * a], s.actions[..20 * a]);
+        let n = p.len().min(s.len());
+        let parted =
+            (0..n).find(|&i| p.actions[i * a..(i + 1) * a] != s.actions[i * a..(i + 1) * a]);
+        assert!(
+            parted.is_some(),
+            "the stateless insertion changes the demonstrations"
+        );
+        // Without demonstrations the option names nothing.
+        let e = TrainConfig {
+            sac_demo_stateless_insert: true,
+            sac_demo_episodes: 0,
+            sac_bc_coef: 0.0,
+            ..stateless.config.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("sac_demo_stateless_insert"), "{e}");
+    }
+
+    #[test]
+    fn the_relabelling_teacher_gives_the_stateless_insertions_action_in_each_action_mode() {
+        // On the stateless demonstrations' own states, the teacher (reading only the state
+        // vector) gives the demonstrated action wherever it labels one, in the torque mode
+        // (at the demonstrations' gain scale) and in the joint-target mode.
+        for (jt, gain) in [(false, 0.3), (true, 1.0)] {
+            let cfg = TrainConfig {
+                workers: vec!["I".into(), "T".into()],
+                joint_target_actions: jt,
+                sac_demo_gain_scale: gain,
+                sac_demo_stateless_insert: true,
+                sac_bc_relabel_coef: 1.0,
+                ..Default::default()
+            };
+            let (t, _) = two_sac_demonstrations(&cfg);
+            let teacher = insertion_teacher(&t.config, t.net.config);
+            let demos = &t.sac.as_ref().unwrap().demos;
+            let (d, a) = (STATE_DIM, ACTION_DIM);
+            let (mut labelled, mut same) = (0, 0);
+            for i in 0..demos.len() {
+                let st: [f32; STATE_DIM] = demos.states[i * d..(i + 1) * d].try_into().unwrap();
+                if let Some(label) = teacher(&st) {
+                    labelled += 1;
+                    let shown = &demos.actions[i * a..(i + 1) * a];
+                    same += (0..a).all(|j| (label[j] - shown[j]).abs() < 1e-5) as usize;
+                }
+            }
+            assert!(labelled >= 20, "jt {jt}: {labelled} states labelled");
+            // Where they differ: the last steps of the expert's approach, inside the
+            // label's domain (D ≤ 15 cm) before the expert's own switch 3 cm from the
+            // pre-grasp point; and the closing, which the
+            // label begins a step sooner and does holding the arm's pose, not the set-point.
+            assert!(
+                same * 10 >= labelled * 7,
+                "jt {jt}: {same} of {labelled} the same"
+            );
+        }
+        for (bad, what) in [
+            (
+                TrainConfig {
+                    sac_bc_relabel_coef: -1.0,
+                    ..Default::default()
+                },
+                "sac_bc_relabel_coef must be",
+            ),
+            (
+                TrainConfig {
+                    sac_bc_relabel_max_distance_m: 0.0,
+                    ..Default::default()
+                },
+                "sac_bc_relabel_max_distance_m must be",
+            ),
+            (
+                TrainConfig {
+                    sac_bc_relabel_coef: 1.0,
+                    action_repeat: 2,
+                    ..Default::default()
+                },
+                "sac_bc_relabel_coef: the insertion's labels are per env step",
+            ),
+        ] {
+            let bad = TrainConfig {
+                learner: Learner::Sac,
+                critic_sees_state: true,
+                actor_sees_state: true,
+                ..bad
+            };
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(what), "{e}");
+        }
     }
 
     #[test]

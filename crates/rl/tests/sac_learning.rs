@@ -15,7 +15,7 @@ use corvid_env::STATE_DIM;
 use corvid_rl::network::{Network, ACTION_DIM, PROPRIO_IN};
 use corvid_rl::normalizer::RunningNorm;
 use corvid_rl::policy;
-use corvid_rl::sac::Sac;
+use corvid_rl::sac::{Sac, StateTeacher};
 use corvid_rl::trainer::{Learner, TrainConfig};
 
 /// The seed of a test: `default`, or `CORVID_LEARNING_SEED` to check the margins on others.
@@ -245,6 +245,17 @@ fn far_step(x: f32, a: &[f32]) -> (f32, bool) {
 /// with `demos` demonstration episodes. Returns (share of 32 fresh starts that reach the goal
 /// with mean actions, the share of the training episodes that reached it).
 fn train_far_line(config: &TrainConfig, iterations: usize, demos: usize) -> (f32, f32) {
+    train_far_line_taught(config, iterations, demos, None)
+}
+
+/// [`train_far_line`] with a state teacher for SAC's relabelled cloning
+/// ([`Sac::step_with_teacher`]).
+fn train_far_line_taught(
+    config: &TrainConfig,
+    iterations: usize,
+    demos: usize,
+    teacher: Option<StateTeacher>,
+) -> (f32, f32) {
     let (mut net, mut sac) = sac_for(config);
     let norm = RunningNorm::new(STATE_DIM);
     let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
@@ -293,7 +304,7 @@ fn train_far_line(config: &TrainConfig, iterations: usize, demos: usize) -> (f32
             }
         }
         if sac.replay.len() >= 500 {
-            sac.step(&mut net, &norm, &mut rng);
+            sac.step_with_teacher(&mut net, &norm, &mut rng, teacher);
         }
     }
     let mut reached = 0;
@@ -339,5 +350,39 @@ fn sac_demonstrations_solve_a_task_its_exploration_does_not() {
     assert!(
         alone <= 0.25,
         "SAC without demonstrations reached {alone:.2}: the task is not hard to explore"
+    );
+}
+
+/// SAC's relabelled cloning (`sac_bc_relabel_coef`: a teacher's labels on the replay buffer's
+/// own states, DAgger inside SAC) solves the far line with no demonstration at all, where the
+/// same learner alone does not; a teacher that labels no state leaves the run exactly as it
+/// is without one (it draws no random numbers). Measured (seed 3, 1,500 rounds): see the
+/// assertions' figures in the notes.
+#[test]
+fn sac_relabelled_cloning_on_its_own_states_solves_the_far_line() {
+    let taught = TrainConfig {
+        sac_bc_relabel_coef: 1.0,
+        ..config(0.99)
+    };
+    let right = |_: &[f32; STATE_DIM]| Some([1.0, 0.5, 0.0, 0.0]);
+    let silent = |_: &[f32; STATE_DIM]| None;
+    let (solved, _) = train_far_line_taught(&taught, 1500, 0, Some(&right));
+    let (unlabelled, found) = train_far_line_taught(&taught, 1500, 0, Some(&silent));
+    let (alone, alone_found) = train_far_line(&config(0.99), 1500, 0);
+    eprintln!(
+        "SAC far line, relabelled: with the teacher {solved:.2} of the starts reach the goal; with a teacher of no state {unlabelled:.2} (training {found:.4}); alone {alone:.2}"
+    );
+    assert!(
+        solved >= 0.95,
+        "SAC with the teacher's labels did not learn the far line: {solved:.2}"
+    );
+    assert!(
+        unlabelled <= 0.25,
+        "SAC with a teacher of no state reached {unlabelled:.2}: the test cannot fail"
+    );
+    assert_eq!(
+        (unlabelled, found),
+        (alone, alone_found),
+        "a teacher that labels nothing changed the run"
     );
 }
