@@ -1143,9 +1143,11 @@ impl Expert {
     /// behaviour cloning on the states it visits; [`crate::state_obs`]'s layout), or `None`
     /// outside the insertion's domain: where the insertion's distance
     /// ([`crate::state_obs::insertion_distance_of_state`]) is above `max_distance_m`, or where
-    /// the claws are already shut on the bar (the pinch within req1's radius of the handle
+    /// the claws are already shut on the bar (the pinch within a claw's length of the handle
     /// and the claws closed to less than the bar's half-width `bar_width_m / 2` + 12 mm: a
-    /// grasp, or its closing, which the insertion no longer steers). Inside, the label is the
+    /// grasp, or its closing, which the insertion no longer steers; a claw's length and not
+    /// req1's half of it, since a held tool creeps forward in the claws, and labelling those
+    /// states "open and insert" would teach the policy to let go of it). Inside, the label is the
     /// insertion's: the PD torques towards a bounded step along the funnel with the claws
     /// open, or, with the handle between the claws and deep enough in, the claws closing and
     /// the arm held still. The expert's gains (× its gain scale) and its elbow side if it
@@ -1166,7 +1168,7 @@ impl Expert {
         let handle = [v[17], v[18]];
         let tool_angle = v[13].atan2(v[12]);
         let (pinch, grip_angle) = kinematics::forward(q);
-        if dist(pinch, handle) < HALF_CLAW_LENGTH_M && v[3] < bar_width_m / 2.0 + 0.012 {
+        if dist(pinch, handle) < CLAW_LENGTH_M && v[3] < bar_width_m / 2.0 + 0.012 {
             return None;
         }
         let (aim, goal_point, inside) = insertion_aim(pinch, grip_angle, handle, tool_angle, true);
