@@ -1144,8 +1144,9 @@ impl Expert {
     /// outside the insertion's domain: where the insertion's distance
     /// ([`crate::state_obs::insertion_distance_of_state`]) is above `max_distance_m`, or where
     /// the claws are already shut on the bar (the pinch within a claw's length of the handle
-    /// and the claws closed to less than the bar's half-width `bar_width_m / 2` + 12 mm: a
-    /// grasp, or its closing, which the insertion no longer steers; a claw's length and not
+    /// and the claw opening within the expert's own test of a held bar, −4 mm to +12 mm of
+    /// the bar's half-width `bar_width_m / 2`: a grasp, or its closing, which the insertion
+    /// no longer steers; claws shut on nothing, narrower, are labelled "open"; a claw's length and not
     /// req1's half of it, since a held tool creeps forward in the claws, and labelling those
     /// states "open and insert" would teach the policy to let go of it). Inside, the label is the
     /// insertion's: the PD torques towards a bounded step along the funnel with the claws
@@ -1168,7 +1169,9 @@ impl Expert {
         let handle = [v[17], v[18]];
         let tool_angle = v[13].atan2(v[12]);
         let (pinch, grip_angle) = kinematics::forward(q);
-        if dist(pinch, handle) < CLAW_LENGTH_M && v[3] < bar_width_m / 2.0 + 0.012 {
+        let half_bar = bar_width_m / 2.0;
+        let on_the_bar = (half_bar - 0.004..half_bar + 0.012).contains(&v[3]);
+        if dist(pinch, handle) < CLAW_LENGTH_M && on_the_bar {
             return None;
         }
         let (aim, goal_point, inside) = insertion_aim(pinch, grip_angle, handle, tool_angle, true);
@@ -1542,7 +1545,9 @@ mod tests {
                     // also inserts from further out, where the label's domain ends).
                     if let Some(l) = label {
                         compared += 1;
-                        same += (l.action == a) as u32;
+                        // (To rounding: the tool's angle comes back through atan2 of
+                        // its cosine and sine.)
+                        same += (0..4).all(|j| (l.action[j] - a[j]).abs() < 1e-5) as u32;
                     }
                 }
                 if crate::state_obs::insertion_distance_of_state(&v) > 0.12 {

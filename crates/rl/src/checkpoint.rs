@@ -1232,6 +1232,29 @@ mod tests {
                 },
             ),
             (
+                // SAC's relabelled cloning towards the stateless insertion, with its
+                // demonstrations: the teacher is rebuilt from the config on load (its domain
+                // widened so that the short run's states are labelled).
+                "sac-relabelled",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 3,
+                    sac_demo_episodes: 2,
+                    sac_demo_batch: 8,
+                    sac_bc_coef: 1.0,
+                    sac_demo_gain_scale: 0.3,
+                    sac_demo_stateless_insert: true,
+                    sac_bc_relabel_coef: 1.0,
+                    sac_bc_relabel_max_distance_m: 10.0,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
                 // An action repeat: the envs' logs hold every env step, and the resumed envs
                 // must hold their actions as long.
                 "acktr-state-policy-action-repeat",

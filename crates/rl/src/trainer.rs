@@ -646,10 +646,11 @@ fn sac_default_relabel_max_distance_m() -> f32 {
 type InsertionTeacher = dyn Fn(&[f32; STATE_DIM]) -> Option<[f32; ACTION_DIM]> + Sync;
 
 /// The state teacher of `sac_bc_relabel_coef`: the stateless insertion's label
-/// ([`Expert::insertion_label`], the expert's gains × `sac_demo_gain_scale`) of a raw state
-/// vector, as an action of `net`'s action mode — torque shares, PD set-point offsets (the
-/// joint target less the joints, in units of [`policy::PD_OFFSET_MAX_RAD`]) or joint targets
-/// — with the gripper's command.
+/// ([`Expert::insertion_label`]; a fresh expert, so the IK solution nearest the arm's pose)
+/// of a raw state vector, as an action of `net`'s action mode — torque shares (the expert's
+/// gains × `sac_demo_gain_scale`), PD set-point offsets (the joint target less the joints, in
+/// units of [`policy::PD_OFFSET_MAX_RAD`]) or joint targets (the PD modes apply the expert's
+/// own gains, as their demonstrations do) — with the gripper's command.
 fn insertion_teacher(config: &TrainConfig, net: NetConfig) -> Box<InsertionTeacher> {
     let expert = Expert::new().with_gain_scale(config.sac_demo_gain_scale);
     let bar = config
@@ -1016,6 +1017,9 @@ impl TrainConfig {
                     "sac_bc_relabel_max_distance_m must be a distance > 0 (m), got {r}"
                 ));
             }
+            if w > 0.0 && self.env_claw_length_m.is_some() {
+                return Err("sac_bc_relabel_coef with env_claw_length_m: the insertion's labels read v0's claw length; leave env_claw_length_m unset".into());
+            }
             if w > 0.0 && self.action_repeat != 1 {
                 return Err("sac_bc_relabel_coef: the insertion's labels are per env step; set action_repeat = 1".into());
             }
@@ -1025,9 +1029,13 @@ impl TrainConfig {
             if (sd > 0.0 || p > 0.0) && self.sac_demo_episodes == 0 {
                 return Err("sac_demo_action_noise / sac_demo_gripper_flip: the noise is on the demonstrations; set sac_demo_episodes > 0".into());
             }
-        } else if self.sac_demo_episodes > 0 || self.sac_bc_coef != 0.0 {
+        } else if self.sac_demo_episodes > 0
+            || self.sac_bc_coef != 0.0
+            || self.sac_bc_relabel_coef != 0.0
+            || self.sac_demo_stateless_insert
+        {
             return Err(
-                "sac_demo_episodes / sac_bc_coef: demonstrations are SAC's (set learner = \"sac\")"
+                "sac_demo_episodes / sac_bc_coef / sac_bc_relabel_coef / sac_demo_stateless_insert: demonstrations and their cloning are SAC's (set learner = \"sac\")"
                     .into(),
             );
         }
@@ -1457,8 +1465,9 @@ pub struct Metrics {
     pub imitation_mse: f32,
     /// DAgger's β for this update's rollout (NaN without DAgger).
     pub expert_action_prob: f32,
-    /// DAgger's steps on the aggregated dataset: their mean error before each step (NaN
-    /// without a dataset).
+    /// DAgger's steps on the aggregated dataset: their mean error before each step; SAC with
+    /// `sac_bc_relabel_coef`: the mean ‖μ − a_T‖²/4 over the replay states the teacher
+    /// labelled (NaN without either).
     pub imitation_replay_mse: f32,
     /// The auxiliary head's mean squared error on the update's batch before its step (NaN
     /// without `aux_state_coef`).
@@ -2593,10 +2602,11 @@ mod tests {
         // On the stateless demonstrations' own states, the teacher (reading only the state
         // vector) gives the demonstrated action wherever it labels one, in the torque mode
         // (at the demonstrations' gain scale) and in the joint-target mode.
-        for (jt, gain) in [(false, 0.3), (true, 1.0)] {
+        for (jt, jo, gain) in [(false, false, 0.3), (true, false, 1.0), (false, true, 1.0)] {
             let cfg = TrainConfig {
                 workers: vec!["I".into(), "T".into()],
                 joint_target_actions: jt,
+                joint_offset_actions: jo,
                 sac_demo_gain_scale: gain,
                 sac_demo_stateless_insert: true,
                 sac_bc_relabel_coef: 1.0,
@@ -2615,14 +2625,17 @@ mod tests {
                     same += (0..a).all(|j| (label[j] - shown[j]).abs() < 1e-5) as usize;
                 }
             }
-            assert!(labelled >= 20, "jt {jt}: {labelled} states labelled");
+            assert!(
+                labelled >= 20,
+                "jt {jt} jo {jo}: {labelled} states labelled"
+            );
             // Where they differ: the last steps of the expert's approach, inside the
             // label's domain (D ≤ 15 cm) before the expert's own switch 3 cm from the
             // pre-grasp point; and the closing, which the
             // label begins a step sooner and does holding the arm's pose, not the set-point.
             assert!(
                 same * 10 >= labelled * 7,
-                "jt {jt}: {same} of {labelled} the same"
+                "jt {jt} jo {jo}: {same} of {labelled} the same"
             );
         }
         for (bad, what) in [
@@ -2828,6 +2841,19 @@ mod tests {
         assert!(p.sac.as_ref().unwrap().demos.is_empty());
         let m: Vec<Metrics> = (0..2).map(|_| p.update().unwrap()).collect();
         assert!(m[1].imitation_mse.is_nan() && m[1].sac_demo_filter_share.is_nan());
+        assert!(m[1].sac_relabel_share.is_nan() && m[1].imitation_replay_mse.is_nan());
+        // The relabelled cloning runs in the trainer's updates: with its domain widened to
+        // the whole arena, nearly every replay state is labelled and the error is reported.
+        let mut r = Trainer::new(TrainConfig {
+            sac_bc_relabel_coef: 1.0,
+            sac_bc_relabel_max_distance_m: 10.0,
+            ..cfg.clone()
+        })
+        .unwrap();
+        let m: Vec<Metrics> = (0..2).map(|_| r.update().unwrap()).collect();
+        assert!(m[0].sac_relabel_share.is_nan(), "no gradient step yet");
+        assert!(m[1].sac_relabel_share > 0.9, "{}", m[1].sac_relabel_share);
+        assert!(m[1].imitation_replay_mse.is_finite());
         let refused = |c: TrainConfig, what: &str| {
             let e = c.validate().expect_err(what);
             assert!(e.contains(what), "{e}");
@@ -2894,7 +2920,25 @@ mod tests {
                 sac_bc_coef: 0.0,
                 ..cfg.clone()
             },
-            "demonstrations are SAC's",
+            "their cloning are SAC's",
+        );
+        refused(
+            TrainConfig {
+                learner: Learner::Ppo,
+                sac_demo_episodes: 0,
+                sac_bc_coef: 0.0,
+                sac_bc_relabel_coef: 1.0,
+                ..cfg.clone()
+            },
+            "their cloning are SAC's",
+        );
+        refused(
+            TrainConfig {
+                sac_bc_relabel_coef: 1.0,
+                env_claw_length_m: Some(0.09),
+                ..cfg.clone()
+            },
+            "sac_bc_relabel_coef with env_claw_length_m",
         );
     }
 

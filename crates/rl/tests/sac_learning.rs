@@ -386,3 +386,52 @@ fn sac_relabelled_cloning_on_its_own_states_solves_the_far_line() {
         "a teacher that labels nothing changed the run"
     );
 }
+
+/// The relabelling teacher reads the replay batch's own raw states (not the normalised ones
+/// the networks see, not the demonstrations'), and the step reports the share it labelled.
+#[test]
+fn the_relabelling_teacher_reads_the_replay_batchs_raw_states() {
+    let cfg = TrainConfig {
+        sac_bc_relabel_coef: 1.0,
+        sac_batch: 16,
+        ..config(0.99)
+    };
+    let (mut net, mut sac) = sac_for(&cfg);
+    let mut norm = RunningNorm::new(STATE_DIM);
+    let mut task = Rng::new(9);
+    let rows: Vec<[f32; STATE_DIM]> = (0..40)
+        .map(|k| {
+            let mut s = [0.0; STATE_DIM];
+            for v in s.iter_mut() {
+                *v = 5.0 + task.uniform(-1.0, 1.0);
+            }
+            s[0] = k as f32;
+            s
+        })
+        .collect();
+    for s in &rows {
+        norm.update(s);
+        sac.replay.push(s, &[0.0; ACTION_DIM], 0.0, s, false);
+    }
+    let demo = [-100.0; STATE_DIM];
+    sac.demos.push(&demo, &[0.0; ACTION_DIM], 0.0, &demo, false);
+    let seen = std::sync::Mutex::new(Vec::new());
+    let teacher = |s: &[f32; STATE_DIM]| {
+        seen.lock().unwrap().push(*s);
+        (s[0] < 20.0).then_some([1.0, 0.0, 0.0, 0.0])
+    };
+    let mut rng = Rng::new(1);
+    let report = sac
+        .step_with_teacher(&mut net, &norm, &mut rng, Some(&teacher))
+        .expect("a step on a filled buffer");
+    let seen = seen.into_inner().unwrap();
+    assert_eq!(seen.len(), 16, "one question per replay row of the batch");
+    assert!(
+        seen.iter().all(|s| rows.contains(s)),
+        "a state not in the buffer"
+    );
+    let labelled = seen.iter().filter(|s| s[0] < 20.0).count();
+    assert!(labelled > 0 && labelled < 16, "{labelled}");
+    assert_eq!(report.relabel_share, labelled as f32 / 16.0);
+    assert!(report.relabel_mse.is_finite());
+}
