@@ -40,7 +40,7 @@ pub enum Agent<'a> {
         norm: &'a RunningNorm,
         /// A state policy's state normaliser (`actor_sees_state`; `None` for a pixel policy):
         /// the episode then renders nothing and the policy reads the normalised state.
-        state_norm: Option<&'a RunningNorm>,
+        state_norm: Option<&'a corvid_rl::state_input::StateNorm>,
         /// Mean or sampled actions.
         mode: ActionMode,
         /// With sampled actions, the training's `action_noise_correlation` ρ: the noise of
@@ -664,7 +664,7 @@ mod tests {
         };
         let net = Network::new(config, 3);
         let norm = RunningNorm::new(PROPRIO_IN);
-        let state_norm = RunningNorm::new(corvid_env::STATE_DIM);
+        let state_norm = corvid_rl::state_input::StateNorm::new(false);
         let agent = |state_norm| Agent::Network {
             net: &net,
             norm: &norm,

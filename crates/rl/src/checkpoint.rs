@@ -312,9 +312,9 @@ fn state_bytes(trainer: &Trainer) -> Result<Vec<u8>, String> {
     w.f64("normalizer.var", &trainer.norm.var);
     w.f64("normalizer.count", &[trainer.norm.count]);
     if trainer.config.critic_sees_state {
-        w.f64("critic_norm.mean", &trainer.critic_norm.mean);
-        w.f64("critic_norm.var", &trainer.critic_norm.var);
-        w.f64("critic_norm.count", &[trainer.critic_norm.count]);
+        w.f64("critic_norm.mean", &trainer.critic_norm.norm.mean);
+        w.f64("critic_norm.var", &trainer.critic_norm.norm.var);
+        w.f64("critic_norm.count", &[trainer.critic_norm.norm.count]);
     }
     let n = trainer.episode_return.len();
     w.f32("episodes.return", vec![n], &trainer.episode_return);
@@ -741,7 +741,7 @@ pub fn load_init(
     (
         crate::network::Network,
         crate::normalizer::RunningNorm,
-        Option<crate::normalizer::RunningNorm>,
+        Option<crate::state_input::StateNorm>,
     ),
     String,
 > {
@@ -767,15 +767,19 @@ pub fn load_init(
 }
 
 /// Loads a state policy's state normaliser (`actor_sees_state`: it acts on the normalised
-/// state vector) from a checkpoint folder; `None` for a policy that reads pixels.
+/// state input, [`crate::state_input`]) from a checkpoint folder; `None` for a policy that
+/// reads pixels.
 pub fn load_state_norm(
     dir: &Path,
-) -> Result<Option<crate::normalizer::RunningNorm>, CheckpointError> {
+) -> Result<Option<crate::state_input::StateNorm>, CheckpointError> {
     let json = read_state_json(dir)?;
     if !json.config.actor_sees_state {
         return Ok(None);
     }
-    read_norm(dir, &json, "critic_norm", corvid_env::STATE_DIM).map(Some)
+    let features = json.config.state_insertion_features;
+    let dim = crate::state_input::input_dim(features);
+    let norm = read_norm(dir, &json, "critic_norm", dim)?;
+    Ok(Some(crate::state_input::StateNorm { features, norm }))
 }
 
 fn fill_network(
@@ -853,11 +857,11 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     r.f64_into("normalizer.count", &mut count)?;
     t.norm.count = count[0];
     if t.config.critic_sees_state {
-        r.f64_into("critic_norm.mean", &mut t.critic_norm.mean)?;
-        r.f64_into("critic_norm.var", &mut t.critic_norm.var)?;
+        r.f64_into("critic_norm.mean", &mut t.critic_norm.norm.mean)?;
+        r.f64_into("critic_norm.var", &mut t.critic_norm.norm.var)?;
         let mut count = [0.0];
         r.f64_into("critic_norm.count", &mut count)?;
-        t.critic_norm.count = count[0];
+        t.critic_norm.norm.count = count[0];
     }
     r.f32_into("episodes.return", &mut t.episode_return)?;
     r.f64_into("reward_norm.discounted_return", &mut t.discounted_return)?;
@@ -1251,6 +1255,22 @@ mod tests {
                     sac_demo_stateless_insert: true,
                     sac_bc_relabel_coef: 1.0,
                     sac_bc_relabel_max_distance_m: 10.0,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
+                // The insertion's features in the state input: the normaliser's statistics are
+                // wider than the state vector, the replay holds plain state vectors.
+                "sac-insertion-features",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    state_insertion_features: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 2,
                     ..small(Learner::Sac)
                 },
             ),

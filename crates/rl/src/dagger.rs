@@ -73,7 +73,7 @@ pub struct StatePolicyTeacher {
     /// The teacher's network (`actor_sees_state`).
     pub net: crate::network::Network,
     /// Its state normaliser, as saved with it.
-    pub norm: crate::normalizer::RunningNorm,
+    pub norm: crate::state_input::StateNorm,
 }
 
 impl StatePolicyTeacher {

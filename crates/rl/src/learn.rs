@@ -472,7 +472,7 @@ fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
 /// gradient of `coef`·(−mean log π(a*|s)) (and of the auxiliary loss on `aux_targets`, with
 /// `aux_state_coef` and non-empty targets), through a fresh forward pass of `pixels`
 /// (stacked, `[batch, 4, 55, 48, 3]`) and the normalised `proprio` — for a state policy
-/// (`actor_sees_state`) of the normalised `state` instead (`[batch, CRITIC_STATE_IN]`; unread,
+/// (`actor_sees_state`) of the normalised `state` instead (`[batch, NetConfig::state_in]`; unread,
 /// and may be empty, for a pixel policy) —, applied by RMSprop. The
 /// value head is left alone (the dataset has no returns). Returns the batch's mean
 /// ‖μ(s) − a*‖² / 4 before the step. [`crate::trainer::Trainer::update`] calls it after its

@@ -23,5 +23,6 @@ pub mod ppo;
 pub mod rmsprop;
 pub mod run;
 pub mod sac;
+pub mod state_input;
 pub mod tensorboard;
 pub mod trainer;

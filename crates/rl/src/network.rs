@@ -43,7 +43,7 @@ pub struct NetConfig {
     /// How the weights are initialised.
     pub init: Init,
     /// An asymmetric critic (Pinto et al. 2018; not the paper's): the value head reads the
-    /// env's privileged state vector (`[batch, CRITIC_STATE_IN]`, normalised, given by
+    /// env's privileged state input (`[batch, NetConfig::state_in]`, normalised, given by
     /// [`Network::critic_from_state`]) instead of the trunk ⊕ proprio, and its gradient does not
     /// reach the trunk. The policy still sees only pixels and proprioception.
     pub critic_sees_state: bool,
@@ -73,9 +73,14 @@ pub struct NetConfig {
     /// trainer's `action_repeat`; 1 = every step, the paper's). The network is unchanged;
     /// whoever runs the policy holds its actions.
     pub action_repeat: u32,
+    /// The state heads' input carries the insertion's geometry after the state vector
+    /// ([`crate::state_input::insertion_features`]; the trainer's `state_insertion_features`,
+    /// not the paper's): [`NetConfig::state_in`] entries instead of [`CRITIC_STATE_IN`].
+    pub state_features: bool,
 }
 
-/// Width of the asymmetric critic's input: the env's state vector.
+/// Width of the asymmetric critic's input without [`NetConfig::state_features`]: the env's
+/// state vector.
 pub const CRITIC_STATE_IN: usize = corvid_env::STATE_DIM;
 
 /// Weight initialisation (biases start at 0 either way).
@@ -142,11 +147,17 @@ impl Default for NetConfig {
             joint_offset_actions: false,
             joint_target_actions: false,
             action_repeat: 1,
+            state_features: false,
         }
     }
 }
 
 impl NetConfig {
+    /// Width of the state heads' input (`[batch, state_in]` in [`Network::critic_from_state`]).
+    pub fn state_in(&self) -> usize {
+        crate::state_input::input_dim(self.state_features)
+    }
+
     /// Whether either head reads the conv trunk (false for a state policy, whose forward pass
     /// takes no pixels).
     pub fn uses_trunk(&self) -> bool {
@@ -322,7 +333,7 @@ impl Network {
             pi: [
                 Linear::new(
                     if config.actor_sees_state {
-                        CRITIC_STATE_IN
+                        config.state_in()
                     } else {
                         head
                     },
@@ -335,7 +346,7 @@ impl Network {
             v: [
                 Linear::new(
                     if config.critic_sees_state {
-                        CRITIC_STATE_IN
+                        config.state_in()
                     } else {
                         head
                     },
@@ -765,7 +776,7 @@ impl Network {
 
     /// The asymmetric critic (`critic_sees_state`): fills `f`'s value head (its values and
     /// what the backward pass and K-FAC need) from the normalised state vectors
-    /// `[f.batch, CRITIC_STATE_IN]` of the same samples; for a state policy
+    /// `[f.batch, NetConfig::state_in]` of the same samples; for a state policy
     /// (`actor_sees_state`) the policy head too.
     pub fn critic_from_state(&self, f: &mut Forward, state: &[f32]) {
         assert!(
@@ -774,8 +785,9 @@ impl Network {
         ); // caller bug
         assert_eq!(
             state.len(),
-            f.batch * CRITIC_STATE_IN,
-            "critic state does not match [batch, {CRITIC_STATE_IN}]"
+            f.batch * self.config.state_in(),
+            "critic state does not match [batch, {}]",
+            self.config.state_in()
         ); // caller bug
         let (v_in, v_pre, value) = self.value_head(state.to_vec(), f.batch);
         (f.v_in, f.v_pre, f.value) = (v_in, v_pre, value);
@@ -1239,6 +1251,7 @@ mod tests {
             joint_offset_actions: false,
             joint_target_actions: false,
             action_repeat: 1,
+            state_features: false,
         });
     }
 

@@ -16,7 +16,7 @@
 use corvid_env::rng::Rng;
 
 use crate::learn::{gaussian_kl, mean, value_kl, Batch, LearnReport};
-use crate::network::{Network, ACTION_DIM, CRITIC_STATE_IN, PROPRIO_IN};
+use crate::network::{Network, ACTION_DIM, PROPRIO_IN};
 use crate::policy;
 use crate::rmsprop::Rmsprop;
 use crate::trainer::TrainConfig;
@@ -109,7 +109,7 @@ pub fn learn_ppo(
             let idx = &order[m * total / minibatches..(m + 1) * total / minibatches];
             let n = idx.len();
             let mut g = net.forward(&[], &rows(&proprio, PROPRIO_IN, idx), n);
-            net.critic_from_state(&mut g, &rows(&critic_state, CRITIC_STATE_IN, idx));
+            net.critic_from_state(&mut g, &rows(&critic_state, net.config.state_in(), idx));
             let act = rows(&actions, ACTION_DIM, idx);
             let logp = policy::log_prob(&g.mean, &g.std, &act, ACTION_DIM);
             let ratio: Vec<f32> = logp

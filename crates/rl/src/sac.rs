@@ -25,10 +25,12 @@ use corvid_env::STATE_DIM;
 
 use crate::layers::Linear;
 use crate::network::{Network, ACTION_DIM, CRITIC_STATE_IN, PROPRIO_IN};
-use crate::normalizer::RunningNorm;
 use crate::policy;
+use crate::state_input::StateNorm;
 
-/// Width of a critic's input: the normalised state and the action.
+/// Width of a critic's input: the normalised state and the action (without
+/// [`crate::network::NetConfig::state_features`]; with them the state part is
+/// [`crate::network::NetConfig::state_in`] wide).
 pub const Q_IN: usize = CRITIC_STATE_IN + ACTION_DIM;
 
 /// SAC's settings (the trainer's `sac_*` fields).
@@ -160,7 +162,7 @@ impl Adam {
     }
 }
 
-/// A critic: `Q_IN → hidden → hidden → 1`, ReLU between.
+/// A critic: `state input ⊕ action → hidden → hidden → 1`, ReLU between.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Critic {
     /// The three layers.
@@ -174,10 +176,10 @@ struct CriticPass {
 }
 
 impl Critic {
-    fn new(hidden: usize, rng: &mut Rng) -> Critic {
+    fn new(in_dim: usize, hidden: usize, rng: &mut Rng) -> Critic {
         Critic {
             layers: [
-                Linear::new(Q_IN, hidden, rng),
+                Linear::new(in_dim, hidden, rng),
                 Linear::new(hidden, hidden, rng),
                 Linear::new(hidden, 1, rng),
             ],
@@ -430,8 +432,8 @@ impl Sac {
     pub fn new(config: SacConfig, net: &Network, seed: u64) -> Sac {
         let mut rng = Rng::new(seed ^ CRITIC_SEED_SALT);
         let critics = [
-            Critic::new(config.hidden, &mut rng),
-            Critic::new(config.hidden, &mut rng),
+            Critic::new(net.config.state_in() + ACTION_DIM, config.hidden, &mut rng),
+            Critic::new(net.config.state_in() + ACTION_DIM, config.hidden, &mut rng),
         ];
         let shapes = critics[0].shapes();
         let net_shapes: Vec<(String, usize)> = net
@@ -470,7 +472,7 @@ impl Sac {
     pub fn step(
         &mut self,
         net: &mut Network,
-        norm: &RunningNorm,
+        norm: &StateNorm,
         rng: &mut Rng,
     ) -> Option<SacReport> {
         self.step_with_teacher(net, norm, rng, None)
@@ -482,7 +484,7 @@ impl Sac {
     pub fn step_with_teacher(
         &mut self,
         net: &mut Network,
-        norm: &RunningNorm,
+        norm: &StateNorm,
         rng: &mut Rng,
         teacher: Option<StateTeacher>,
     ) -> Option<SacReport> {
@@ -490,9 +492,14 @@ impl Sac {
             return None;
         }
         let c = self.config;
+        // Raw rows are STATE_DIM wide; the normalised input rows `ds` (the state vector, and
+        // the insertion's features if the network reads them).
         let d = STATE_DIM;
-        // The replay buffer's `batch` transitions, then the demonstrations' `demo_batch`
-        // (their rows last: [nb, b)).
+        let ds = net.config.state_in();
+        let q_in = ds + ACTION_DIM;
+        assert_eq!(ds, norm.dim(), "the normaliser's width is the network's"); // caller bug
+                                                                               // The replay buffer's `batch` transitions, then the demonstrations' `demo_batch`
+                                                                               // (their rows last: [nb, b)).
         let nb = c.batch;
         let nd = if self.demos.is_empty() {
             0
@@ -528,7 +535,7 @@ impl Sac {
 
         // ── the critics' target, from the next states and fresh actions ──
         let (a2, logp2, _) = policy_sample(net, &s2, b, rng);
-        let x2 = concat_rows(&s2, d, &a2, ACTION_DIM);
+        let x2 = concat_rows(&s2, ds, &a2, ACTION_DIM);
         let q1t = self.targets[0].values(x2.clone(), b);
         let q2t = self.targets[1].values(x2, b);
         let y: Vec<f32> = (0..b)
@@ -544,7 +551,7 @@ impl Sac {
             .collect();
 
         // ── the critics ──
-        let x = concat_rows(&s, d, &a, ACTION_DIM);
+        let x = concat_rows(&s, ds, &a, ACTION_DIM);
         let mut critic_loss = 0.0;
         for k in 0..2 {
             let pass = self.critics[k].forward(x.clone(), b);
@@ -584,7 +591,7 @@ impl Sac {
             .map(|j| f.mean[j] + f.std[j] * eps[j])
             .collect();
         let logp = policy::log_prob(&f.mean, &f.std, &act, ACTION_DIM);
-        let xa = concat_rows(&s, d, &act, ACTION_DIM);
+        let xa = concat_rows(&s, ds, &act, ACTION_DIM);
         let p1 = self.critics[0].forward(xa.clone(), b);
         let p2 = self.critics[1].forward(xa, b);
         // d(−min Q)/dq of the critic that is the minimum, per sample.
@@ -604,7 +611,7 @@ impl Sac {
         for i in 0..b {
             for j in 0..ACTION_DIM {
                 let k = i * ACTION_DIM + j;
-                let da = dx1[i * Q_IN + d + j] + dx2[i * Q_IN + d + j];
+                let da = dx1[i * q_in + ds + j] + dx2[i * q_in + ds + j];
                 d_mean[k] = da;
                 // log π = Σ −½ε² − ln σ − ½ ln 2π with ε held: ∂/∂σ = −1/σ.
                 d_std[k] = da * eps[k] - alpha / (b as f32 * f.std[k]);
@@ -617,7 +624,7 @@ impl Sac {
         let (mut demo_mse, mut demo_filter_share) = (f32::NAN, f32::NAN);
         if nd > 0 {
             let rows = nb..b;
-            let s_d = &s[nb * d..];
+            let s_d = &s[nb * ds..];
             // The targets: DART's clean labels where there are any, else the actions taken.
             let a_d: Vec<f32> = if self.demo_targets.is_empty() {
                 a[nb * ACTION_DIM..].to_vec()
@@ -631,7 +638,7 @@ impl Sac {
             let a_d = &a_d[..];
             let mu_d = &f.mean[nb * ACTION_DIM..];
             let q_of = |acts: &[f32]| -> Vec<f32> {
-                let x = concat_rows(s_d, d, acts, ACTION_DIM);
+                let x = concat_rows(s_d, ds, acts, ACTION_DIM);
                 let q1 = self.critics[0].values(x.clone(), nd);
                 let q2 = self.critics[1].values(x, nd);
                 q1.iter().zip(&q2).map(|(a, b)| a.min(*b)).collect()
@@ -782,7 +789,7 @@ mod tests {
     #[test]
     fn the_critics_backward_pass_matches_finite_differences() {
         let mut rng = Rng::new(3);
-        let critic = Critic::new(8, &mut rng);
+        let critic = Critic::new(Q_IN, 8, &mut rng);
         let b = 5;
         let x: Vec<f32> = (0..b * Q_IN).map(|_| rng.uniform(-1.0, 1.0)).collect();
         let w: Vec<f32> = (0..b).map(|_| rng.uniform(-1.0, 1.0)).collect();

@@ -24,6 +24,7 @@ use crate::learn::{self, mean, Batch, LearnReport};
 use crate::network::{Forward, NetConfig, Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::policy;
+use crate::state_input::StateNorm;
 
 pub use crate::aux_state::{AuxTargetSet, AuxTargets, AUX_STATE_ENTRIES};
 
@@ -329,6 +330,15 @@ pub struct TrainConfig {
     /// the study's result.
     #[serde(default)]
     pub actor_sees_state: bool,
+    /// The state heads' input carries the insertion's geometry after the state vector (off;
+    /// needs `critic_sees_state`; not the paper's): the handle seen from the claws in the
+    /// tool's and the gripper's frames, the heading error, the insertion's distance
+    /// ([`crate::state_input::insertion_features`]). A state MLP fits the stateless insertion's
+    /// labels about 2.5× better with them (`crates/rl/examples/relabel_fit.rs`). The replay
+    /// buffer and every dataset still hold the plain state vector; the normaliser appends the
+    /// features ([`crate::state_input::StateNorm`]).
+    #[serde(default)]
+    pub state_insertion_features: bool,
     /// The PD action mode for a state policy (off; needs `actor_sees_state`): the policy's
     /// three joint outputs are set-point offsets (±1 = ±`policy::PD_OFFSET_MAX_RAD`) and the
     /// env gets the scripted expert's PD torques towards them ([`policy::pd_torques`]), so a
@@ -753,6 +763,7 @@ impl Default for TrainConfig {
             kfac_value_own_trust_region: false,
             critic_sees_state: false,
             actor_sees_state: false,
+            state_insertion_features: false,
             joint_offset_actions: false,
             joint_target_actions: false,
             action_repeat: 1,
@@ -1158,6 +1169,9 @@ impl TrainConfig {
                 return Err("sac_demo_gain_scale with joint_target_actions: the demonstrations are the expert's joint targets through the PD law at its own gains; set sac_demo_gain_scale = 1".into());
             }
         }
+        if self.state_insertion_features && !self.critic_sees_state {
+            return Err("state_insertion_features: the features are the state heads' input (set critic_sees_state = true)".into());
+        }
         if self.joint_offset_actions && !self.actor_sees_state {
             return Err("joint_offset_actions: the PD action mode is a state policy's (set actor_sees_state = true)".into());
         }
@@ -1332,6 +1346,7 @@ impl TrainConfig {
             joint_offset_actions: self.joint_offset_actions,
             joint_target_actions: self.joint_target_actions,
             action_repeat: self.action_repeat,
+            state_features: self.state_insertion_features,
             aux_outputs: if self.aux_state_coef > 0.0 {
                 self.aux_state_targets.outputs()
             } else {
@@ -1526,7 +1541,7 @@ pub struct Trainer {
     /// Each worker's current state vector (read only by an asymmetric critic).
     pub(crate) state: Vec<[f32; STATE_DIM]>,
     /// The asymmetric critic's state normaliser (updated only with `critic_sees_state`).
-    pub(crate) critic_norm: RunningNorm,
+    pub(crate) critic_norm: StateNorm,
     pub(crate) episode_return: Vec<f32>,
     pub(crate) episode_grasped: Vec<bool>,
     pub(crate) episode_reached: Vec<bool>,
@@ -1627,7 +1642,7 @@ impl Trainer {
         let mut net = Network::new(config.net_config(), config.seed);
         net.log_std.fill(config.log_std_init);
         let mut norm = RunningNorm::new(PROPRIO_IN);
-        let mut critic_norm = RunningNorm::new(STATE_DIM);
+        let mut critic_norm = StateNorm::new(config.state_insertion_features);
         if let Some(path) = &config.init_checkpoint {
             let (init, proprio, state) =
                 crate::checkpoint::load_init(std::path::Path::new(path), config.net_config())
@@ -2940,6 +2955,66 @@ mod tests {
             },
             "sac_bc_relabel_coef with env_claw_length_m",
         );
+    }
+
+    #[test]
+    fn the_insertion_features_widen_the_state_heads_and_are_read_from_the_live_state() {
+        let cfg = TrainConfig {
+            learner: Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            state_insertion_features: true,
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 30,
+            sac_gradient_steps: 2,
+            ..Default::default()
+        };
+        let wide = crate::state_input::input_dim(true);
+        assert_eq!(wide, STATE_DIM + crate::state_input::INSERTION_FEATURES);
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        assert_eq!(t.net.pi[0].in_dim, wide);
+        assert_eq!(t.net.v[0].in_dim, wide);
+        let sac = t.sac.as_ref().unwrap();
+        assert_eq!(sac.critics[0].layers[0].in_dim, wide + ACTION_DIM);
+        assert_eq!(t.critic_norm.dim(), wide);
+        let m: Vec<Metrics> = (0..4).map(|_| t.update().unwrap()).collect();
+        assert!(m[3].value_loss.is_finite(), "{}", m[3].value_loss);
+        // The normaliser has seen the features of the states the workers visited: the
+        // insertion's distance (the last entry) has a mean of centimetres to decimetres.
+        let mean = &t.critic_norm.norm.mean;
+        assert!(mean[wide - 1] > 0.01 && mean[wide - 1] < 1.0, "{mean:?}");
+        // Each normalised input row is the state vector's followed by its features'.
+        let raw: Vec<f32> = t.state.iter().flatten().copied().collect();
+        let rows = t.critic_norm.normalize(&raw);
+        let first: &[f32; STATE_DIM] = raw[..STATE_DIM].try_into().unwrap();
+        let f = crate::state_input::insertion_features(first);
+        let n = &t.critic_norm.norm;
+        for (k, v) in f.iter().enumerate() {
+            let j = STATE_DIM + k;
+            let want = ((*v as f64 - n.mean[j]) / (n.var[j] + 1e-8).sqrt()) as f32;
+            assert!(
+                (rows[j] - want).abs() < 1e-4,
+                "entry {j}: {} against {want}",
+                rows[j]
+            );
+        }
+        // Off, the heads are the state vector's width; the option needs the state heads.
+        let plain = Trainer::new(TrainConfig {
+            state_insertion_features: false,
+            ..cfg.clone()
+        })
+        .unwrap();
+        assert_eq!(plain.net.pi[0].in_dim, STATE_DIM);
+        let e = TrainConfig {
+            state_insertion_features: true,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("state_insertion_features"), "{e}");
     }
 
     #[test]

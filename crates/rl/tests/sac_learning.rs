@@ -9,13 +9,17 @@
 //!   x ≥ 0.3 (the episode then terminates), nothing before, truncated after 30 steps. The
 //!   reward reaches the start states only through the critics' bootstrap, γ·min Qₜ(s′, a′):
 //!   with γ = 0 (a critic that does not bootstrap) the policy learns nothing away from the goal.
+//! - **The insertion bar**: the state bar whose answer is the handle's offset along the tool's
+//!   axis (× 10), a product of the state's entries (the handle less the pinch, and the tool's
+//!   cos, sin), which `state_insertion_features` gives the network as one input. With the
+//!   features SAC learns it; from the plain state vector, in as many rounds, it does not.
 
 use corvid_env::rng::Rng;
 use corvid_env::STATE_DIM;
 use corvid_rl::network::{Network, ACTION_DIM, PROPRIO_IN};
-use corvid_rl::normalizer::RunningNorm;
 use corvid_rl::policy;
 use corvid_rl::sac::{Sac, StateTeacher};
+use corvid_rl::state_input::{insertion_features, StateNorm};
 use corvid_rl::trainer::{Learner, TrainConfig};
 
 /// The seed of a test: `default`, or `CORVID_LEARNING_SEED` to check the margins on others.
@@ -49,10 +53,10 @@ fn sac_for(config: &TrainConfig) -> (Network, Sac) {
     (net, sac)
 }
 
-/// The policy's means and σ at the states `s` `[n, STATE_DIM]` (the normaliser here is the
-/// identity: the tasks' states are already of unit scale).
+/// The policy's means and σ at the normalised state inputs `s` `[n, state_in]` (most tasks
+/// pass their states unnormalised: they are already of unit scale).
 fn policy_at(net: &Network, s: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let n = s.len() / STATE_DIM;
+    let n = s.len() / net.config.state_in();
     let mut f = net.forward(&[], &vec![0.0; n * PROPRIO_IN], n);
     net.critic_from_state(&mut f, s);
     (f.mean, f.std)
@@ -64,7 +68,7 @@ const BAR_ENTRY: usize = 10;
 /// Returns the mean reward of the mean action over 256 fresh states at the end.
 fn train_state_bar(config: &TrainConfig, iterations: usize, informative: bool) -> f32 {
     let (mut net, mut sac) = sac_for(config);
-    let norm = RunningNorm::new(STATE_DIM);
+    let norm = StateNorm::new(false);
     let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
     let mut task = Rng::new(config.seed.wrapping_mul(31) + 5);
     let draw = |task: &mut Rng, n: usize, informative: bool| {
@@ -117,6 +121,78 @@ fn sac_learns_the_state_bar_and_nothing_blind() {
     );
 }
 
+/// The insertion bar: `iterations` rounds of 32 fresh one-step episodes and one gradient
+/// step, the normaliser updated on each round's states as the trainer's is. A state has the
+/// pinch in [0.3, 0.7]² m, the handle within 10 cm of it, a uniform tool angle, the other
+/// entries uniform in ±1; the answer is 10 × the handle's offset along the tool's axis.
+/// Returns the mean reward of the mean action over 256 fresh states at the end.
+fn train_insertion_bar(config: &TrainConfig, iterations: usize) -> f32 {
+    let (mut net, mut sac) = sac_for(config);
+    let mut norm = StateNorm::new(config.state_insertion_features);
+    let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
+    let mut task = Rng::new(config.seed.wrapping_mul(31) + 7);
+    let draw = |task: &mut Rng, n: usize| {
+        let mut s: Vec<f32> = (0..n * STATE_DIM)
+            .map(|_| task.uniform(-1.0, 1.0))
+            .collect();
+        let mut target = Vec::with_capacity(n);
+        for row in s.chunks_exact_mut(STATE_DIM) {
+            let (px, py) = (task.uniform(0.3, 0.7), task.uniform(0.3, 0.7));
+            let (r, phi) = (0.1 * task.unit().sqrt(), task.uniform(-3.14159, 3.14159));
+            let theta = task.uniform(-3.14159, 3.14159);
+            (row[8], row[9]) = (px, py);
+            (row[17], row[18]) = (px + r * phi.cos(), py + r * phi.sin());
+            (row[12], row[13]) = (theta.cos(), theta.sin());
+            let v: &[f32; STATE_DIM] = (&*row).try_into().unwrap();
+            target.push((10.0 * insertion_features(v)[0]).clamp(-1.0, 1.0));
+        }
+        (s, target)
+    };
+    for _ in 0..iterations {
+        let (s, target) = draw(&mut task, 32);
+        norm.update(&s);
+        let (mean, std) = policy_at(&net, &norm.normalize(&s));
+        let a = policy::sample(&mean, &std, &mut task);
+        for b in 0..32 {
+            let st = &s[b * STATE_DIM..(b + 1) * STATE_DIM];
+            let act = &a[b * ACTION_DIM..(b + 1) * ACTION_DIM];
+            let r = -(act[0].clamp(-1.0, 1.0) - target[b]).powi(2);
+            sac.replay.push(st, act, r, st, true);
+        }
+        sac.step(&mut net, &norm, &mut rng);
+    }
+    let (s, target) = draw(&mut task, 256);
+    let (mean, _) = policy_at(&net, &norm.normalize(&s));
+    (0..256)
+        .map(|b| -(mean[b * ACTION_DIM] - target[b]).powi(2))
+        .sum::<f32>()
+        / 256.0
+}
+
+/// SAC reads `state_insertion_features` (through the trainer's normaliser, its actor and its
+/// critics) and learns the insertion bar with them; without them it does not in as many
+/// rounds. Measured (800 rounds, seed 3): with the features −0.019, plain −0.277 (400 rounds:
+/// −0.073 and −0.259).
+#[test]
+fn sac_learns_the_insertion_bar_from_the_features_and_not_from_the_plain_state() {
+    let plain_cfg = config(0.99);
+    let cfg = TrainConfig {
+        state_insertion_features: true,
+        ..plain_cfg.clone()
+    };
+    let with = train_insertion_bar(&cfg, 800);
+    let plain = train_insertion_bar(&plain_cfg, 800);
+    eprintln!("SAC insertion bar: with the features {with:.3}, plain state {plain:.3}");
+    assert!(
+        with > -0.05,
+        "SAC did not learn the insertion bar from the features: {with:.3}"
+    );
+    assert!(
+        plain < -0.1,
+        "the plain-state control scored {plain:.3}: the test cannot fail"
+    );
+}
+
 /// The line's settings.
 const LINE_GOAL: f32 = 0.3;
 const LINE_SPEED: f32 = 0.1;
@@ -139,7 +215,7 @@ fn line_start(task: &mut Rng) -> f32 {
 /// actions.
 fn train_line(config: &TrainConfig, iterations: usize) -> (f32, f32) {
     let (mut net, mut sac) = sac_for(config);
-    let norm = RunningNorm::new(STATE_DIM);
+    let norm = StateNorm::new(false);
     let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
     let mut task = Rng::new(config.seed.wrapping_mul(17) + 1);
     let mut x: Vec<f32> = (0..LINE_ENVS).map(|_| line_start(&mut task)).collect();
@@ -257,7 +333,7 @@ fn train_far_line_taught(
     teacher: Option<StateTeacher>,
 ) -> (f32, f32) {
     let (mut net, mut sac) = sac_for(config);
-    let norm = RunningNorm::new(STATE_DIM);
+    let norm = StateNorm::new(false);
     let mut rng = Rng::new(config.seed ^ 0xC0FFEE);
     let mut task = Rng::new(config.seed.wrapping_mul(17) + 1);
     for _ in 0..demos {
@@ -397,7 +473,7 @@ fn the_relabelling_teacher_reads_the_replay_batchs_raw_states() {
         ..config(0.99)
     };
     let (mut net, mut sac) = sac_for(&cfg);
-    let mut norm = RunningNorm::new(STATE_DIM);
+    let mut norm = StateNorm::new(false);
     let mut task = Rng::new(9);
     let rows: Vec<[f32; STATE_DIM]> = (0..40)
         .map(|k| {
