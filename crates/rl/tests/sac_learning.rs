@@ -14,6 +14,8 @@
 //!   cos, sin), which `state_insertion_features` gives the network as one input. With the
 //!   features SAC learns it; from the plain state vector, in as many rounds, it does not.
 
+use std::f32::consts::PI;
+
 use corvid_env::rng::Rng;
 use corvid_env::STATE_DIM;
 use corvid_rl::network::{Network, ACTION_DIM, PROPRIO_IN};
@@ -138,8 +140,8 @@ fn train_insertion_bar(config: &TrainConfig, iterations: usize) -> f32 {
         let mut target = Vec::with_capacity(n);
         for row in s.chunks_exact_mut(STATE_DIM) {
             let (px, py) = (task.uniform(0.3, 0.7), task.uniform(0.3, 0.7));
-            let (r, phi) = (0.1 * task.unit().sqrt(), task.uniform(-3.14159, 3.14159));
-            let theta = task.uniform(-3.14159, 3.14159);
+            let (r, phi) = (0.1 * task.unit().sqrt(), task.uniform(-PI, PI));
+            let theta = task.uniform(-PI, PI);
             (row[8], row[9]) = (px, py);
             (row[17], row[18]) = (px + r * phi.cos(), py + r * phi.sin());
             (row[12], row[13]) = (theta.cos(), theta.sin());
@@ -171,8 +173,8 @@ fn train_insertion_bar(config: &TrainConfig, iterations: usize) -> f32 {
 
 /// SAC reads `state_insertion_features` (through the trainer's normaliser, its actor and its
 /// critics) and learns the insertion bar with them; without them it does not in as many
-/// rounds. Measured (800 rounds, seed 3): with the features −0.019, plain −0.277 (400 rounds:
-/// −0.073 and −0.259).
+/// rounds. Measured (800 rounds, seed 3): with the features −0.016, plain −0.277 (with
+/// 400 rounds, a slightly different draw: −0.073 and −0.259).
 #[test]
 fn sac_learns_the_insertion_bar_from_the_features_and_not_from_the_plain_state() {
     let plain_cfg = config(0.99);
