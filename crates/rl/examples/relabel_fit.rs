@@ -20,36 +20,7 @@ use corvid_rl::checkpoint;
 use corvid_rl::layers::Linear;
 use corvid_rl::network::{ACTION_DIM, PROPRIO_IN};
 use corvid_rl::sac::Adam;
-
-const FEATURES: usize = 9;
-
-fn wrap(x: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    (x + std::f32::consts::PI).rem_euclid(t) - std::f32::consts::PI
-}
-
-/// The insertion's geometry read from a raw state: the handle from the pinch in the tool's
-/// frame and in the gripper's, the heading error (cos, sin) and the insertion's distance.
-fn features(v: &[f32]) -> [f32; FEATURES] {
-    let (dx, dy) = (v[17] - v[8], v[18] - v[9]);
-    let tool = v[13].atan2(v[12]);
-    let grip = v[0] + v[1] + v[2];
-    let (ct, st) = (tool.cos(), tool.sin());
-    let (cg, sg) = (grip.cos(), grip.sin());
-    let err = wrap(grip - tool);
-    let sv: &[f32; STATE_DIM] = v.try_into().expect("a state row");
-    [
-        dx * ct + dy * st,
-        -dx * st + dy * ct,
-        dx * cg + dy * sg,
-        -dx * sg + dy * cg,
-        err.cos(),
-        err.sin(),
-        err,
-        (dx * dx + dy * dy).sqrt(),
-        corvid_env::state_obs::insertion_distance_of_state(sv),
-    ]
-}
+use corvid_rl::state_input::{insertion_features, INSERTION_FEATURES as FEATURES};
 
 struct Mlp {
     layers: Vec<Linear>,
@@ -205,7 +176,8 @@ fn main() {
         for (i, v) in xs.chunks_exact(STATE_DIM).enumerate() {
             x.extend_from_slice(&s_norm[i * STATE_DIM..(i + 1) * STATE_DIM]);
             if with_features {
-                x.extend_from_slice(&features(v));
+                let v: &[f32; STATE_DIM] = v.try_into().expect("a state row");
+                x.extend_from_slice(&insertion_features(v));
             }
         }
         // Standardise the features (the state's entries are normalised already).
