@@ -9,6 +9,13 @@
 //! - `open-claws`: `correlated` with the gripper held open (−1);
 //! - `held-K`: i.i.d. N(0, 1) actions, each held for K steps (white noise at a slower control
 //!   rate: what a Gaussian policy explores with an action repeat of K);
+//! - `stateless-insertion`: the label of the SAC recipes' relabelled cloning taken as the
+//!   policy, everywhere ([`corvid_env::expert::Expert::insertion_label`] with no distance
+//!   bound, the expert's gains × [`LABELLER_GAIN_SCALE`]; claws shut where it gives no label):
+//!   how far the labels alone would carry a learner that fitted them exactly;
+//!   `stateless-approach` the approach's label
+//!   ([`corvid_env::expert::Expert::approach_label`]: the expert's route planned afresh from
+//!   each state) outside the insertion's domain;
 //! - a network: a checkpoint's policy, sampling its Gaussian (an untrained network of the
 //!   paper's is a checkpoint at update 0 or a few updates in).
 
@@ -33,20 +40,35 @@ pub enum ProbePolicy {
     OpenClaws,
     /// I.i.d. N(0, 1) actions, each held for this many steps.
     Held(u32),
+    /// The stateless insertion's label as the policy, with no distance bound.
+    StatelessInsertion,
+    /// [`corvid_env::expert::Expert::approach_label`] as the policy (the expert's approach
+    /// planned afresh from each state, then the insertion), the label everywhere.
+    StatelessApproach,
 }
+
+/// [`ProbePolicy::StatelessApproach`]'s insertion domain (m of the insertion's distance): the
+/// SAC recipes' `sac_bc_relabel_max_distance_m`.
+pub const APPROACH_PROBE_INSERTION_DOMAIN_M: f32 = 0.15;
+
+/// The gain scale of [`ProbePolicy::StatelessInsertion`]'s labeller: the SAC recipes'
+/// `sac_demo_gain_scale` (torques that do not chatter).
+pub const LABELLER_GAIN_SCALE: f32 = 0.3;
 
 impl ProbePolicy {
     /// Parses `random`, `correlated`, `open-claws` or `held-K` (K ≥ 1 steps).
     pub fn parse(name: &str) -> Result<ProbePolicy, EnvError> {
         let bad = || {
             EnvError::BadSetting(format!(
-                "probe policy must be random, correlated, open-claws, held-K (K ≥ 1 steps) or network, got {name:?}"
+                "probe policy must be random, correlated, open-claws, held-K (K ≥ 1 steps), stateless-insertion, stateless-approach or network, got {name:?}"
             ))
         };
         match name {
             "random" => Ok(ProbePolicy::Random),
             "correlated" => Ok(ProbePolicy::Correlated),
             "open-claws" => Ok(ProbePolicy::OpenClaws),
+            "stateless-insertion" => Ok(ProbePolicy::StatelessInsertion),
+            "stateless-approach" => Ok(ProbePolicy::StatelessApproach),
             other => match other.strip_prefix("held-").map(str::parse::<u32>) {
                 Some(Ok(k)) if k >= 1 => Ok(ProbePolicy::Held(k)),
                 _ => Err(bad()),
@@ -61,6 +83,8 @@ impl ProbePolicy {
             ProbePolicy::Correlated => "correlated".into(),
             ProbePolicy::OpenClaws => "open-claws".into(),
             ProbePolicy::Held(k) => format!("held-{k}"),
+            ProbePolicy::StatelessInsertion => "stateless-insertion".into(),
+            ProbePolicy::StatelessApproach => "stateless-approach".into(),
         }
     }
 }
@@ -139,6 +163,10 @@ pub fn probe_episode(
     let (_, mut info) = env.reset(Some(seed), None)?;
     let mut rng = Rng::new(seed ^ 0x9E0B_E000_0000_0001);
     let mut a = [0.0f32; 4];
+    let labeller = corvid_env::expert::Expert::new().with_gain_scale(LABELLER_GAIN_SCALE);
+    let bar = start
+        .handle_width_m
+        .unwrap_or(corvid_env::params::TOOL_BAR_WIDTH_M);
     let dist = |i: &corvid_env::Info| {
         let (g, h) = (i.points.gripper, i.points.handle);
         ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2)).sqrt()
@@ -148,6 +176,7 @@ pub fn probe_episode(
     loop {
         let fresh = match policy {
             ProbePolicy::Held(k) => t % k == 0,
+            ProbePolicy::StatelessInsertion | ProbePolicy::StatelessApproach => false,
             _ => true,
         };
         t += 1;
@@ -160,6 +189,24 @@ pub fn probe_episode(
         }
         if policy == ProbePolicy::OpenClaws {
             a[3] = -1.0;
+        }
+        if policy == ProbePolicy::StatelessApproach {
+            let v = corvid_env::state_obs::state_vector(&info);
+            a = labeller
+                .approach_label(
+                    &v,
+                    bar,
+                    APPROACH_PROBE_INSERTION_DOMAIN_M,
+                    corvid_env::expert::APPROACH_LABEL_SPEED_SCALE,
+                )
+                .map_or([0.0, 0.0, 0.0, 1.0], |l| l.action);
+        }
+        if policy == ProbePolicy::StatelessInsertion {
+            let v = corvid_env::state_obs::state_vector(&info);
+            // No label: the claws are shut on the bar (hold them shut, the arm unpowered).
+            a = labeller
+                .insertion_label(&v, bar, f32::INFINITY)
+                .map_or([0.0, 0.0, 0.0, 1.0], |l| l.action);
         }
         let step = env.step(&a)?;
         info = step.info;
@@ -296,6 +343,18 @@ mod tests {
         assert!(ProbePolicy::parse("greedy").is_err());
         assert_eq!(ProbePolicy::parse("held-4").unwrap(), ProbePolicy::Held(4));
         assert_eq!(ProbePolicy::Held(4).name(), "held-4");
+        for name in ["stateless-insertion", "stateless-approach"] {
+            assert_eq!(ProbePolicy::parse(name).unwrap().name(), name);
+        }
+        // The labels as the policy: the approach's grasps at least as often as the insertion's.
+        let i = probe(ProbePolicy::StatelessInsertion, 8, 0, &StartSettings::V0).unwrap();
+        let s = probe(ProbePolicy::StatelessApproach, 8, 0, &StartSettings::V0).unwrap();
+        assert!(
+            s.grasp_rate >= 0.75 && s.grasp_rate >= i.grasp_rate,
+            "{} {}",
+            s.grasp_rate,
+            i.grasp_rate
+        );
         for bad in ["held-0", "held-", "held-x"] {
             assert!(ProbePolicy::parse(bad).is_err(), "{bad}");
         }

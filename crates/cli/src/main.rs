@@ -315,7 +315,10 @@ enum ProbeWhat {
     /// reaches req1 and req2, and the closest approach of the pinch point to the handle.
     Grasp {
         /// random (i.i.d. N(0, 1)), correlated (a ← 0.95a + 0.3ε), open-claws (correlated, claws
-        /// open), held-K (i.i.d. N(0, 1), each action held K steps), or network (a checkpoint's
+        /// open), held-K (i.i.d. N(0, 1), each action held K steps), stateless-insertion (the SAC
+        /// recipes' relabelling label as the policy, everywhere), stateless-approach (the approach's
+        /// label: the expert's route planned afresh from each state, then the insertion's), or
+        /// network (a checkpoint's
         /// policy, sampled; needs --checkpoint).
         #[arg(long, default_value = "random")]
         policy: String,

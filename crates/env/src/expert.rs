@@ -344,6 +344,12 @@ pub struct Expert {
     stateless_insert: bool,
 }
 
+/// [`Expert::approach_label`]'s usual speed scale: the insertion's own (× the approach's
+/// speed). Taken as the policy from the reset (200 episodes, seeds 0–199, the insertion's
+/// domain 15 cm): 0.3 grasps in 94 %, 0.5 in 95 %, 1.0 in 77 % (a target 0.2 s ahead at
+/// full speed overshoots and knocks the tool).
+pub const APPROACH_LABEL_SPEED_SCALE: f32 = INSERT_SPEED_SCALE;
+
 /// [`Expert::with_stateless_insert`]: how far ahead of the arm's pose the insertion's joint
 /// target is put, as this many seconds of the insertion's speed. Measured with the funnel
 /// taken from anywhere on the last leg (40 episodes a tool, seeds 0–39): 0.03 s 17.5–27.5 %
@@ -1193,6 +1199,71 @@ impl Expert {
         })
     }
 
+    /// [`Expert::insertion_label`] with the expert's approach before it, both read from the
+    /// state alone: outside the insertion's domain (`max_distance_m` of the insertion's
+    /// distance; at most one claw length of the handle with the claws on the bar gives no
+    /// label, as there), the route of the expert's approach planner is planned afresh from
+    /// the arm's pose (the first of its routes whose path clears the tool and the object; the
+    /// state vector's tool kind gives the shape, bar `bar_width_m`), and the label is a
+    /// bounded step (the approach's speed × `speed_scale`) towards its first waypoint when the
+    /// route has more than one; a direct route, or the insertion's domain, gives the
+    /// insertion's label. `None` also for a custom tool (no kind in the state vector) outside
+    /// the insertion's domain. Made for a learner whose approach knocks the tool away: the
+    /// insertion's label alone, taken as the policy from the reset, grasps in 39 % of 200
+    /// episodes and knocks the tool out of the pre-grasp pose's reach in the rest.
+    pub fn approach_label(
+        &self,
+        v: &[f32; crate::state_obs::STATE_DIM],
+        bar_width_m: f32,
+        max_distance_m: f32,
+        speed_scale: f32,
+    ) -> Option<InsertionLabel> {
+        let distance = crate::state_obs::insertion_distance_of_state(v);
+        if distance.is_nan() || distance <= max_distance_m {
+            return self.insertion_label(v, bar_width_m, max_distance_m);
+        }
+        let q = [v[0], v[1], v[2]];
+        let qd = [v[4], v[5], v[6]];
+        let handle = [v[17], v[18]];
+        let tool_angle = v[13].atan2(v[12]);
+        let (pinch, grip_angle) = kinematics::forward(q);
+        let half_bar = bar_width_m / 2.0;
+        let on_the_bar = (half_bar - 0.004..half_bar + 0.012).contains(&v[3]);
+        if dist(pinch, handle) < CLAW_LENGTH_M && on_the_bar {
+            return None;
+        }
+        let kind = (0..4)
+            .find(|&k| v[19 + k] > 0.5)
+            .map(|k| crate::ToolKind::ALL[k])?;
+        let shape = kind.shape_with_bar_width(bar_width_m);
+        let current = {
+            let (r, b) = polar(pinch);
+            [r, b, grip_angle]
+        };
+        let route = plan_approach(
+            current,
+            handle,
+            tool_angle,
+            &shape,
+            [v[10], v[11], tool_angle],
+            [v[23], v[24]],
+        );
+        // Waypoints the pinch has reached (as the expert drops them, 4 cm) are behind it: a
+        // route planned afresh from a waypoint would otherwise begin at the arm itself.
+        let mut route = route.as_slice();
+        while route.len() > 1 && dist(pinch, from_polar(route[0][0], route[0][1])) < 0.04 {
+            route = &route[1..];
+        }
+        if route.len() < 2 {
+            return self.insertion_label(v, bar_width_m, f32::INFINITY);
+        }
+        let (_, target) = self.stateless_step(q, current, route[0], speed_scale);
+        Some(InsertionLabel {
+            joint_target: target,
+            action: self.pd_command(q, qd, target, [0.0; 3], false),
+        })
+    }
+
     /// The joints that put the pinch at `pinch` with heading `angle`, nearest `near`, on the
     /// episode's elbow side; the other side only while `holding`, or when reaching it moves no
     /// joint more than [`SWING_RAD`] (an empty gripper sweeping the workspace at full torque
@@ -1569,6 +1640,72 @@ mod tests {
         assert!(compared > 50, "{compared} insertion steps");
         assert_eq!(same, compared, "{same} of {compared} the same");
         assert!(far > 100 && held > 100, "{far} far, {held} held");
+    }
+
+    #[test]
+    fn the_approach_label_steers_round_the_tool_where_the_insertions_label_knocks_it_away() {
+        // Both labels taken as the policy from the reset (the claws shut where there is no
+        // label: a held tool), seeds 0–11: the insertion's label goes straight at the
+        // pre-grasp point and knocks the tool away in most episodes (39 % grasp over 200
+        // seeds); the approach's route goes round it (94 %).
+        let bar = crate::params::TOOL_BAR_WIDTH_M;
+        let labeller = Expert::new().with_gain_scale(0.3);
+        let (mut inside, mut outside, mut held) = (0, 0, 0);
+        let mut grasps = [0; 2];
+        for seed in 0..12u64 {
+            let tool = crate::ToolKind::ALL[seed as usize % 4];
+            for (k, approach) in [false, true].into_iter().enumerate() {
+                let mut env = crate::Env::new(crate::ToolChoice::Fixed(tool));
+                env.set_obs_mode(crate::ObsMode::State);
+                let (_, mut info) = env.reset(Some(seed), None).unwrap();
+                for _ in 0..500 {
+                    let v = crate::state_obs::state_vector(&info);
+                    let label = if approach {
+                        let l = labeller.approach_label(&v, bar, 0.15, APPROACH_LABEL_SPEED_SCALE);
+                        // Inside the insertion's domain it is the insertion's label; outside,
+                        // every state but a held tool's has one.
+                        if crate::state_obs::insertion_distance_of_state(&v) <= 0.15 {
+                            assert_eq!(l, labeller.insertion_label(&v, bar, 0.15));
+                            inside += 1;
+                        } else if info.grasping {
+                            assert_eq!(l, None);
+                            held += 1;
+                        } else {
+                            assert!(l.is_some(), "seed {seed}: {v:?}");
+                            outside += 1;
+                        }
+                        l
+                    } else {
+                        labeller.insertion_label(&v, bar, f32::INFINITY)
+                    };
+                    let a = label.map_or([0.0, 0.0, 0.0, 1.0], |l| l.action);
+                    let step = env.step(&a).unwrap();
+                    info = step.info;
+                    if info.req.grasp_tool {
+                        grasps[k] += 1;
+                        break;
+                    }
+                    if step.terminated || step.truncated {
+                        break;
+                    }
+                }
+            }
+        }
+        assert!(
+            inside > 100 && outside > 100,
+            "{inside} inside, {outside} outside, {held} held"
+        );
+        assert!(
+            grasps[1] >= 10,
+            "the approach's label grasped in {} of 12",
+            grasps[1]
+        );
+        assert!(
+            grasps[1] >= grasps[0] + 4,
+            "the insertion's label grasped in {} of 12, the approach's in {}",
+            grasps[0],
+            grasps[1]
+        );
     }
 
     #[test]

@@ -1259,6 +1259,29 @@ mod tests {
                 },
             ),
             (
+                // The relabelling with the approach labelled: its memo of labels is not in the
+                // checkpoint, and the resumed run is the same (the labels are the state's).
+                "sac-relabelled-approach",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    state_insertion_features: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 3,
+                    sac_demo_episodes: 2,
+                    sac_demo_batch: 8,
+                    sac_bc_coef: 1.0,
+                    sac_demo_gain_scale: 0.3,
+                    sac_demo_stateless_insert: true,
+                    sac_bc_relabel_coef: 1.0,
+                    sac_bc_relabel_approach: true,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
                 // The insertion's features in the state input: the normaliser's statistics are
                 // wider than the state vector, the replay holds plain state vectors.
                 "sac-insertion-features",

@@ -268,6 +268,17 @@ pub struct TrainConfig {
     /// 5 cm per radian of heading error).
     #[serde(default = "sac_default_relabel_max_distance_m")]
     pub sac_bc_relabel_max_distance_m: f32,
+    /// SAC: the relabelled cloning labels the approach too (off = the insertion's domain
+    /// only): outside `sac_bc_relabel_max_distance_m`, the label is the expert's approach
+    /// planned afresh from the stored state ([`Expert::approach_label`]: the first of the
+    /// planner's routes that clears the tool and the object, a bounded step to its next
+    /// waypoint), so every state but a held tool's has a label. Taken as the policy from the
+    /// reset, the insertion's label alone grasps in 39 % of 200 episodes (it knocks the tool
+    /// out of reach in the rest), with the approach 94 % (`corvid probe grasp --policy
+    /// stateless-insertion`, `stateless-approach`). The labels are a function of the state,
+    /// memoised per stored state (a planned route costs ≈ 0.1 ms).
+    #[serde(default)]
+    pub sac_bc_relabel_approach: bool,
     /// SAC: DART's noise on the demonstrations' torques (σ, 0 = off): the executed torques
     /// are the expert's plus N(0, σ²), clamped; the behaviour-cloning target stays the
     /// expert's own action ([`crate::demos`]).
@@ -653,23 +664,71 @@ fn sac_default_relabel_max_distance_m() -> f32 {
 }
 
 /// A state teacher of SAC's relabelled cloning ([`crate::sac::StateTeacher`]), owned.
-type InsertionTeacher = dyn Fn(&[f32; STATE_DIM]) -> Option<[f32; ACTION_DIM]> + Sync;
+type InsertionTeacher<'a> = dyn Fn(&[f32; STATE_DIM]) -> Option<[f32; ACTION_DIM]> + Sync + 'a;
+
+/// The relabelling teacher's answers by the state's bits (`sac_bc_relabel_approach`): the
+/// label is a pure function of the state, a replay state is drawn ≈ 20 times in its life, and
+/// a planned route costs ≈ 0.1 ms. Emptied when it holds [`LABEL_MEMO_MAX`] states; it changes
+/// no result, so checkpoints do not keep it.
+#[derive(Default)]
+pub(crate) struct LabelMemo(
+    std::sync::Mutex<std::collections::HashMap<[u32; STATE_DIM], Option<[f32; ACTION_DIM]>>>,
+);
+
+/// [`LabelMemo`]'s size limit (states; ≈ 100 MB): 3 × the default replay's capacity.
+const LABEL_MEMO_MAX: usize = 600_000;
+
+impl LabelMemo {
+    fn get_or(
+        &self,
+        v: &[f32; STATE_DIM],
+        label: impl FnOnce() -> Option<[f32; ACTION_DIM]>,
+    ) -> Option<[f32; ACTION_DIM]> {
+        let key = v.map(f32::to_bits);
+        let mut m = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(l) = m.get(&key) {
+            return *l;
+        }
+        let l = label();
+        if m.len() >= LABEL_MEMO_MAX {
+            m.clear();
+        }
+        m.insert(key, l);
+        l
+    }
+}
 
 /// The state teacher of `sac_bc_relabel_coef`: the stateless insertion's label
 /// ([`Expert::insertion_label`]; a fresh expert, so the IK solution nearest the arm's pose)
 /// of a raw state vector, as an action of `net`'s action mode — torque shares (the expert's
 /// gains × `sac_demo_gain_scale`), PD set-point offsets (the joint target less the joints, in
 /// units of [`policy::PD_OFFSET_MAX_RAD`]) or joint targets (the PD modes apply the expert's
-/// own gains, as their demonstrations do) — with the gripper's command.
-fn insertion_teacher(config: &TrainConfig, net: NetConfig) -> Box<InsertionTeacher> {
+/// own gains, as their demonstrations do) — with the gripper's command. With
+/// `sac_bc_relabel_approach`, the approach's label ([`Expert::approach_label`]) outside the
+/// insertion's domain, memoised in `memo`.
+fn insertion_teacher<'a>(
+    config: &TrainConfig,
+    net: NetConfig,
+    memo: &'a LabelMemo,
+) -> Box<InsertionTeacher<'a>> {
     let expert = Expert::new().with_gain_scale(config.sac_demo_gain_scale);
     let bar = config
         .start_settings()
         .handle_width_m
         .unwrap_or(corvid_env::params::TOOL_BAR_WIDTH_M);
     let max_distance = config.sac_bc_relabel_max_distance_m;
-    Box::new(move |v: &[f32; STATE_DIM]| {
-        let l = expert.insertion_label(v, bar, max_distance)?;
+    let approach = config.sac_bc_relabel_approach;
+    let label = move |v: &[f32; STATE_DIM]| {
+        let l = if approach {
+            expert.approach_label(
+                v,
+                bar,
+                max_distance,
+                corvid_env::expert::APPROACH_LABEL_SPEED_SCALE,
+            )?
+        } else {
+            expert.insertion_label(v, bar, max_distance)?
+        };
         let gripper = l.action[3];
         let joints = if net.joint_target_actions {
             policy::action_of_joint_target(l.joint_target)
@@ -680,7 +739,12 @@ fn insertion_teacher(config: &TrainConfig, net: NetConfig) -> Box<InsertionTeach
             [l.action[0], l.action[1], l.action[2]]
         };
         Some([joints[0], joints[1], joints[2], gripper])
-    })
+    };
+    if approach {
+        Box::new(move |v: &[f32; STATE_DIM]| memo.get_or(v, || label(v)))
+    } else {
+        Box::new(label)
+    }
 }
 
 fn sac_default_demo_batch() -> usize {
@@ -800,6 +864,7 @@ impl Default for TrainConfig {
             sac_demo_stateless_insert: false,
             sac_bc_relabel_coef: 0.0,
             sac_bc_relabel_max_distance_m: sac_default_relabel_max_distance_m(),
+            sac_bc_relabel_approach: false,
             sac_demo_action_noise: 0.0,
             sac_demo_gripper_flip: 0.0,
             state_independent_std: false,
@@ -1027,6 +1092,9 @@ impl TrainConfig {
                 return Err(format!(
                     "sac_bc_relabel_max_distance_m must be a distance > 0 (m), got {r}"
                 ));
+            }
+            if self.sac_bc_relabel_approach && w == 0.0 {
+                return Err("sac_bc_relabel_approach labels the approach for the relabelled cloning: set sac_bc_relabel_coef > 0".into());
             }
             if w > 0.0 && self.env_claw_length_m.is_some() {
                 return Err("sac_bc_relabel_coef with env_claw_length_m: the insertion's labels read v0's claw length; leave env_claw_length_m unset".into());
@@ -1578,6 +1646,8 @@ pub struct Trainer {
     pub(crate) action_noise: Vec<f32>,
     /// SAC's critics, optimisers and replay buffer (`learner = "sac"`).
     pub sac: Option<Box<crate::sac::Sac>>,
+    /// The relabelling teacher's memoised labels (`sac_bc_relabel_approach`).
+    pub(crate) label_memo: LabelMemo,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -1720,6 +1790,7 @@ impl Trainer {
             discounted_return: vec![0.0; n],
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
+            label_memo: LabelMemo::default(),
             curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
             state_teacher,
@@ -1802,7 +1873,7 @@ impl Trainer {
         let sac = self.sac.as_mut().expect("update_sac runs SAC"); // checked by the caller
         let mut reports = Vec::new();
         let teacher = (self.config.sac_bc_relabel_coef > 0.0)
-            .then(|| insertion_teacher(&self.config, self.net.config));
+            .then(|| insertion_teacher(&self.config, self.net.config, &self.label_memo));
         if sac.replay.len() >= self.config.sac_learning_starts {
             for _ in 0..self.config.sac_gradient_steps {
                 reports.extend(sac.step_with_teacher(
@@ -1813,6 +1884,7 @@ impl Trainer {
                 ));
             }
         }
+        drop(teacher);
         let avg = |f: fn(&crate::sac::SacReport) -> f32| mean(reports.iter().map(f));
         let report = LearnReport {
             policy_loss: avg(|r| r.actor_loss),
@@ -2628,7 +2700,7 @@ mod tests {
                 ..Default::default()
             };
             let (t, _) = two_sac_demonstrations(&cfg);
-            let teacher = insertion_teacher(&t.config, t.net.config);
+            let teacher = insertion_teacher(&t.config, t.net.config, &t.label_memo);
             let demos = &t.sac.as_ref().unwrap().demos;
             let (d, a) = (STATE_DIM, ACTION_DIM);
             let (mut labelled, mut same) = (0, 0);
@@ -2869,6 +2941,29 @@ mod tests {
         assert!(m[0].sac_relabel_share.is_nan(), "no gradient step yet");
         assert!(m[1].sac_relabel_share > 0.9, "{}", m[1].sac_relabel_share);
         assert!(m[1].imitation_replay_mse.is_finite());
+        // In its own domain (15 cm) the insertion labels few of the untrained policy's states;
+        // with the approach labelled, nearly every one has a label, and the same states give
+        // the same run twice over (the memo changes no result).
+        let near = |approach: bool| TrainConfig {
+            sac_bc_relabel_coef: 1.0,
+            sac_bc_relabel_approach: approach,
+            ..cfg.clone()
+        };
+        let shares = |c: TrainConfig| {
+            let mut t = Trainer::new(c).unwrap();
+            let m: Vec<Metrics> = (0..2).map(|_| t.update().unwrap()).collect();
+            (
+                m[1].sac_relabel_share,
+                m[1].imitation_replay_mse,
+                m[1].policy_loss,
+            )
+        };
+        let (insertion_only, _, _) = shares(near(false));
+        let with_approach = shares(near(true));
+        assert!(insertion_only < 0.5, "{insertion_only}");
+        assert!(with_approach.0 > 0.9, "{with_approach:?}");
+        assert!(with_approach.1.is_finite());
+        assert_eq!(with_approach, shares(near(true)));
         let refused = |c: TrainConfig, what: &str| {
             let e = c.validate().expect_err(what);
             assert!(e.contains(what), "{e}");
@@ -2900,6 +2995,13 @@ mod tests {
                 ..cfg.clone()
             },
             "sac_demo_batch",
+        );
+        refused(
+            TrainConfig {
+                sac_bc_relabel_approach: true,
+                ..cfg.clone()
+            },
+            "sac_bc_relabel_approach",
         );
         refused(
             TrainConfig {
@@ -3255,5 +3357,36 @@ mod tests {
             .validate()
             .unwrap_err()
             .contains("dagger_label_smoothing"));
+    }
+
+    #[test]
+    fn the_label_memo_answers_a_state_once_and_empties_when_full() {
+        let memo = LabelMemo::default();
+        let calls = std::cell::Cell::new(0);
+        let label = |v: &[f32; STATE_DIM]| {
+            calls.set(calls.get() + 1);
+            (v[0] > 0.0).then_some([v[0]; ACTION_DIM])
+        };
+        let mut v = [0.0f32; STATE_DIM];
+        v[0] = 0.5;
+        assert_eq!(memo.get_or(&v, || label(&v)), Some([0.5; ACTION_DIM]));
+        assert_eq!(memo.get_or(&v, || label(&v)), Some([0.5; ACTION_DIM]));
+        assert_eq!(calls.get(), 1);
+        // No label is remembered too; −0.0 and 0.0 are different states to it (bits).
+        v[0] = -0.0;
+        assert_eq!(memo.get_or(&v, || label(&v)), None);
+        assert_eq!(memo.get_or(&v, || label(&v)), None);
+        v[0] = 0.0;
+        assert_eq!(memo.get_or(&v, || label(&v)), None);
+        assert_eq!(calls.get(), 3);
+        let memo = LabelMemo::default();
+        for k in 0..LABEL_MEMO_MAX {
+            v[1] = k as f32;
+            memo.get_or(&v, || None);
+        }
+        assert_eq!(memo.0.lock().unwrap().len(), LABEL_MEMO_MAX);
+        v[1] = -1.0;
+        memo.get_or(&v, || None);
+        assert_eq!(memo.0.lock().unwrap().len(), 1, "emptied when full");
     }
 }
