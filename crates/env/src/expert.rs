@@ -427,6 +427,40 @@ fn insertion_aim(
     (aim, goal_point, inside)
 }
 
+/// What the stateless labels read from a state vector ([`crate::state_obs`]'s layout).
+struct LabelState {
+    q: [f32; 3],
+    qd: [f32; 3],
+    handle: P2,
+    tool_angle: f32,
+    pinch: P2,
+    grip_angle: f32,
+}
+
+impl LabelState {
+    /// `None` where the claws are shut on the bar (the pinch within a claw's length of the
+    /// handle, the claw opening −4 mm to +12 mm of the bar's half-width: the expert's own test
+    /// of a held bar), which no stateless label steers.
+    fn unless_held(v: &[f32; crate::state_obs::STATE_DIM], bar_width_m: f32) -> Option<Self> {
+        let q = [v[0], v[1], v[2]];
+        let handle = [v[17], v[18]];
+        let (pinch, grip_angle) = kinematics::forward(q);
+        let half_bar = bar_width_m / 2.0;
+        let on_the_bar = (half_bar - 0.004..half_bar + 0.012).contains(&v[3]);
+        if dist(pinch, handle) < CLAW_LENGTH_M && on_the_bar {
+            return None;
+        }
+        Some(LabelState {
+            q,
+            qd: [v[4], v[5], v[6]],
+            handle,
+            tool_angle: v[13].atan2(v[12]),
+            pinch,
+            grip_angle,
+        })
+    }
+}
+
 /// [`Expert::insertion_label`]'s answer: the joint target (rad) the insertion aims the arm at,
 /// and its action (torque shares and the gripper's command, as [`Expert::act`]'s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1170,16 +1204,14 @@ impl Expert {
         if distance.is_nan() || distance > max_distance_m {
             return None;
         }
-        let q = [v[0], v[1], v[2]];
-        let qd = [v[4], v[5], v[6]];
-        let handle = [v[17], v[18]];
-        let tool_angle = v[13].atan2(v[12]);
-        let (pinch, grip_angle) = kinematics::forward(q);
-        let half_bar = bar_width_m / 2.0;
-        let on_the_bar = (half_bar - 0.004..half_bar + 0.012).contains(&v[3]);
-        if dist(pinch, handle) < CLAW_LENGTH_M && on_the_bar {
-            return None;
-        }
+        let LabelState {
+            q,
+            qd,
+            handle,
+            tool_angle,
+            pinch,
+            grip_angle,
+        } = LabelState::unless_held(v, bar_width_m)?;
         let (aim, goal_point, inside) = insertion_aim(pinch, grip_angle, handle, tool_angle, true);
         if dist(pinch, aim) < 0.008 || inside {
             return Some(InsertionLabel {
@@ -1222,16 +1254,14 @@ impl Expert {
         if distance.is_nan() || distance <= max_distance_m {
             return self.insertion_label(v, bar_width_m, max_distance_m);
         }
-        let q = [v[0], v[1], v[2]];
-        let qd = [v[4], v[5], v[6]];
-        let handle = [v[17], v[18]];
-        let tool_angle = v[13].atan2(v[12]);
-        let (pinch, grip_angle) = kinematics::forward(q);
-        let half_bar = bar_width_m / 2.0;
-        let on_the_bar = (half_bar - 0.004..half_bar + 0.012).contains(&v[3]);
-        if dist(pinch, handle) < CLAW_LENGTH_M && on_the_bar {
-            return None;
-        }
+        let LabelState {
+            q,
+            qd,
+            handle,
+            tool_angle,
+            pinch,
+            grip_angle,
+        } = LabelState::unless_held(v, bar_width_m)?;
         let kind = (0..4)
             .find(|&k| v[19 + k] > 0.5)
             .map(|k| crate::ToolKind::ALL[k])?;
