@@ -10,6 +10,7 @@ use serde::Serialize;
 use corvid_env::expert::{self, Expert};
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
+use corvid_env::scene_noise::StateNoise;
 use corvid_env::start::StartSettings;
 use corvid_env::trace::Trace;
 use corvid_env::{Env, EnvError, ObsMode, ToolChoice, ToolKind, ToolShape};
@@ -53,6 +54,10 @@ pub enum Agent<'a> {
         /// tool's axis), to measure what the rest of the policy does when its claws cannot
         /// shut early (`None`: the policy's own command).
         claws_open_until_m: Option<f32>,
+        /// A diagnostic of a state policy, not an evaluation of it: the scene entries of the
+        /// state it reads are perturbed as an imperfect perception would perturb them (`None`:
+        /// the true state; see [`StateNoise`]). Refused for a pixel policy.
+        state_noise: Option<StateNoise>,
     },
 }
 
@@ -243,6 +248,26 @@ pub fn run_episode_from(
         }
         _ => Vec::new(),
     };
+    // The scene error of a diagnostic run, from a stream of its own so that the policy's
+    // samples are the same with and without it.
+    let mut scene_rng = Rng::new(seed ^ 0x0005_CE7E_E440);
+    let state_noise = match agent {
+        Agent::Network {
+            state_noise: Some(n),
+            ..
+        } => {
+            if !reads_state {
+                return Err(EnvError::BadSetting(
+                    "state noise perturbs the state a state policy reads; this is a pixel policy"
+                        .into(),
+                ));
+            }
+            Some(*n)
+        }
+        _ => None,
+    };
+    let mut scene_error = state_noise.map(|n| n.draw(&mut scene_rng));
+
     // A policy trained with an action repeat decides every `repeat` steps from its first one.
     let mut held: Option<[f32; 4]> = None;
     loop {
@@ -263,6 +288,7 @@ pub fn run_episode_from(
                 mode,
                 noise_correlation,
                 claws_open_until_m,
+                ..
             } => {
                 let pr = norm.normalize(&stacked.proprio);
                 let mut f = net.forward(&stacked.pixels, &pr, 1);
@@ -273,7 +299,14 @@ pub fn run_episode_from(
                                 .into(),
                         )
                     })?;
-                    net.critic_from_state(&mut f, &sn.normalize(&stacked.state));
+                    let mut seen = stacked.state;
+                    if let (Some(noise), Some(error)) = (state_noise, scene_error.as_mut()) {
+                        if noise.per_step {
+                            *error = noise.draw(&mut scene_rng);
+                        }
+                        error.apply(&mut seen);
+                    }
+                    net.critic_from_state(&mut f, &sn.normalize(&seen));
                 }
                 let a = match mode {
                     ActionMode::Mean => f.mean.clone(),
@@ -477,6 +510,24 @@ mod tests {
     }
 
     #[test]
+    fn state_noise_is_a_state_policys_diagnostic_and_at_zero_changes_nothing() {
+        let net = Network::new(NetConfig::default(), 3);
+        let norm = RunningNorm::new(PROPRIO_IN);
+        let agent = Agent::Network {
+            net: &net,
+            norm: &norm,
+            state_norm: None,
+            mode: ActionMode::Mean,
+            noise_correlation: 0.0,
+            claws_open_until_m: None,
+            state_noise: Some(StateNoise::new(0.01, false).unwrap()),
+        };
+        let tool = ToolChoice::Fixed(ToolKind::I);
+        let e = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap_err();
+        assert!(e.to_string().contains("pixel policy"), "{e}");
+    }
+
+    #[test]
     fn sampled_actions_explore_with_the_runs_correlated_noise() {
         let net = Network::new(NetConfig::default(), 3);
         let norm = RunningNorm::new(PROPRIO_IN);
@@ -488,6 +539,7 @@ mod tests {
                 mode: ActionMode::Sample,
                 noise_correlation: rho,
                 claws_open_until_m: None,
+                state_noise: None,
             };
             let tool = ToolChoice::Fixed(ToolKind::I);
             let (trace, _) = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap();
@@ -518,6 +570,7 @@ mod tests {
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
             claws_open_until_m,
+            state_noise: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         // Handed over at the handle (the expert's closing step), the network to the episode's end.
@@ -558,6 +611,7 @@ mod tests {
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
             claws_open_until_m: None,
+            state_noise: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)
@@ -621,6 +675,7 @@ mod tests {
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
             claws_open_until_m: None,
+            state_noise: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let success = expert_success_step(tool.clone(), 4, &StartSettings::V0)
@@ -672,6 +727,7 @@ mod tests {
             mode: ActionMode::Sample,
             noise_correlation: 0.0,
             claws_open_until_m: None,
+            state_noise: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let run = |a: &Agent| run_episode_from(a, tool.clone(), 2, None, &StartSettings::V0);
@@ -680,6 +736,21 @@ mod tests {
         assert_eq!(run(&agent(Some(&state_norm))).unwrap().0, trace);
         let err = run(&agent(None)).unwrap_err().to_string();
         assert!(err.contains("state normaliser"), "{err}");
+        // The diagnostic's scene error: none at σ = 0 (and the policy's samples are its own
+        // stream's), another episode at 5 cm, the same one twice.
+        let noisy = |sigma: f32| Agent::Network {
+            net: &net,
+            norm: &norm,
+            state_norm: Some(&state_norm),
+            mode: ActionMode::Sample,
+            noise_correlation: 0.0,
+            claws_open_until_m: None,
+            state_noise: Some(StateNoise::new(sigma, true).unwrap()),
+        };
+        assert_eq!(run(&noisy(0.0)).unwrap().0, trace);
+        let (moved, _) = run(&noisy(0.05)).unwrap();
+        assert_ne!(moved.steps[1].action, trace.steps[1].action);
+        assert_eq!(run(&noisy(0.05)).unwrap().0, moved);
         // In the PD action mode the env gets the PD law's torques, not the raw outputs.
         let pd = Network::new(
             NetConfig {
@@ -695,6 +766,7 @@ mod tests {
             mode: ActionMode::Mean,
             noise_correlation: 0.0,
             claws_open_until_m: None,
+            state_noise: None,
         };
         let (pd_trace, _) = run(&pd_agent).unwrap();
         let first = pd_trace.steps[0].action;
@@ -720,6 +792,7 @@ mod tests {
             mode: ActionMode::Sample,
             noise_correlation: 0.0,
             claws_open_until_m: None,
+            state_noise: None,
         };
         let handover = Some(Handover::BeforeSuccess { steps: 40 });
         let (trace, from) =

@@ -18,6 +18,7 @@ pub(crate) fn cmd_eval(
     seed: u64,
     expert_handover: Option<corvid_analysis::eval::Handover>,
     claws_open_until_m: Option<f32>,
+    state_noise: Option<corvid_env::scene_noise::StateNoise>,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
@@ -84,6 +85,7 @@ pub(crate) fn cmd_eval(
                 // Sampled actions explore as the run did.
                 noise_correlation: loaded.0.action_noise_correlation,
                 claws_open_until_m,
+                state_noise,
             },
             dir.display().to_string(),
         )
@@ -102,6 +104,8 @@ pub(crate) fn cmd_eval(
         "expert_handover": expert_handover,
         // A diagnostic override of the policy's gripper command (m), or null.
         "claws_open_until_m": claws_open_until_m,
+        // A diagnostic perturbation of a state policy's scene ({"sigma_m", "per_step"}), or null.
+        "state_noise": state_noise,
         "noise_correlation": match &agent {
             Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
             _ => 0.0,
@@ -118,7 +122,7 @@ pub(crate) fn cmd_eval(
         say!("{report}");
     } else {
         say!(
-            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant}{claws})",
+            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant}{claws}{noise})",
             policy = if use_expert { "expert" } else { policy },
             variant = if start.is_v0() {
                 String::new()
@@ -129,6 +133,14 @@ pub(crate) fn cmd_eval(
             claws = match claws_open_until_m {
                 Some(m) => format!(
                     "; DIAGNOSTIC: gripper overridden, claws open until the pinch is within {m} m of the handle"
+                ),
+                None => String::new(),
+            },
+            noise = match state_noise {
+                Some(n) => format!(
+                    "; DIAGNOSTIC: the scene seen to σ = {} m ({})",
+                    n.sigma_m,
+                    if n.per_step { "every step" } else { "once an episode" }
                 ),
                 None => String::new(),
             }

@@ -177,6 +177,17 @@ enum Command {
         /// the policy does when its claws cannot shut early.
         #[arg(long, value_name = "M", conflicts_with = "expert")]
         claws_open_until: Option<f32>,
+        /// A diagnostic of a state policy (a teacher), not an evaluation: perturb the scene it
+        /// reads as an imperfect perception would — the tool's centre and handle and the object
+        /// each shifted by N(0, σ²) per axis, the tool turned by N(0, (σ / 0.1 m)²) rad — once
+        /// an episode (a bias), or every step with --state-noise-per-step (a jitter). How well
+        /// the teacher does with its scene seen to σ metres bounds what a pixel student with
+        /// that perception can do.
+        #[arg(long, value_name = "SIGMA", conflicts_with = "expert")]
+        state_noise_m: Option<f32>,
+        /// With --state-noise-m: draw the error afresh every step.
+        #[arg(long, requires = "state_noise_m")]
+        state_noise_per_step: bool,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -564,6 +575,8 @@ fn run(cli: Cli) -> Result<()> {
             expert_handover,
             handover_before_success,
             claws_open_until,
+            state_noise_m,
+            state_noise_per_step,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -583,6 +596,10 @@ fn run(cli: Cli) -> Result<()> {
                 (None, None) => None,
             },
             claws_open_until,
+            state_noise_m
+                .map(|m| corvid_env::scene_noise::StateNoise::new(m, state_noise_per_step))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--state-noise-m: {e}"))?,
             &start.settings()?,
             &out,
             json,

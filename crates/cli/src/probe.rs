@@ -29,6 +29,7 @@ pub(crate) fn cmd_probe_grasp(
             mode: ActionMode::Sample,
             noise_correlation: config.action_noise_correlation,
             claws_open_until_m: None,
+            state_noise: None,
         };
         probe_network(&agent, episodes, seed, start)?
     } else {

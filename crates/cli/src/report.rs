@@ -51,6 +51,7 @@ pub(crate) fn cmd_report(
             0,
             None,
             None,
+            None,
             &start,
             &eval_dir,
             false,

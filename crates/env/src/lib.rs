@@ -18,6 +18,7 @@ pub mod params;
 pub mod render;
 pub mod rng;
 pub mod sampler;
+pub mod scene_noise;
 pub mod start;
 pub mod state_obs;
 pub mod task;

@@ -413,6 +413,10 @@ fn replay_bytes(sac: &crate::sac::Sac) -> Result<Vec<u8>, String> {
     w.f32("sac.replay.rewards", vec![n], &r.rewards);
     w.f32("sac.replay.next_states", vec![n, sd], &r.next_states);
     w.f32("sac.replay.terminated", vec![n], &r.terminated);
+    if !r.scene_errors.is_empty() {
+        let e = corvid_env::scene_noise::SCENE_ERROR_DIM;
+        w.f32("sac.replay.scene_errors", vec![n, e], &r.scene_errors);
+    }
     w.bytes()
 }
 
@@ -421,6 +425,7 @@ fn read_sac(
     r: &TensorReader,
     replay_reader: &TensorReader,
     sac: &mut crate::sac::Sac,
+    scene_errors: bool,
     path: &Path,
 ) -> Result<(), CheckpointError> {
     for (who, k) in [("critic", 0), ("target", 0), ("critic", 1), ("target", 1)] {
@@ -477,6 +482,12 @@ fn read_sac(
     ] {
         v.resize(n * w, 0.0);
         replay_reader.f32_into(&format!("sac.replay.{name}"), v)?;
+    }
+    // A run whose actor reads the scene through an error keeps each transition's.
+    if scene_errors {
+        let e = corvid_env::scene_noise::SCENE_ERROR_DIM;
+        replay.scene_errors.resize(n * e, 0.0);
+        replay_reader.f32_into("sac.replay.scene_errors", &mut replay.scene_errors)?;
     }
     Ok(())
 }
@@ -872,6 +883,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
     if !t.action_noise.is_empty() {
         r.f32_into("exploration.noise", &mut t.action_noise)?;
     }
+    let scene_errors = t.config.actor_state_noise_m > 0.0;
     if let Some(sac) = &mut t.sac {
         // The buffer's own file; checkpoints written before it kept the buffer in
         // state.safetensors (their state.json names no replay digest).
@@ -886,9 +898,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                     ));
                 }
                 let rr = TensorReader::new(&replay_path, &bytes)?;
-                read_sac(&r, &rr, sac, &state_path)?;
+                read_sac(&r, &rr, sac, scene_errors, &state_path)?;
             }
-            None => read_sac(&r, &r, sac, &state_path)?,
+            None => read_sac(&r, &r, sac, scene_errors, &state_path)?,
         }
     }
     let mut logs = Vec::with_capacity(json.envs.len());
@@ -1278,6 +1290,24 @@ mod tests {
                     sac_demo_stateless_insert: true,
                     sac_bc_relabel_coef: 1.0,
                     sac_bc_relabel_approach: true,
+                    ..small(Learner::Sac)
+                },
+            ),
+            (
+                // The actor reads the scene through each episode's error: the replay keeps
+                // the errors (the ring wraps: capacity 300), the workers' errors come back
+                // from their episodes' logs.
+                "sac-seen-scene",
+                TrainConfig {
+                    critic_sees_state: true,
+                    actor_sees_state: true,
+                    state_insertion_features: true,
+                    sac_hidden: 16,
+                    sac_batch: 32,
+                    sac_buffer_capacity: 300,
+                    sac_learning_starts: 100,
+                    sac_gradient_steps: 2,
+                    actor_state_noise_m: 0.02,
                     ..small(Learner::Sac)
                 },
             ),

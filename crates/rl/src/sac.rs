@@ -21,6 +21,7 @@
 //!   (unnormalised) transitions, normalised with the run's state normaliser when sampled.
 
 use corvid_env::rng::Rng;
+use corvid_env::scene_noise::{SceneError, SCENE_ERROR_DIM};
 use corvid_env::STATE_DIM;
 
 use crate::layers::Linear;
@@ -310,6 +311,10 @@ pub struct Replay {
     pub next_states: Vec<f32>,
     /// 1 where the episode terminated (success) with the transition, else 0 `[len]`.
     pub terminated: Vec<f32>,
+    /// The actor's scene error of each transition's episode (`actor_state_noise_m`;
+    /// [`corvid_env::scene_noise::SceneError::to_row`]) `[len, SCENE_ERROR_DIM]`, or empty
+    /// when the actor reads the true state. The states above are always the true ones.
+    pub scene_errors: Vec<f32>,
     /// Where the next transition goes once the ring is full.
     pub head: usize,
 }
@@ -324,6 +329,7 @@ impl Replay {
             rewards: Vec::new(),
             next_states: Vec::new(),
             terminated: Vec::new(),
+            scene_errors: Vec::new(),
             head: 0,
         }
     }
@@ -360,6 +366,35 @@ impl Replay {
         self.next_states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(s2);
         self.terminated[i] = t;
         self.head = (self.head + 1) % self.capacity;
+    }
+
+    /// [`Replay::push`] of a transition whose actor saw the scene through `error` (a buffer
+    /// holds errors for all its transitions or for none).
+    pub fn push_seen(
+        &mut self,
+        s: &[f32],
+        a: &[f32],
+        r: f32,
+        s2: &[f32],
+        terminated: bool,
+        error: &SceneError,
+    ) {
+        const W: usize = SCENE_ERROR_DIM;
+        assert_eq!(
+            self.scene_errors.len(),
+            self.len() * W,
+            "a replay buffer holds scene errors for all its transitions or none"
+        ); // caller bug
+        let slot = if self.len() < self.capacity {
+            None
+        } else {
+            Some(self.head)
+        };
+        self.push(s, a, r, s2, terminated);
+        match slot {
+            None => self.scene_errors.extend_from_slice(&error.to_row()),
+            Some(i) => self.scene_errors[i * W..(i + 1) * W].copy_from_slice(&error.to_row()),
+        }
     }
 }
 
@@ -526,15 +561,35 @@ impl Sac {
             v
         };
         let s_raw = gather(|r| &r.states, d);
+        let s2_raw = gather(|r| &r.next_states, d);
         let s = norm.normalize(&s_raw);
-        let s2 = norm.normalize(&gather(|r| &r.next_states, d));
+        let s2 = norm.normalize(&s2_raw);
+        // What the actor reads (`actor_state_noise_m`): the replay's states through their
+        // episodes' scene errors (the demonstrations' rows true); the critics read the truth.
+        let seen = |raw: &[f32]| -> Option<Vec<f32>> {
+            let errors = &self.replay.scene_errors;
+            if errors.is_empty() {
+                return None;
+            }
+            let mut v = raw.to_vec();
+            for (k, &i) in idx.iter().enumerate() {
+                let e =
+                    SceneError::from_row(&errors[i * SCENE_ERROR_DIM..(i + 1) * SCENE_ERROR_DIM]);
+                e.apply(&mut v[k * d..(k + 1) * d]);
+            }
+            Some(norm.normalize(&v))
+        };
+        let (s_actor, s2_actor) = match (seen(&s_raw), seen(&s2_raw)) {
+            (Some(a), Some(b)) => (a, b),
+            _ => (s.clone(), s2.clone()),
+        };
         let a = gather(|r| &r.actions, ACTION_DIM);
         let r = gather(|r| &r.rewards, 1);
         let term = gather(|r| &r.terminated, 1);
         let alpha = self.alpha();
 
         // ── the critics' target, from the next states and fresh actions ──
-        let (a2, logp2, _) = policy_sample(net, &s2, b, rng);
+        let (a2, logp2, _) = policy_sample(net, &s2_actor, b, rng);
         let x2 = concat_rows(&s2, ds, &a2, ACTION_DIM);
         let q1t = self.targets[0].values(x2.clone(), b);
         let q2t = self.targets[1].values(x2, b);
@@ -583,7 +638,7 @@ impl Sac {
         // ── the actor, through the reparameterised sample ──
         let pr = vec![0.0; b * PROPRIO_IN];
         let mut f = net.forward(&[], &pr, b);
-        net.critic_from_state(&mut f, &s);
+        net.critic_from_state(&mut f, &s_actor);
         let eps: Vec<f32> = (0..b * ACTION_DIM)
             .map(|_| policy::standard_normal(rng))
             .collect();

@@ -279,6 +279,16 @@ pub struct TrainConfig {
     /// memoised per stored state (a planned route costs ≈ 0.1 ms).
     #[serde(default)]
     pub sac_bc_relabel_approach: bool,
+    /// SAC: the actor reads the scene through a perception's error (σ in metres, 0 = off;
+    /// [`corvid_env::scene_noise`]): in each episode the tool and the object are seen shifted,
+    /// and the tool turned, by one draw (N(0, σ²) per axis, the turn N(0, (σ / 0.1 m)²) rad),
+    /// as a pixel student's perception would see them. The critics, the relabelling's labels
+    /// and the demonstrations read the true state (an asymmetric actor-critic). Why: a teacher
+    /// trained on the exact scene needs it to the millimetre — the session-24 teacher, 62 %
+    /// from the reset, falls to 47 % at σ = 5 mm and to 7 % at 2 cm (`corvid eval
+    /// --state-noise-m`), which no student that sees 2.5 cm pixels can match.
+    #[serde(default)]
+    pub actor_state_noise_m: f32,
     /// SAC: DART's noise on the demonstrations' torques (σ, 0 = off): the executed torques
     /// are the expert's plus N(0, σ²), clamped; the behaviour-cloning target stays the
     /// expert's own action ([`crate::demos`]).
@@ -865,6 +875,7 @@ impl Default for TrainConfig {
             sac_bc_relabel_coef: 0.0,
             sac_bc_relabel_max_distance_m: sac_default_relabel_max_distance_m(),
             sac_bc_relabel_approach: false,
+            actor_state_noise_m: 0.0,
             sac_demo_action_noise: 0.0,
             sac_demo_gripper_flip: 0.0,
             state_independent_std: false,
@@ -1019,6 +1030,15 @@ impl TrainConfig {
                         .into(),
                 );
             }
+        }
+        let noise = self.actor_state_noise_m;
+        if !(noise.is_finite() && noise >= 0.0) {
+            return Err(format!(
+                "actor_state_noise_m must be a distance in metres (finite, ≥ 0; 0 = off), got {noise}"
+            ));
+        }
+        if noise > 0.0 && self.learner != Learner::Sac {
+            return Err("actor_state_noise_m is SAC's (learner = \"sac\"): its replay buffer keeps each transition's error beside the true state".into());
         }
         if self.learner == Learner::Sac {
             if !self.actor_sees_state {
@@ -2024,11 +2044,25 @@ impl Trainer {
                 n,
                 &mut conv1_patches[t * step_patches..(t + 1) * step_patches],
             );
+            // Each worker's episode's scene error, as its actor sees the scene
+            // (`actor_state_noise_m`; `None`: the true state).
+            let scene_errors = self.actor_scene_errors();
             if self.config.critic_sees_state {
                 let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
                 self.critic_norm.update(&raw);
                 let cs = self.critic_norm.normalize(&raw);
-                self.net.critic_from_state(&mut f, &cs);
+                match &scene_errors {
+                    // Only SAC's actor reads it (validated): its critics are its own MLPs.
+                    Some(errors) => {
+                        let mut seen = raw.clone();
+                        for (e, row) in errors.iter().zip(seen.chunks_exact_mut(STATE_DIM)) {
+                            e.apply(row);
+                        }
+                        let seen = self.critic_norm.normalize(&seen);
+                        self.net.critic_from_state(&mut f, &seen);
+                    }
+                    None => self.net.critic_from_state(&mut f, &cs),
+                }
                 critic_state_all.extend_from_slice(&cs);
             }
             let mut actions = if rho > 0.0 {
@@ -2137,13 +2171,20 @@ impl Trainer {
                         Some(f) => &f.state,
                         None => &o.obs.state,
                     };
-                    sac.replay.push(
-                        &before[i],
-                        &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM],
-                        learn_reward[i],
-                        next,
-                        o.terminated,
-                    );
+                    let a = &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+                    match &scene_errors {
+                        Some(errors) => sac.replay.push_seen(
+                            &before[i],
+                            a,
+                            learn_reward[i],
+                            next,
+                            o.terminated,
+                            &errors[i],
+                        ),
+                        None => sac
+                            .replay
+                            .push(&before[i], a, learn_reward[i], next, o.terminated),
+                    }
                 }
             }
             for (i, o) in out.into_iter().enumerate() {
@@ -2214,6 +2255,24 @@ impl Trainer {
             noise_links,
             transitions: trans,
             finished,
+        })
+    }
+
+    /// Each worker's scene error for its actor (`actor_state_noise_m`; `None` when off): a
+    /// function of the worker's episode (its reset's generator), so a restored run sees the
+    /// same errors without storing them.
+    fn actor_scene_errors(&self) -> Option<Vec<corvid_env::scene_noise::SceneError>> {
+        let sigma = self.config.actor_state_noise_m;
+        (sigma > 0.0).then(|| {
+            let noise = corvid_env::scene_noise::StateNoise {
+                sigma_m: sigma,
+                per_step: false,
+            };
+            self.venv
+                .logs()
+                .iter()
+                .map(|log| noise.for_episode(&log.rng_at_reset))
+                .collect()
         })
     }
 
@@ -2546,6 +2605,13 @@ mod tests {
             ),
             (
                 TrainConfig {
+                    actor_state_noise_m: -0.01,
+                    ..state.clone()
+                },
+                "actor_state_noise_m",
+            ),
+            (
+                TrainConfig {
                     sac_tau: f32::NAN,
                     ..state.clone()
                 },
@@ -2596,6 +2662,55 @@ mod tests {
         assert!(m[0].sac_alpha.is_nan() && m[1].sac_alpha.is_finite());
         let sac = t.sac.as_ref().unwrap();
         assert_eq!((sac.replay.len(), sac.steps), (40, 2));
+    }
+
+    #[test]
+    fn the_actor_reads_each_episodes_scene_through_its_error_and_the_replay_keeps_the_truth() {
+        let run = |sigma: f32| {
+            let mut t = Trainer::new(TrainConfig {
+                learner: Learner::Sac,
+                critic_sees_state: true,
+                actor_sees_state: true,
+                normalize_rewards: false,
+                num_steps: 10,
+                workers: vec!["T".into(), "I".into()],
+                sac_hidden: 16,
+                sac_batch: 8,
+                sac_learning_starts: 30,
+                sac_gradient_steps: 1,
+                actor_state_noise_m: sigma,
+                ..Default::default()
+            })
+            .unwrap();
+            for _ in 0..3 {
+                t.update().unwrap();
+            }
+            t.sac.take().unwrap().replay
+        };
+        let (seen, exact) = (run(0.03), run(0.0));
+        const W: usize = corvid_env::scene_noise::SCENE_ERROR_DIM;
+        assert!(exact.scene_errors.is_empty());
+        assert_eq!(seen.scene_errors.len(), seen.len() * W);
+        // Rows alternate between the two workers; 30 steps are inside one episode each, so
+        // each worker's error is one draw, its own.
+        let row = |k: usize| &seen.scene_errors[k * W..(k + 1) * W];
+        for k in 2..seen.len() {
+            assert_eq!(row(k), row(k % 2));
+        }
+        assert_ne!(row(0), row(1));
+        assert!(row(0).iter().all(|e| *e != 0.0 && e.abs() < 0.5));
+        // The replay holds the true states (the same resets), and the actor acted on what it
+        // saw: the same draws give other actions.
+        assert_eq!(seen.states[..STATE_DIM], exact.states[..STATE_DIM]);
+        assert_ne!(seen.actions[..ACTION_DIM], exact.actions[..ACTION_DIM]);
+        // Only SAC keeps the errors.
+        let e = TrainConfig {
+            actor_state_noise_m: 0.01,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("actor_state_noise_m"), "{e}");
     }
 
     /// A small SAC run with two demonstrations in the action mode `cfg` asks for, and the
