@@ -7,7 +7,9 @@
 //! ≈ 5 mm (`corvid eval --state-noise-m`). This says whether the trunk can do better when
 //! perception is all it is trained for.
 //!
-//!     RAYON_NUM_THREADS=1 cargo run --release -p corvid-rl --example perception_fit -- [TRAIN_EPISODES] [STEPS] [LR]
+//!     RAYON_NUM_THREADS=1 cargo run --release -p corvid-rl --example perception_fit -- [TRAIN_EPISODES] [STEPS] [LR] [cosine]
+//!
+//! With `cosine` the learning rate falls from LR to 0 along a half cosine over the steps.
 
 use corvid_env::expert::Expert;
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
@@ -112,15 +114,17 @@ fn main() {
     let train_eps: u64 = args.get(1).map_or(80, |a| a.parse().unwrap());
     let steps: usize = args.get(2).map_or(3000, |a| a.parse().unwrap());
     let lr: f32 = args.get(3).map_or(3e-4, |a| a.parse().unwrap());
+    let cosine = args.get(4).is_some_and(|a| a == "cosine");
     let targets = AuxTargets::new(AuxTargetSet::SceneAndPinch);
     let t0 = std::time::Instant::now();
     let train = collect(0..train_eps, 4, &targets);
     let test = collect(10_000..10_016, 8, &targets);
     println!(
-        "{} training and {} held-out frames in {:.0} s; Adam lr {lr}, batch 32",
+        "{} training and {} held-out frames in {:.0} s; Adam lr {lr}{}, batch 32",
         train.len(),
         test.len(),
-        t0.elapsed().as_secs_f32()
+        t0.elapsed().as_secs_f32(),
+        if cosine { " (cosine decay)" } else { "" }
     );
     let mut norm = RunningNorm::new(PROPRIO_IN);
     for s in &train {
@@ -142,6 +146,10 @@ fn main() {
     let k = config.aux_outputs;
     report(&net, &norm, &test, 0, "held-out");
     for step in 1..=steps {
+        if cosine {
+            let done = (step - 1) as f32 / steps as f32;
+            adam.lr = lr * 0.5 * (1.0 + (std::f32::consts::PI * done).cos());
+        }
         let idx: Vec<usize> = (0..b)
             .map(|_| rng.below(train.len() as u64) as usize)
             .collect();
