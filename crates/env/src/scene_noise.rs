@@ -50,7 +50,7 @@ impl StateNoise {
     /// A draw from `rng`.
     pub fn draw(&self, rng: &mut Rng) -> SceneError {
         let s = self.sigma_m;
-        let mut n = || standard_normal(rng);
+        let mut n = || rng.standard_normal();
         SceneError {
             tool: [s * n(), s * n()],
             turn_rad: s / STATE_NOISE_LEVER_M * n(),
@@ -116,13 +116,6 @@ impl SceneError {
             object: [r[3], r[4]],
         }
     }
-}
-
-/// A standard normal draw (Box–Muller).
-fn standard_normal(rng: &mut Rng) -> f32 {
-    let u1 = rng.unit().max(1e-12);
-    let u2 = rng.unit();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]

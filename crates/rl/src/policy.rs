@@ -5,11 +5,9 @@ use corvid_env::rng::Rng;
 
 const LOG_2PI: f32 = 1.837_877_1; // ln(2π)
 
-/// A standard normal sample (Box–Muller).
+/// A standard normal sample ([`Rng::standard_normal`]).
 pub fn standard_normal(rng: &mut Rng) -> f32 {
-    let u1 = rng.unit().max(1e-12);
-    let u2 = rng.unit();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    rng.standard_normal()
 }
 
 /// The joint offset (rad) that an action of ±1 asks for in the PD action mode
