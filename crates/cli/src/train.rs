@@ -34,7 +34,26 @@ pub(crate) fn cmd_train(
         );
         run
     } else {
-        Run::create(run_dir, load_config(config)?, overrides, checkpoint_every)?
+        Run::create_with_progress(
+            run_dir,
+            load_config(config)?,
+            overrides,
+            checkpoint_every,
+            |r| {
+                let e = &r.held_out;
+                say!(
+                    "perception pretraining {}/{} Adam steps ({} frames, {:.0} s): held-out mse {:.5}, gap error {:.2} cm (pinch < 3 cm) {:.2} cm (3-10 cm) {:.2} cm (held)",
+                    r.step,
+                    r.steps,
+                    r.train_frames,
+                    r.seconds,
+                    r.held_out_mse,
+                    e.gap_cm[0],
+                    e.gap_cm[1],
+                    e.gap_cm[3]
+                );
+            },
+        )?
     };
     let total = run.trainer.config.updates;
     let bar = indicatif::ProgressBar::new(total);

@@ -18,6 +18,7 @@ pub mod linalg;
 pub mod network;
 pub mod normalizer;
 pub mod patch_gram;
+pub mod perception;
 pub mod policy;
 pub mod ppo;
 pub mod rmsprop;

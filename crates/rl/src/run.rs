@@ -154,9 +154,23 @@ impl Run {
     /// Starts a fresh run of `config` (overrides applied) in `dir`, which must not hold a run.
     pub fn create(
         dir: &Path,
+        config: TrainConfig,
+        overrides: Overrides,
+        checkpoint_every: u64,
+    ) -> Result<Run, RunError> {
+        Run::create_with_progress(dir, config, overrides, checkpoint_every, |_| {})
+    }
+
+    /// [`Run::create`], telling `progress` how a perception pretraining
+    /// (`perception_pretrain_steps`) goes. With one, the run folder gets
+    /// `perception_pretrain.csv` (its held-out errors) and a checkpoint at update 0, so a
+    /// resumed run starts from the pretrained network and never repeats the phase.
+    pub fn create_with_progress(
+        dir: &Path,
         mut config: TrainConfig,
         overrides: Overrides,
         checkpoint_every: u64,
+        mut progress: impl FnMut(&crate::trainer::PretrainReport),
     ) -> Result<Run, RunError> {
         check_every(checkpoint_every)?;
         if let Some(u) = overrides.updates {
@@ -184,8 +198,23 @@ impl Run {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let metrics = dir.join("metrics.csv");
         std::fs::write(&metrics, METRIC_COLUMNS.join(",") + "\n").map_err(io(&metrics))?;
-        let trainer = Trainer::new(config)?;
-        Run::open(dir, trainer, &[], checkpoint_every)
+        let mut trainer = Trainer::new(config)?;
+        let pretrain = trainer.config.perception_pretrain_steps > 0;
+        if pretrain {
+            let path = dir.join(PRETRAIN_CSV);
+            let mut rows = String::from(PRETRAIN_COLUMNS);
+            rows.push('\n');
+            trainer.pretrain_perception(|r| {
+                rows += &pretrain_row(r);
+                progress(r);
+            })?;
+            std::fs::write(&path, rows).map_err(io(&path))?;
+        }
+        let mut run = Run::open(dir, trainer, &[], checkpoint_every)?;
+        if pretrain {
+            run.checkpoint()?;
+        }
+        Ok(run)
     }
 
     /// Continues the run in `dir` from its latest checkpoint, with the config saved in it
@@ -318,6 +347,33 @@ impl Run {
         let tb_dir = self.dir.join("tb");
         self.tb.flush().map_err(io(&tb_dir))
     }
+}
+
+/// The perception pretraining's log in the run folder.
+pub const PRETRAIN_CSV: &str = "perception_pretrain.csv";
+
+/// Its columns: the Adam step, the frames, seconds, the held-out mean squared error per
+/// target, and the median held-out errors (cm) of the handle minus the pinch and of the handle,
+/// by the pinch's distance from the handle (`crate::perception::ERROR_BINS`).
+pub const PRETRAIN_COLUMNS: &str = "step,train_frames,held_out_frames,seconds,held_out_mse,gap_cm_below_3cm,gap_cm_3_to_10cm,gap_cm_above_10cm,gap_cm_held,handle_cm_below_3cm,handle_cm_3_to_10cm,handle_cm_above_10cm,handle_cm_held";
+
+fn pretrain_row(r: &crate::trainer::PretrainReport) -> String {
+    let e = &r.held_out;
+    let cells: Vec<String> = e
+        .gap_cm
+        .iter()
+        .chain(&e.handle_cm)
+        .map(|v| format!("{v:.3}"))
+        .collect();
+    format!(
+        "{},{},{},{:.1},{:.6},{}\n",
+        r.step,
+        r.train_frames,
+        r.held_out_frames,
+        r.seconds,
+        r.held_out_mse,
+        cells.join(",")
+    )
 }
 
 fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
@@ -558,6 +614,48 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(bad.contains("<test>") && bad.contains("kfac_lr"), "{bad}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_perception_pretraining_runs_once_and_its_checkpoint_holds_it() {
+        let root = std::env::temp_dir().join(format!("corvid-run-pre-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let cfg = TrainConfig {
+            updates: 2,
+            num_steps: 2,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::A2c,
+            aux_state_coef: 1.0,
+            perception_pretrain_steps: 6,
+            perception_pretrain_episodes: 2,
+            perception_pretrain_batch: 4,
+            ..TrainConfig::default()
+        };
+        let fresh = Trainer::new(cfg.clone()).unwrap().net;
+        let (a, b) = (root.join("a"), root.join("b"));
+        let mut reports = Vec::new();
+        let run = Run::create_with_progress(&a, cfg.clone(), Overrides::default(), 2, |r| {
+            reports.push(r.step)
+        })
+        .unwrap();
+        assert_eq!(reports, vec![0, 1, 2, 3, 4, 5, 6]);
+        // The phase changed the trunk, and it is deterministic.
+        assert_ne!(run.trainer.net.conv1.weight, fresh.conv1.weight);
+        let again = Run::create(&b, cfg.clone(), Overrides::default(), 2).unwrap();
+        assert_eq!(run.trainer.net.conv1.weight, again.trainer.net.conv1.weight);
+        assert_eq!(run.trainer.norm, again.trainer.norm);
+        // Its log, and the checkpoint at update 0 that a resumed run starts from.
+        let csv = std::fs::read_to_string(a.join(PRETRAIN_CSV)).unwrap();
+        assert_eq!(csv.lines().next().unwrap(), PRETRAIN_COLUMNS);
+        assert_eq!(csv.lines().count(), 8);
+        let resumed = Run::resume(&a, Overrides::default(), 2).unwrap();
+        assert_eq!(resumed.updates_done(), 0);
+        assert_eq!(
+            resumed.trainer.net.conv1.weight,
+            run.trainer.net.conv1.weight
+        );
+        assert_eq!(resumed.trainer.norm, run.trainer.norm);
         let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -601,6 +601,36 @@ pub struct TrainConfig {
     /// See `dagger_replay_keep_every` (0 = no steps kept beyond the thinning's).
     #[serde(default)]
     pub dagger_replay_keep_first: u32,
+    /// Perception pretraining (a training aid, not the paper's; 0 = off): before the first
+    /// update, this many Adam steps fit the pixel trunk and the auxiliary head
+    /// (`aux_state_coef` > 0, `aux_state_targets`) to the auxiliary targets alone, on frames
+    /// of `perception_pretrain_episodes` scripted-expert episodes (every 4th step; every odd
+    /// episode with N(0, 0.5²) on the torques), the rate falling from `perception_pretrain_lr`
+    /// to 0 along a half cosine (`crate::perception`). Why: DAgger's students see the
+    /// handle-to-pinch gap to 4–6 cm, the teacher needs ≈ 5 mm, and the trunk trained for
+    /// perception alone reached ≈ 1.5 cm (LEARNER_NOTES, session 25). It runs once, when the
+    /// run is created; the run's checkpoint at update 0 holds its result and the run folder's
+    /// `perception_pretrain.csv` its held-out errors.
+    #[serde(default)]
+    pub perception_pretrain_steps: u64,
+    /// See `perception_pretrain_steps`: the expert episodes whose frames are fitted (1 in 64,
+    /// at least 2, more are held out for the report). ≈ 84 frames an episode, 32 KB each.
+    #[serde(default)]
+    pub perception_pretrain_episodes: u64,
+    /// See `perception_pretrain_steps`: Adam's learning rate at the first step.
+    #[serde(default = "perception_default_lr")]
+    pub perception_pretrain_lr: f32,
+    /// See `perception_pretrain_steps`: frames per Adam step.
+    #[serde(default = "perception_default_batch")]
+    pub perception_pretrain_batch: usize,
+}
+
+fn perception_default_lr() -> f32 {
+    1e-3
+}
+
+fn perception_default_batch() -> usize {
+    32
 }
 
 fn one_u32() -> u32 {
@@ -918,6 +948,10 @@ impl Default for TrainConfig {
             dagger_replay_batch: dagger_default_replay_batch(),
             dagger_replay_keep_every: 1,
             dagger_replay_keep_first: 0,
+            perception_pretrain_steps: 0,
+            perception_pretrain_episodes: 0,
+            perception_pretrain_lr: perception_default_lr(),
+            perception_pretrain_batch: perception_default_batch(),
         }
     }
 }
@@ -1319,6 +1353,25 @@ impl TrainConfig {
                     .into(),
             );
         }
+        if self.perception_pretrain_steps > 0 {
+            if aux == 0.0 {
+                return Err("perception_pretrain_steps fits the auxiliary head: set aux_state_coef > 0 (and aux_state_targets)".into());
+            }
+            if self.perception_pretrain_episodes == 0 {
+                return Err("perception_pretrain_steps needs perception_pretrain_episodes > 0 (the expert episodes whose frames it fits)".into());
+            }
+            let lr = self.perception_pretrain_lr;
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(format!(
+                    "perception_pretrain_lr must be a number > 0, got {lr}"
+                ));
+            }
+            if self.perception_pretrain_batch == 0 {
+                return Err("perception_pretrain_batch must be ≥ 1".into());
+            }
+        } else if self.perception_pretrain_episodes > 0 {
+            return Err("perception_pretrain_episodes is the pretraining's data; set perception_pretrain_steps > 0".into());
+        }
         if aux > 0.0 && self.learner != Learner::A2c {
             return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
         }
@@ -1614,6 +1667,28 @@ pub struct Phases {
     pub kl: f32,
 }
 
+/// Mixed into the run's seed for the perception pretraining's batch draws.
+const PRETRAIN_BATCH_SALT: u64 = 0x9E2C_BA7C_0000_0000;
+
+/// A progress report of [`Trainer::pretrain_perception`].
+#[derive(Debug, Clone)]
+pub struct PretrainReport {
+    /// Adam steps done.
+    pub step: u64,
+    /// Adam steps in all.
+    pub steps: u64,
+    /// Frames fitted.
+    pub train_frames: usize,
+    /// Frames held out (other episodes) for the report.
+    pub held_out_frames: usize,
+    /// The auxiliary head's mean squared error per target on the held-out frames.
+    pub held_out_mse: f32,
+    /// Its median errors on the held-out frames, by the pinch's distance from the handle.
+    pub held_out: crate::perception::PerceptionErrors,
+    /// Seconds since the phase began (collection included).
+    pub seconds: f64,
+}
+
 /// A training run in memory.
 pub struct Trainer {
     /// Settings.
@@ -1826,6 +1901,70 @@ impl Trainer {
                 Vec::new()
             },
         })
+    }
+
+    /// Perception pretraining (`perception_pretrain_steps`; [`crate::perception`]): fits the
+    /// network's trunk and auxiliary head to the auxiliary targets on the scripted expert's
+    /// frames, and sets the proprioception normaliser to their statistics. `report` hears the
+    /// held-out errors before the first step, every twentieth of the steps and after the last.
+    /// Deterministic (the frames and the batches are functions of the seed); a no-op when the
+    /// config has none. Run it once, on a fresh trainer, before the first update.
+    pub fn pretrain_perception(
+        &mut self,
+        mut report: impl FnMut(&PretrainReport),
+    ) -> Result<(), EnvError> {
+        let steps = self.config.perception_pretrain_steps;
+        if steps == 0 {
+            return Ok(());
+        }
+        let t0 = std::time::Instant::now();
+        let episodes = self.config.perception_pretrain_episodes;
+        let held = crate::perception::held_out_episodes(episodes);
+        let train = crate::perception::expert_frames(
+            &self.config,
+            0,
+            episodes,
+            crate::perception::KEEP_EVERY,
+        )?;
+        let test = crate::perception::expert_frames(
+            &self.config,
+            episodes,
+            held,
+            2 * crate::perception::KEEP_EVERY,
+        )?;
+        self.norm = crate::perception::proprio_norm(&train);
+        let set = self.config.aux_state_targets;
+        let norm = self.norm.clone();
+        let every = (steps / 20).max(1);
+        let mut tell = |step: u64, net: &Network| {
+            report(&PretrainReport {
+                step,
+                steps,
+                train_frames: train.len(),
+                held_out_frames: test.len(),
+                held_out_mse: crate::perception::aux_mse(net, &norm, &test),
+                held_out: crate::perception::perception_errors(net, &norm, &test, set),
+                seconds: t0.elapsed().as_secs_f64(),
+            })
+        };
+        tell(0, &self.net);
+        let mut rng = Rng::new(self.config.seed ^ PRETRAIN_BATCH_SALT);
+        crate::perception::fit(
+            &mut self.net,
+            &norm,
+            &train,
+            steps,
+            self.config.perception_pretrain_lr,
+            true,
+            self.config.perception_pretrain_batch,
+            &mut rng,
+            |step, net| {
+                if step % every == 0 || step == steps {
+                    tell(step, net);
+                }
+            },
+        );
+        Ok(())
     }
 
     fn batch_inputs(&self, pixels: &[Vec<u8>], proprio: &[Vec<f32>]) -> (Vec<u8>, Vec<f32>) {
@@ -3257,6 +3396,59 @@ mod tests {
             ..Default::default()
         };
         assert!(stray.validate().unwrap_err().contains("aux_state_coef"));
+    }
+
+    #[test]
+    fn a_perception_pretraining_needs_its_head_its_data_and_a_rate() {
+        let on = TrainConfig {
+            aux_state_coef: 1.0,
+            learner: Learner::A2c,
+            perception_pretrain_steps: 10,
+            perception_pretrain_episodes: 2,
+            ..Default::default()
+        };
+        on.validate().unwrap();
+        for (bad, what) in [
+            (
+                TrainConfig {
+                    aux_state_coef: 0.0,
+                    learner: Learner::Acktr,
+                    ..on.clone()
+                },
+                "aux_state_coef",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_episodes: 0,
+                    ..on.clone()
+                },
+                "perception_pretrain_episodes",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_lr: f32::NAN,
+                    ..on.clone()
+                },
+                "perception_pretrain_lr",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_batch: 0,
+                    ..on.clone()
+                },
+                "perception_pretrain_batch",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_steps: 0,
+                    ..on.clone()
+                },
+                "perception_pretrain_steps",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(what), "{what}: {e}");
+        }
     }
 
     #[test]

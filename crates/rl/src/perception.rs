@@ -1,0 +1,328 @@
+//! Perception pretraining (`perception_pretrain_steps`; a declared training aid of issue 12,
+//! not the paper's): before the first update, the pixel network's trunk and auxiliary head
+//! are fitted to the auxiliary targets alone (Adam, the learning rate falling to 0 along a
+//! half cosine) on frames of the scripted expert's episodes, half of them with its torques
+//! perturbed so that the states spread off its path.
+//!
+//! Why: every DAgger student collapsed once the teacher stopped steering, and session 25
+//! measured why. The state teacher needs the handle-to-pinch gap to ≈ 5 mm; a DAgger
+//! student's trunk, which learns perception only through the imitation and a weak auxiliary
+//! loss, sees it to 4–6 cm, while the same trunk trained for perception alone reached ≈ 1.5 cm
+//! with 107,167 frames (LEARNER_NOTES, session 25; `results/pixel_perception`). This phase
+//! gives a DAgger (or any pixel) run that trunk to start from.
+//!
+//! The frames are a function of the run's seed and settings alone, so the phase is
+//! deterministic; it runs once, when the run is created (`run::Run::create`), and the run's
+//! first checkpoint (update 0) holds its result, so a resumed run never repeats it.
+
+use rayon::prelude::*;
+
+use corvid_env::expert::Expert;
+use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
+use corvid_env::rng::Rng;
+use corvid_env::state_obs::state_vector;
+use corvid_env::{Env, EnvError, ToolChoice, STATE_DIM, STATE_NAMES};
+
+use crate::aux_state::{AuxTargetSet, AuxTargets};
+use crate::network::{Network, ACTION_DIM, PROPRIO_IN};
+use crate::normalizer::RunningNorm;
+use crate::sac::Adam;
+use crate::trainer::TrainConfig;
+
+/// Mixed into the run's seed for the pretraining episodes' env seeds (apart from the
+/// workers' episodes, seeded from `seed · 1000`, and the SAC demonstrations').
+const PERCEPTION_SEED_SALT: u64 = 0x9E2C_E970_0000_0000;
+
+/// One frame in `KEEP_EVERY` steps of an episode is kept: consecutive stacks share three of
+/// their four frames, so denser frames add little.
+pub const KEEP_EVERY: u32 = 4;
+
+/// The torque noise (standard deviation, on actions in [−1, 1]) of the perturbed half of the
+/// episodes. Session 25's fits used it: it spreads the arm's states off the expert's path
+/// without stopping most episodes from grasping.
+pub const PERTURBED_TORQUE_SD: f32 = 0.5;
+
+/// One pretraining frame: the stacked observation, the auxiliary targets, and the pinch's
+/// distance from the handle (m; −1 while the claws hold the tool) for the held-out report.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// The stacked RGB frames, as the policy reads them.
+    pub pixels: Vec<u8>,
+    /// The stacked proprioception, raw.
+    pub proprio: Vec<f32>,
+    /// The auxiliary head's targets of the frame's state.
+    pub targets: Vec<f32>,
+    /// The pinch's distance from the handle (m), or −1 with the tool held.
+    pub gap_m: f32,
+}
+
+fn state_index(name: &str) -> usize {
+    STATE_NAMES
+        .iter()
+        .position(|n| *n == name)
+        .unwrap_or_else(|| panic!("{name} is not in STATE_NAMES")) // constant names, tested
+}
+
+/// The frames of one scripted-expert episode from the reset of env seed `seed`, with the
+/// torques perturbed by N(0, `torque_sd`²). Every episode counts, failed ones too: perception
+/// is wanted wherever the arm goes.
+pub fn expert_episode_frames(
+    config: &TrainConfig,
+    tool: ToolChoice,
+    seed: u64,
+    torque_sd: f32,
+    keep_every: u32,
+    targets: &AuxTargets,
+) -> Result<Vec<Frame>, EnvError> {
+    let mut env = Env::new(tool);
+    env.set_start_settings(config.start_settings())?;
+    let (obs, mut info) = env.reset(Some(seed), None)?;
+    let mut stack = FrameStack::new(PAPER_STACK);
+    let mut stacked = stack.reset(&obs);
+    let mut expert = Expert::new();
+    let mut noise = Rng::new(seed ^ PERCEPTION_SEED_SALT);
+    let (pinch, handle) = (
+        [state_index("pinch_x_m"), state_index("pinch_y_m")],
+        [state_index("handle_x_m"), state_index("handle_y_m")],
+    );
+    let mut out = Vec::new();
+    loop {
+        if info.step % keep_every == 0 {
+            let v: [f32; STATE_DIM] = state_vector(&info);
+            out.push(Frame {
+                pixels: stacked.pixels.clone(),
+                proprio: stacked.proprio.clone(),
+                targets: targets.targets(&v),
+                gap_m: if info.grasping {
+                    -1.0
+                } else {
+                    (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]])
+                },
+            });
+        }
+        let shape = env
+            .tool_shape()
+            .cloned()
+            .expect("an env mid-episode has its tool"); // reset above
+        let mut a = expert.act(&info, &shape);
+        if torque_sd > 0.0 {
+            for x in &mut a[..3] {
+                *x = (*x + torque_sd * crate::policy::standard_normal(&mut noise)).clamp(-1.0, 1.0);
+            }
+        }
+        let step = env.step(&a)?;
+        stacked = stack.push(&step.obs);
+        info = step.info;
+        if step.terminated || step.truncated {
+            return Ok(out);
+        }
+    }
+}
+
+/// The frames of `episodes` expert episodes: episode i is env seed `(seed ^ salt) + first + i`,
+/// its tool the workers' choices taken in turn, every odd episode perturbed. In i's order.
+pub fn expert_frames(
+    config: &TrainConfig,
+    first: u64,
+    episodes: u64,
+    keep_every: u32,
+) -> Result<Vec<Frame>, EnvError> {
+    let tools = config
+        .workers
+        .iter()
+        .map(|w| ToolChoice::parse(w))
+        .collect::<Result<Vec<_>, _>>()?;
+    let targets = AuxTargets::new(config.aux_state_targets);
+    let per_episode: Vec<Vec<Frame>> = (first..first + episodes)
+        .into_par_iter()
+        .map(|i| {
+            let sd = if i % 2 == 1 { PERTURBED_TORQUE_SD } else { 0.0 };
+            expert_episode_frames(
+                config,
+                tools[(i as usize) % tools.len()].clone(),
+                (config.seed ^ PERCEPTION_SEED_SALT).wrapping_add(i),
+                sd,
+                keep_every,
+                &targets,
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(per_episode.into_iter().flatten().collect())
+}
+
+/// Median held-out errors of the auxiliary head, by the pinch's true distance from the handle:
+/// the handle's position (cm) and, with the `scene_and_pinch` targets, the handle minus the
+/// pinch (cm; NaN with `scene`), each with its number of frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PerceptionErrors {
+    /// Bins: pinch < 3 cm from the handle, 3–10 cm, > 10 cm, tool held.
+    pub gap_cm: [f32; 4],
+    /// The handle's position error, same bins.
+    pub handle_cm: [f32; 4],
+    /// Frames in each bin.
+    pub frames: [usize; 4],
+}
+
+/// The bins of [`PerceptionErrors`], as (low, high) on `Frame::gap_m`, and their names.
+pub const ERROR_BINS: [(f32, f32, &str); 4] = [
+    (0.0, 0.03, "< 3 cm"),
+    (0.03, 0.10, "3-10 cm"),
+    (0.10, f32::INFINITY, "> 10 cm"),
+    (-2.0, -0.5, "held"),
+];
+
+fn median(v: &mut [f32]) -> f32 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
+}
+
+/// The head's errors on `frames` (`set` names the head's targets).
+pub fn perception_errors(
+    net: &Network,
+    norm: &RunningNorm,
+    frames: &[Frame],
+    set: AuxTargetSet,
+) -> PerceptionErrors {
+    let mut gap: [Vec<f32>; 4] = Default::default();
+    let mut handle: [Vec<f32>; 4] = Default::default();
+    let k = net.config.aux_outputs;
+    for chunk in frames.chunks(64) {
+        let px: Vec<u8> = chunk
+            .iter()
+            .flat_map(|s| s.pixels.iter().copied())
+            .collect();
+        let pr: Vec<f32> = chunk
+            .iter()
+            .flat_map(|s| norm.normalize(&s.proprio))
+            .collect();
+        let f = net.forward(&px, &pr, chunk.len());
+        for (i, frame) in chunk.iter().enumerate() {
+            let Some(bin) = ERROR_BINS
+                .iter()
+                .position(|(lo, hi, _)| frame.gap_m >= *lo && frame.gap_m < *hi)
+            else {
+                continue;
+            };
+            let (p, t) = (&f.aux[i * k..(i + 1) * k], &frame.targets);
+            handle[bin].push(100.0 * (p[4] - t[4]).hypot(p[5] - t[5]));
+            if set == AuxTargetSet::SceneAndPinch {
+                // The gap's targets are in dm.
+                gap[bin].push(10.0 * (p[10] - t[10]).hypot(p[11] - t[11]));
+            }
+        }
+    }
+    let mut out = PerceptionErrors {
+        gap_cm: [f32::NAN; 4],
+        handle_cm: [f32::NAN; 4],
+        frames: [0; 4],
+    };
+    for b in 0..4 {
+        out.frames[b] = handle[b].len();
+        out.handle_cm[b] = median(&mut handle[b]);
+        out.gap_cm[b] = median(&mut gap[b]);
+    }
+    out
+}
+
+/// The mean squared error of the head on `frames`, per target (the auxiliary loss's scale).
+pub fn aux_mse(net: &Network, norm: &RunningNorm, frames: &[Frame]) -> f32 {
+    let k = net.config.aux_outputs;
+    let mut sum = 0.0f64;
+    for chunk in frames.chunks(64) {
+        let px: Vec<u8> = chunk
+            .iter()
+            .flat_map(|s| s.pixels.iter().copied())
+            .collect();
+        let pr: Vec<f32> = chunk
+            .iter()
+            .flat_map(|s| norm.normalize(&s.proprio))
+            .collect();
+        let f = net.forward(&px, &pr, chunk.len());
+        for (i, frame) in chunk.iter().enumerate() {
+            for j in 0..k {
+                sum += ((f.aux[i * k + j] - frame.targets[j]) as f64).powi(2);
+            }
+        }
+    }
+    (sum / (frames.len() * k).max(1) as f64) as f32
+}
+
+/// The proprioception normaliser's statistics of `frames` (the policy's own normaliser goes
+/// on from them).
+pub fn proprio_norm(frames: &[Frame]) -> RunningNorm {
+    let mut norm = RunningNorm::new(PROPRIO_IN);
+    for f in frames {
+        norm.update(&f.proprio);
+    }
+    norm
+}
+
+/// Fits `net`'s trunk and auxiliary head to the targets of `frames`: `steps` Adam steps on
+/// batches of `batch` frames drawn with replacement by `rng`, the learning rate falling from
+/// `lr` to 0 along a half cosine with `cosine` (the phase's), else constant. The policy and
+/// value heads get no gradient. `each(step)` is called after every step (for progress and
+/// held-out reports).
+#[allow(clippy::too_many_arguments)]
+pub fn fit(
+    net: &mut Network,
+    norm: &RunningNorm,
+    frames: &[Frame],
+    steps: u64,
+    lr: f32,
+    cosine: bool,
+    batch: usize,
+    rng: &mut Rng,
+    mut each: impl FnMut(u64, &Network),
+) {
+    assert!(
+        !frames.is_empty() && net.config.aux_outputs > 0,
+        "fit needs frames and an auxiliary head" // validated by the config
+    );
+    let shapes: Vec<(String, usize)> = net
+        .params()
+        .into_iter()
+        .map(|(n, p)| (n, p.len()))
+        .collect();
+    let mut adam = Adam::new(lr, &shapes);
+    let k = net.config.aux_outputs;
+    let zeros_a = vec![0.0; batch * ACTION_DIM];
+    let zeros_v = vec![0.0; batch];
+    for step in 1..=steps {
+        if cosine {
+            let done = (step - 1) as f32 / steps as f32;
+            adam.lr = lr * 0.5 * (1.0 + (std::f32::consts::PI * done).cos());
+        }
+        let idx: Vec<usize> = (0..batch)
+            .map(|_| rng.below(frames.len() as u64) as usize)
+            .collect();
+        let px: Vec<u8> = idx
+            .iter()
+            .flat_map(|&i| frames[i].pixels.iter().copied())
+            .collect();
+        let pr: Vec<f32> = idx
+            .iter()
+            .flat_map(|&i| norm.normalize(&frames[i].proprio))
+            .collect();
+        let f = net.forward(&px, &pr, batch);
+        let mut d_aux = vec![0.0; batch * k];
+        for (r, &i) in idx.iter().enumerate() {
+            for j in 0..k {
+                d_aux[r * k + j] = 2.0 * (f.aux[r * k + j] - frames[i].targets[j]) / batch as f32;
+            }
+        }
+        let grads = net.backward_with_aux(&f, &zeros_a, &zeros_a, &zeros_v, &d_aux);
+        adam.step(&grads.named, |name, delta| {
+            if let Some(p) = net.param_mut(name) {
+                for (p, d) in p.iter_mut().zip(delta) {
+                    *p += d;
+                }
+            }
+        });
+        each(step, net);
+    }
+}
+
+/// The episodes held out of the pretraining's fit for its report: one in 64, at least 2.
+pub fn held_out_episodes(episodes: u64) -> u64 {
+    (episodes / 64).max(2)
+}
