@@ -70,14 +70,20 @@ fn main() {
     let mut net = Network::new(net_config, 1);
     let mut rng = Rng::new(7);
     report(&net, &norm, &test, 0, "held-out");
-    perception::fit(
-        &mut net,
-        &norm,
-        &train,
+    let mut pool = perception::FramePool::from_frames(train.clone());
+    let settings = perception::FitSettings {
         steps,
         lr,
         cosine,
-        32,
+        batch: 32,
+        new_episode_every: 0,
+    };
+    perception::fit(
+        &mut net,
+        &norm,
+        &mut pool,
+        &config,
+        settings,
         &mut rng,
         |step, net| {
             if step % 2000 == 0 || step == steps {
@@ -92,5 +98,6 @@ fn main() {
                 println!("    ({:.0} s)", t0.elapsed().as_secs_f32());
             }
         },
-    );
+    )
+    .unwrap();
 }

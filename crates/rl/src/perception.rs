@@ -119,21 +119,22 @@ pub fn expert_episode_frames(
     }
 }
 
-/// The frames of `episodes` expert episodes: episode i is env seed `(seed ^ salt) + first + i`,
-/// its tool the workers' choices taken in turn, every odd episode perturbed. In i's order.
-pub fn expert_frames(
+/// The frames of `episodes` expert episodes, one list each: episode i is env seed
+/// `(seed ^ salt) + i` for i in `first..first + episodes`, its tool the workers' choices
+/// taken in turn, every odd episode perturbed. In i's order.
+pub fn expert_episodes(
     config: &TrainConfig,
     first: u64,
     episodes: u64,
     keep_every: u32,
-) -> Result<Vec<Frame>, EnvError> {
+) -> Result<Vec<Vec<Frame>>, EnvError> {
     let tools = config
         .workers
         .iter()
         .map(|w| ToolChoice::parse(w))
         .collect::<Result<Vec<_>, _>>()?;
     let targets = AuxTargets::new(config.aux_state_targets);
-    let per_episode: Vec<Vec<Frame>> = (first..first + episodes)
+    (first..first + episodes)
         .into_par_iter()
         .map(|i| {
             let sd = if i % 2 == 1 { PERTURBED_TORQUE_SD } else { 0.0 };
@@ -146,8 +147,20 @@ pub fn expert_frames(
                 &targets,
             )
         })
-        .collect::<Result<_, _>>()?;
-    Ok(per_episode.into_iter().flatten().collect())
+        .collect()
+}
+
+/// [`expert_episodes`], the episodes' frames in one list.
+pub fn expert_frames(
+    config: &TrainConfig,
+    first: u64,
+    episodes: u64,
+    keep_every: u32,
+) -> Result<Vec<Frame>, EnvError> {
+    Ok(expert_episodes(config, first, episodes, keep_every)?
+        .into_iter()
+        .flatten()
+        .collect())
 }
 
 /// Median held-out errors of the auxiliary head, by the pinch's true distance from the handle:
@@ -249,7 +262,7 @@ pub fn aux_mse(net: &Network, norm: &RunningNorm, frames: &[Frame]) -> f32 {
 
 /// The proprioception normaliser's statistics of `frames` (the policy's own normaliser goes
 /// on from them).
-pub fn proprio_norm(frames: &[Frame]) -> RunningNorm {
+pub fn proprio_norm<'a>(frames: impl IntoIterator<Item = &'a Frame>) -> RunningNorm {
     let mut norm = RunningNorm::new(PROPRIO_IN);
     for f in frames {
         norm.update(&f.proprio);
@@ -257,25 +270,139 @@ pub fn proprio_norm(frames: &[Frame]) -> RunningNorm {
     norm
 }
 
-/// Fits `net`'s trunk and auxiliary head to the targets of `frames`: `steps` Adam steps on
-/// batches of `batch` frames drawn with replacement by `rng`, the learning rate falling from
-/// `lr` to 0 along a half cosine with `cosine` (the phase's), else constant. The policy and
-/// value heads get no gradient. `each(step)` is called after every step (for progress and
-/// held-out reports).
-#[allow(clippy::too_many_arguments)]
+/// The frames a fit draws from: whole episodes, in slots. With streaming
+/// ([`FitSettings::new_episode_every`]) the oldest slot is replaced by a fresh expert episode
+/// now and then, so a long fit sees many more distinct frames than memory holds (session
+/// 25's fits overfitted: their training-set errors were ⅔ of the held-out ones).
+#[derive(Debug, Clone)]
+pub struct FramePool {
+    slots: Vec<Vec<Frame>>,
+    /// Each slot's first frame's index in the pool's frame order (for uniform draws).
+    starts: Vec<usize>,
+    total: usize,
+    /// The next episode index a refresh plays (see [`expert_frames`]).
+    next_episode: u64,
+    /// The slot the next refresh replaces.
+    oldest: usize,
+}
+
+impl FramePool {
+    /// A pool of one slot holding `frames` (it cannot be refreshed).
+    pub fn from_frames(frames: Vec<Frame>) -> FramePool {
+        FramePool::from_slots(vec![frames], u64::MAX)
+    }
+
+    /// The frames of expert episodes `0..episodes` ([`expert_frames`]), one slot each;
+    /// refreshes play episodes from [`STREAM_FIRST_EPISODE`] on.
+    pub fn expert(config: &TrainConfig, episodes: u64) -> Result<FramePool, EnvError> {
+        let slots = expert_episodes(config, 0, episodes, KEEP_EVERY)?;
+        Ok(FramePool::from_slots(slots, STREAM_FIRST_EPISODE))
+    }
+
+    fn from_slots(slots: Vec<Vec<Frame>>, next_episode: u64) -> FramePool {
+        let mut pool = FramePool {
+            slots,
+            starts: Vec::new(),
+            total: 0,
+            next_episode,
+            oldest: 0,
+        };
+        pool.index();
+        pool
+    }
+
+    fn index(&mut self) {
+        self.starts.clear();
+        self.total = 0;
+        for s in &self.slots {
+            self.starts.push(self.total);
+            self.total += s.len();
+        }
+    }
+
+    /// The frames held now.
+    pub fn len(&self) -> usize {
+        self.total
+    }
+
+    /// Whether the pool holds no frame.
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+
+    /// Every frame held, slot by slot.
+    pub fn frames(&self) -> impl Iterator<Item = &Frame> {
+        self.slots.iter().flatten()
+    }
+
+    /// A frame drawn uniformly by `rng` (one `below` draw: a one-slot pool draws as an index
+    /// into its frames).
+    pub fn draw(&self, rng: &mut Rng) -> &Frame {
+        let r = rng.below(self.total as u64) as usize;
+        let slot = self.starts.partition_point(|&s| s <= r) - 1;
+        &self.slots[slot][r - self.starts[slot]]
+    }
+
+    /// Replaces the oldest slot by the frames of the next expert episode.
+    pub fn refresh(&mut self, config: &TrainConfig) -> Result<(), EnvError> {
+        assert!(
+            self.next_episode != u64::MAX,
+            "a pool of given frames cannot refresh"
+        ); // callers' contract
+        let mut fresh = expert_episodes(config, self.next_episode, 1, KEEP_EVERY)?;
+        self.slots[self.oldest] = fresh.pop().expect("one episode asked");
+        self.next_episode += 1;
+        self.oldest = (self.oldest + 1) % self.slots.len();
+        self.index();
+        Ok(())
+    }
+
+    /// The fresh episodes played by refreshes so far.
+    pub fn refreshes(&self) -> u64 {
+        if self.next_episode == u64::MAX {
+            0 // given frames
+        } else {
+            self.next_episode - STREAM_FIRST_EPISODE
+        }
+    }
+}
+
+/// The first episode index a streaming pool's refreshes play: far from the initial
+/// episodes and the held-out ones (which follow the initial episodes), so a refresh never
+/// replays either.
+pub const STREAM_FIRST_EPISODE: u64 = 1 << 32;
+
+/// How a fit runs (see [`fit`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitSettings {
+    /// Adam steps.
+    pub steps: u64,
+    /// The learning rate at the first step.
+    pub lr: f32,
+    /// The rate falls to 0 along a half cosine (else constant).
+    pub cosine: bool,
+    /// Frames per step.
+    pub batch: usize,
+    /// Streaming: a fresh expert episode replaces the pool's oldest every this many steps (0 =
+    /// the pool stays as it is).
+    pub new_episode_every: u64,
+}
+
+/// Fits `net`'s trunk and auxiliary head to the targets of `pool`'s frames: Adam steps on
+/// batches drawn uniformly with replacement by `rng`, as `settings` say (with streaming,
+/// `config` plays the fresh episodes). The policy and value heads get no gradient.
+/// `each(step, net)` is called after every step (for progress and held-out reports).
 pub fn fit(
     net: &mut Network,
     norm: &RunningNorm,
-    frames: &[Frame],
-    steps: u64,
-    lr: f32,
-    cosine: bool,
-    batch: usize,
+    pool: &mut FramePool,
+    config: &TrainConfig,
+    settings: FitSettings,
     rng: &mut Rng,
     mut each: impl FnMut(u64, &Network),
-) {
+) -> Result<(), EnvError> {
     assert!(
-        !frames.is_empty() && net.config.aux_outputs > 0,
+        !pool.is_empty() && net.config.aux_outputs > 0,
         "fit needs frames and an auxiliary head" // validated by the config
     );
     let shapes: Vec<(String, usize)> = net
@@ -283,6 +410,13 @@ pub fn fit(
         .into_iter()
         .map(|(n, p)| (n, p.len()))
         .collect();
+    let FitSettings {
+        steps,
+        lr,
+        cosine,
+        batch,
+        new_episode_every,
+    } = settings;
     let mut adam = Adam::new(lr, &shapes);
     let k = net.config.aux_outputs;
     let zeros_a = vec![0.0; batch * ACTION_DIM];
@@ -292,22 +426,20 @@ pub fn fit(
             let done = (step - 1) as f32 / steps as f32;
             adam.lr = lr * 0.5 * (1.0 + (std::f32::consts::PI * done).cos());
         }
-        let idx: Vec<usize> = (0..batch)
-            .map(|_| rng.below(frames.len() as u64) as usize)
-            .collect();
-        let px: Vec<u8> = idx
+        let drawn: Vec<&Frame> = (0..batch).map(|_| pool.draw(rng)).collect();
+        let px: Vec<u8> = drawn
             .iter()
-            .flat_map(|&i| frames[i].pixels.iter().copied())
+            .flat_map(|f| f.pixels.iter().copied())
             .collect();
-        let pr: Vec<f32> = idx
+        let pr: Vec<f32> = drawn
             .iter()
-            .flat_map(|&i| norm.normalize(&frames[i].proprio))
+            .flat_map(|f| norm.normalize(&f.proprio))
             .collect();
         let f = net.forward(&px, &pr, batch);
         let mut d_aux = vec![0.0; batch * k];
-        for (r, &i) in idx.iter().enumerate() {
+        for (r, frame) in drawn.iter().enumerate() {
             for j in 0..k {
-                d_aux[r * k + j] = 2.0 * (f.aux[r * k + j] - frames[i].targets[j]) / batch as f32;
+                d_aux[r * k + j] = 2.0 * (f.aux[r * k + j] - frame.targets[j]) / batch as f32;
             }
         }
         let grads = net.backward_with_aux(&f, &zeros_a, &zeros_a, &zeros_v, &d_aux);
@@ -318,11 +450,71 @@ pub fn fit(
                 }
             }
         });
+        if new_episode_every > 0 && step % new_episode_every == 0 {
+            pool.refresh(config)?;
+        }
         each(step, net);
     }
+    Ok(())
 }
 
 /// The episodes held out of the pretraining's fit for its report: one in 64, at least 2.
 pub fn held_out_episodes(episodes: u64) -> u64 {
     (episodes / 64).max(2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tagged(i: usize) -> Frame {
+        Frame {
+            pixels: vec![],
+            proprio: vec![i as f32],
+            targets: vec![],
+            gap_m: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_pool_of_episodes_draws_as_its_frames_in_one_list_do() {
+        let sizes = [3, 1, 5, 2];
+        let mut slots = Vec::new();
+        let mut n = 0;
+        for s in sizes {
+            slots.push((n..n + s).map(tagged).collect::<Vec<_>>());
+            n += s;
+        }
+        let pool = FramePool::from_slots(slots, STREAM_FIRST_EPISODE);
+        let flat = FramePool::from_frames((0..n).map(tagged).collect());
+        assert_eq!(pool.len(), n);
+        let (mut a, mut b) = (Rng::new(3), Rng::new(3));
+        for _ in 0..200 {
+            assert_eq!(pool.draw(&mut a).proprio, flat.draw(&mut b).proprio);
+        }
+    }
+
+    #[test]
+    fn a_refresh_replaces_the_oldest_episode_by_a_fresh_one_and_repeats() {
+        let config = TrainConfig {
+            aux_state_coef: 1.0,
+            learner: crate::trainer::Learner::A2c,
+            ..TrainConfig::default()
+        };
+        let mut pool = FramePool::expert(&config, 2).unwrap();
+        let first: Vec<Vec<u8>> = pool.slots.iter().map(|s| s[3].pixels.clone()).collect();
+        pool.refresh(&config).unwrap();
+        assert_eq!(pool.refreshes(), 1);
+        assert_ne!(pool.slots[0][3].pixels, first[0], "slot 0 is a new episode");
+        assert_eq!(pool.slots[1][3].pixels, first[1], "slot 1 is kept");
+        assert_eq!(pool.len(), pool.slots[0].len() + pool.slots[1].len());
+        let played = expert_episodes(&config, STREAM_FIRST_EPISODE, 1, KEEP_EVERY).unwrap();
+        assert_eq!(pool.slots[0][3].pixels, played[0][3].pixels);
+        pool.refresh(&config).unwrap();
+        assert_ne!(pool.slots[1][3].pixels, first[1], "then slot 1");
+        let mut again = FramePool::expert(&config, 2).unwrap();
+        again.refresh(&config).unwrap();
+        again.refresh(&config).unwrap();
+        assert_eq!(again.slots[1][5].pixels, pool.slots[1][5].pixels);
+    }
 }

@@ -579,17 +579,17 @@ impl Sac {
             }
             Some(norm.normalize(&v))
         };
-        let (s_actor, s2_actor) = match (seen(&s_raw), seen(&s2_raw)) {
-            (Some(a), Some(b)) => (a, b),
-            _ => (s.clone(), s2.clone()),
-        };
+        // Without scene errors the actor reads the critics' rows themselves (no copy).
+        let (seen_s, seen_s2) = (seen(&s_raw), seen(&s2_raw));
+        let s_actor: &[f32] = seen_s.as_deref().unwrap_or(&s);
+        let s2_actor: &[f32] = seen_s2.as_deref().unwrap_or(&s2);
         let a = gather(|r| &r.actions, ACTION_DIM);
         let r = gather(|r| &r.rewards, 1);
         let term = gather(|r| &r.terminated, 1);
         let alpha = self.alpha();
 
         // ── the critics' target, from the next states and fresh actions ──
-        let (a2, logp2, _) = policy_sample(net, &s2_actor, b, rng);
+        let (a2, logp2, _) = policy_sample(net, s2_actor, b, rng);
         let x2 = concat_rows(&s2, ds, &a2, ACTION_DIM);
         let q1t = self.targets[0].values(x2.clone(), b);
         let q2t = self.targets[1].values(x2, b);
@@ -638,7 +638,7 @@ impl Sac {
         // ── the actor, through the reparameterised sample ──
         let pr = vec![0.0; b * PROPRIO_IN];
         let mut f = net.forward(&[], &pr, b);
-        net.critic_from_state(&mut f, &s_actor);
+        net.critic_from_state(&mut f, s_actor);
         let eps: Vec<f32> = (0..b * ACTION_DIM)
             .map(|_| policy::standard_normal(rng))
             .collect();

@@ -623,6 +623,13 @@ pub struct TrainConfig {
     /// See `perception_pretrain_steps`: frames per Adam step.
     #[serde(default = "perception_default_batch")]
     pub perception_pretrain_batch: usize,
+    /// See `perception_pretrain_steps` (0 = off: the fit draws from the same frames
+    /// throughout): streaming, a fresh expert episode's frames replace the oldest episode's
+    /// every this many Adam steps, so a long fit sees more distinct frames than memory holds
+    /// (each Adam step draws 32; an episode gives ≈ 84). Why: session 25's fits overfitted
+    /// (training-set errors ⅔ of the held-out ones) and each ×4 in frames bought precision.
+    #[serde(default)]
+    pub perception_pretrain_new_episode_every: u64,
 }
 
 fn perception_default_lr() -> f32 {
@@ -952,6 +959,7 @@ impl Default for TrainConfig {
             perception_pretrain_episodes: 0,
             perception_pretrain_lr: perception_default_lr(),
             perception_pretrain_batch: perception_default_batch(),
+            perception_pretrain_new_episode_every: 0,
         }
     }
 }
@@ -1369,8 +1377,10 @@ impl TrainConfig {
             if self.perception_pretrain_batch == 0 {
                 return Err("perception_pretrain_batch must be ≥ 1".into());
             }
-        } else if self.perception_pretrain_episodes > 0 {
-            return Err("perception_pretrain_episodes is the pretraining's data; set perception_pretrain_steps > 0".into());
+        } else if self.perception_pretrain_episodes > 0
+            || self.perception_pretrain_new_episode_every > 0
+        {
+            return Err("perception_pretrain_episodes / perception_pretrain_new_episode_every are the pretraining's data; set perception_pretrain_steps > 0".into());
         }
         if aux > 0.0 && self.learner != Learner::A2c {
             return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
@@ -1920,19 +1930,15 @@ impl Trainer {
         let t0 = std::time::Instant::now();
         let episodes = self.config.perception_pretrain_episodes;
         let held = crate::perception::held_out_episodes(episodes);
-        let train = crate::perception::expert_frames(
-            &self.config,
-            0,
-            episodes,
-            crate::perception::KEEP_EVERY,
-        )?;
+        let mut pool = crate::perception::FramePool::expert(&self.config, episodes)?;
+        let train_frames = pool.len();
         let test = crate::perception::expert_frames(
             &self.config,
             episodes,
             held,
             2 * crate::perception::KEEP_EVERY,
         )?;
-        self.norm = crate::perception::proprio_norm(&train);
+        self.norm = crate::perception::proprio_norm(pool.frames());
         let set = self.config.aux_state_targets;
         let norm = self.norm.clone();
         let every = (steps / 20).max(1);
@@ -1940,7 +1946,7 @@ impl Trainer {
             report(&PretrainReport {
                 step,
                 steps,
-                train_frames: train.len(),
+                train_frames,
                 held_out_frames: test.len(),
                 held_out_mse: crate::perception::aux_mse(net, &norm, &test),
                 held_out: crate::perception::perception_errors(net, &norm, &test, set),
@@ -1949,22 +1955,26 @@ impl Trainer {
         };
         tell(0, &self.net);
         let mut rng = Rng::new(self.config.seed ^ PRETRAIN_BATCH_SALT);
+        let settings = crate::perception::FitSettings {
+            steps,
+            lr: self.config.perception_pretrain_lr,
+            cosine: true,
+            batch: self.config.perception_pretrain_batch,
+            new_episode_every: self.config.perception_pretrain_new_episode_every,
+        };
         crate::perception::fit(
             &mut self.net,
             &norm,
-            &train,
-            steps,
-            self.config.perception_pretrain_lr,
-            true,
-            self.config.perception_pretrain_batch,
+            &mut pool,
+            &self.config,
+            settings,
             &mut rng,
             |step, net| {
                 if step % every == 0 || step == steps {
                     tell(step, net);
                 }
             },
-        );
-        Ok(())
+        )
     }
 
     fn batch_inputs(&self, pixels: &[Vec<u8>], proprio: &[Vec<f32>]) -> (Vec<u8>, Vec<f32>) {
@@ -3441,6 +3451,15 @@ mod tests {
             (
                 TrainConfig {
                     perception_pretrain_steps: 0,
+                    ..on.clone()
+                },
+                "perception_pretrain_steps",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_steps: 0,
+                    perception_pretrain_episodes: 0,
+                    perception_pretrain_new_episode_every: 2,
                     ..on.clone()
                 },
                 "perception_pretrain_steps",

@@ -43,17 +43,24 @@ fn the_pretrained_head_sees_held_out_scenes_better_than_the_best_constant() {
     let mut net = Network::new(config.net_config(), 3);
     let untrained = perception::aux_mse(&net, &norm, &test);
     let mut rng = Rng::new(5);
+    let settings = perception::FitSettings {
+        steps: 3000,
+        lr: 1e-3,
+        cosine: true,
+        batch: 16,
+        new_episode_every: 0,
+    };
+    let mut pool = perception::FramePool::from_frames(train.clone());
     perception::fit(
         &mut net,
         &norm,
-        &train,
-        3000,
-        1e-3,
-        true,
-        16,
+        &mut pool,
+        &config,
+        settings,
         &mut rng,
         |_, _| {},
-    );
+    )
+    .unwrap();
     let fitted = perception::aux_mse(&net, &norm, &test);
     println!(
         "{} training, {} held-out frames: held-out mse untrained {untrained:.4}, the targets' mean {baseline:.4}, fitted {fitted:.4}",
