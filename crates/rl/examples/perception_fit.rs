@@ -1,6 +1,6 @@
 //! Can the paper's trunk see the scene to the centimetre? Supervised regression of the
 //! auxiliary head (`scene_and_pinch`, 14 targets) on frames of the scripted expert's episodes
-//! (its torques perturbed in every other episode, so the states spread), Adam on the
+//! (its torques perturbed in half of them, so the states spread), Adam on the
 //! auxiliary loss alone, and the held-out error every 2,000 steps, binned by the pinch's
 //! distance from the handle. A diagnostic for issue 12 (session 25): DAgger's pixel students
 //! encode the handle to ≈ 6-9 cm (`corvid-analysis`'s `perception_error` example), while the

@@ -121,7 +121,7 @@ pub fn expert_episode_frames(
 
 /// The frames of `episodes` expert episodes, one list each: episode i is env seed
 /// `(seed ^ salt) + i` for i in `first..first + episodes`, its tool the workers' choices
-/// taken in turn, every odd episode perturbed. In i's order.
+/// taken in turn, the episodes of every odd round of the workers perturbed. In i's order.
 pub fn expert_episodes(
     config: &TrainConfig,
     first: u64,
@@ -137,7 +137,14 @@ pub fn expert_episodes(
     (first..first + episodes)
         .into_par_iter()
         .map(|i| {
-            let sd = if i % 2 == 1 { PERTURBED_TORQUE_SD } else { 0.0 };
+            // Every other round of the tools is perturbed, so each tool gets both kinds
+            // whatever the number of workers.
+            let round = i / tools.len() as u64;
+            let sd = if round % 2 == 1 {
+                PERTURBED_TORQUE_SD
+            } else {
+                0.0
+            };
             expert_episode_frames(
                 config,
                 tools[(i as usize) % tools.len()].clone(),
@@ -260,8 +267,10 @@ pub fn aux_mse(net: &Network, norm: &RunningNorm, frames: &[Frame]) -> f32 {
     (sum / (frames.len() * k).max(1) as f64) as f32
 }
 
-/// The proprioception normaliser's statistics of `frames` (the policy's own normaliser goes
-/// on from them).
+/// The proprioception normaliser's statistics of `frames`. The trunk and the auxiliary head
+/// read no proprioception (it joins the policy and value heads' input only), so the fit does
+/// not depend on it; the run's normaliser starts from these statistics so that its heads'
+/// first inputs are on the scale of the expert's states, and the rollouts go on updating it.
 pub fn proprio_norm<'a>(frames: impl IntoIterator<Item = &'a Frame>) -> RunningNorm {
     let mut norm = RunningNorm::new(PROPRIO_IN);
     for f in frames {

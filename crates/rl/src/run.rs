@@ -627,6 +627,10 @@ mod tests {
             workers: vec!["T".into(), "I".into()],
             learner: crate::trainer::Learner::A2c,
             aux_state_coef: 1.0,
+            // DAgger with its dataset, as the shipped configs: the checkpoint at update 0
+            // holds an empty dataset.
+            dagger_imitation_coef: 1.0,
+            dagger_replay_capacity: 100,
             perception_pretrain_steps: 6,
             perception_pretrain_episodes: 2,
             perception_pretrain_batch: 4,
@@ -656,6 +660,16 @@ mod tests {
             run.trainer.net.conv1.weight
         );
         assert_eq!(resumed.trainer.norm, run.trainer.norm);
+        // ... and it goes on as the unbroken run does.
+        let (mut unbroken, mut resumed) = (again, resumed);
+        while !unbroken.is_done() {
+            unbroken.step().unwrap();
+            resumed.step().unwrap();
+        }
+        assert_eq!(
+            unbroken.trainer.net.conv1.weight,
+            resumed.trainer.net.conv1.weight
+        );
         let _ = std::fs::remove_dir_all(&root);
     }
 }

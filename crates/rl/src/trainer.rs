@@ -604,8 +604,8 @@ pub struct TrainConfig {
     /// Perception pretraining (a training aid, not the paper's; 0 = off): before the first
     /// update, this many Adam steps fit the pixel trunk and the auxiliary head
     /// (`aux_state_coef` > 0, `aux_state_targets`) to the auxiliary targets alone, on frames
-    /// of `perception_pretrain_episodes` scripted-expert episodes (every 4th step; every odd
-    /// episode with N(0, 0.5²) on the torques), the rate falling from `perception_pretrain_lr`
+    /// of `perception_pretrain_episodes` scripted-expert episodes (every 4th step; every other
+    /// round of the workers' tools with N(0, 0.5²) on the torques), the rate falling from `perception_pretrain_lr`
     /// to 0 along a half cosine (`crate::perception`). Why: DAgger's students see the
     /// handle-to-pinch gap to 4–6 cm, the teacher needs ≈ 5 mm, and the trunk trained for
     /// perception alone reached ≈ 1.5 cm (LEARNER_NOTES, session 25). It runs once, when the
@@ -1364,6 +1364,9 @@ impl TrainConfig {
         if self.perception_pretrain_steps > 0 {
             if aux == 0.0 {
                 return Err("perception_pretrain_steps fits the auxiliary head: set aux_state_coef > 0 (and aux_state_targets)".into());
+            }
+            if self.init_checkpoint.is_some() {
+                return Err("perception_pretrain_steps trains the network from its random weights; with init_checkpoint it would refit the loaded trunk and replace its normaliser (choose one)".into());
             }
             if self.perception_pretrain_episodes == 0 {
                 return Err("perception_pretrain_steps needs perception_pretrain_episodes > 0 (the expert episodes whose frames it fits)".into());
@@ -3447,6 +3450,13 @@ mod tests {
                     ..on.clone()
                 },
                 "perception_pretrain_batch",
+            ),
+            (
+                TrainConfig {
+                    init_checkpoint: Some("elsewhere".into()),
+                    ..on.clone()
+                },
+                "init_checkpoint",
             ),
             (
                 TrainConfig {
