@@ -61,6 +61,7 @@ impl Optimizer {
                 Optimizer::Rmsprop(Rmsprop::new(
                     RmspropConfig {
                         lr,
+                        warm_start: config.a2c_rmsprop_warm_start,
                         ..Default::default()
                     },
                     &shapes,

@@ -12,6 +12,11 @@ pub struct RmspropConfig {
     pub eps: f32,
     /// Global gradient-norm clip.
     pub max_grad_norm: f32,
+    /// A parameter tensor's square average starts at its first gradient's square (the first
+    /// that is not all 0) instead of at 0 (PyTorch's start), so the first steps are ≈ `lr` per parameter rather than ≈ 10 `lr`
+    /// in the gradient's sign (α = 0.99 leaves 0.01·g² after one step). For a warm-started or
+    /// pretrained network, whose trunk those first steps would scramble. Off by default.
+    pub warm_start: bool,
 }
 
 impl Default for RmspropConfig {
@@ -21,6 +26,7 @@ impl Default for RmspropConfig {
             alpha: 0.99,
             eps: 1e-5,
             max_grad_norm: 0.5,
+            warm_start: false,
         }
     }
 }
@@ -69,12 +75,19 @@ impl Rmsprop {
             let Some((_, sq)) = self.square_avg.iter_mut().find(|(n, _)| n == name) else {
                 continue;
             };
+            // Stateless: a tensor whose average is still all 0 has seen no gradient (a
+            // restored optimizer's is not 0), so a resumed run starts no average twice.
+            let start = c.warm_start && sq.iter().all(|&s| s == 0.0);
             let delta: Vec<f32> = g
                 .iter()
                 .zip(sq.iter_mut())
                 .map(|(g, s)| {
                     let g = g * clip;
-                    *s = c.alpha * *s + (1.0 - c.alpha) * g * g;
+                    *s = if start {
+                        g * g
+                    } else {
+                        c.alpha * *s + (1.0 - c.alpha) * g * g
+                    };
                     -c.lr * g / (s.sqrt() + c.eps)
                 })
                 .collect();
@@ -99,5 +112,29 @@ mod tests {
             let want = -7e-4 * g / ((0.01 * g * g).sqrt() + 1e-5);
             assert!((d - want).abs() < 1e-7);
         }
+    }
+
+    #[test]
+    fn a_warm_start_begins_the_average_at_the_first_square() {
+        let config = RmspropConfig {
+            warm_start: true,
+            ..Default::default()
+        };
+        let mut opt = Rmsprop::new(config, &[("w".into(), 2), ("z".into(), 1)]);
+        let mut got = vec![];
+        let grads = |w: [f32; 2]| vec![("w".into(), w.to_vec()), ("z".into(), vec![0.0])];
+        opt.step(&grads([0.3, -0.4]), |n, d| {
+            if n == "w" {
+                got = d.to_vec()
+            }
+        });
+        // s = g²: the step is −lr·g/(|g| + ε) ≈ ∓lr.
+        for (d, g) in got.iter().zip([0.3f32, -0.4]) {
+            assert!((d - (-7e-4 * g / (g.abs() + 1e-5))).abs() < 1e-9);
+        }
+        // Then the usual average; the tensor that saw only zeros starts later.
+        opt.step(&grads([0.1, 0.1]), |_, _| {});
+        assert!((opt.square_avg[0].1[0] - (0.99 * 0.09 + 0.01 * 0.01)).abs() < 1e-7);
+        assert_eq!(opt.square_avg[1].1, vec![0.0]);
     }
 }

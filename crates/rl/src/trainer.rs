@@ -175,6 +175,13 @@ pub struct TrainConfig {
     pub init: crate::network::Init,
     /// RMSprop learning rate (A2C).
     pub a2c_lr: f32,
+    /// RMSprop's square averages start at each tensor's first squared gradient, not at 0 (off:
+    /// PyTorch's and the reference's start, `crate::rmsprop`). With the start at 0 the first
+    /// updates move every parameter by ≈ 10 × `a2c_lr` in its gradient's sign; after a
+    /// perception pretraining that raised the auxiliary head's error from 0.015 to 0.51 in
+    /// three updates (LEARNER_NOTES, session 26). For warm-started or pretrained networks.
+    #[serde(default)]
+    pub a2c_rmsprop_warm_start: bool,
     /// PPO's RMSprop learning rate (`learner = "ppo"`).
     #[serde(default = "ppo_default_lr")]
     pub ppo_lr: f32,
@@ -888,6 +895,7 @@ impl Default for TrainConfig {
             env_handle_width_m: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
+            a2c_rmsprop_warm_start: false,
             ppo_lr: ppo_default_lr(),
             ppo_epochs: ppo_default_epochs(),
             ppo_minibatches: ppo_default_minibatches(),
