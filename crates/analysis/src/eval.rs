@@ -58,7 +58,25 @@ pub enum Agent<'a> {
         /// state it reads are perturbed as an imperfect perception would perturb them (`None`:
         /// the true state; see [`StateNoise`]). Refused for a pixel policy.
         state_noise: Option<StateNoise>,
+        /// A diagnostic of a state policy, not an evaluation of it: the scene entries of the
+        /// state it reads are what this pixel network's auxiliary head sees in the rendered
+        /// frames (`None`: the true state; see [`Perceiver`]). How the teacher does when it
+        /// sees through a student's perception bounds what a student that copies it can do.
+        /// Refused for a pixel policy and with `state_noise`.
+        perceived_by: Option<Perceiver<'a>>,
     },
+}
+
+/// A pixel network whose auxiliary head stands in for a state policy's perception
+/// ([`Agent::Network::perceived_by`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Perceiver<'a> {
+    /// The network (with an auxiliary head).
+    pub net: &'a Network,
+    /// Its proprioception normaliser.
+    pub norm: &'a RunningNorm,
+    /// Its head's targets.
+    pub targets: corvid_rl::aux_state::AuxTargetSet,
 }
 
 /// A group of evaluated episodes: the paper's T, L (both tips) and I, or a custom shape.
@@ -228,7 +246,37 @@ pub fn run_episode_from(
     env.set_start_settings(*start)?;
     env.set_recording(true);
     let reads_state = matches!(agent, Agent::Network { net, .. } if net.config.actor_sees_state);
-    if reads_state {
+    let perceiver = match agent {
+        Agent::Network {
+            perceived_by: Some(p),
+            state_noise,
+            ..
+        } => {
+            if !reads_state {
+                return Err(EnvError::BadSetting(
+                    "a perceiver stands in for a state policy's perception; this is a pixel policy"
+                        .into(),
+                ));
+            }
+            if state_noise.is_some() {
+                return Err(EnvError::BadSetting(
+                    "a perceived scene and a state noise are two perceptions: choose one".into(),
+                ));
+            }
+            if p.net.config.actor_sees_state || p.net.config.aux_outputs != p.targets.outputs() {
+                return Err(EnvError::BadSetting(format!(
+                    "the perceiver must be a pixel network with an auxiliary head of the {:?} targets ({} outputs); it has {}",
+                    p.targets,
+                    p.targets.outputs(),
+                    p.net.config.aux_outputs
+                )));
+            }
+            Some(*p)
+        }
+        _ => None,
+    };
+    // A state policy renders nothing, unless a perceiver reads the frames.
+    if reads_state && perceiver.is_none() {
         env.set_obs_mode(ObsMode::State);
     }
     let (obs, mut info) = env.reset(Some(seed), None)?;
@@ -291,7 +339,9 @@ pub fn run_episode_from(
                 ..
             } => {
                 let pr = norm.normalize(&stacked.proprio);
-                let mut f = net.forward(&stacked.pixels, &pr, 1);
+                // A state policy reads no pixels (there are some when a perceiver reads them).
+                let pixels: &[u8] = if reads_state { &[] } else { &stacked.pixels };
+                let mut f = net.forward(pixels, &pr, 1);
                 if reads_state {
                     let sn = state_norm.ok_or_else(|| {
                         EnvError::BadSetting(
@@ -305,6 +355,16 @@ pub fn run_episode_from(
                             *error = noise.draw(&mut scene_rng);
                         }
                         error.apply(&mut seen);
+                    }
+                    if let Some(p) = perceiver {
+                        let seen_by =
+                            p.net
+                                .forward(&stacked.pixels, &p.norm.normalize(&stacked.proprio), 1);
+                        corvid_rl::aux_state::apply_predicted_scene(
+                            p.targets,
+                            &seen_by.aux,
+                            &mut seen,
+                        );
                     }
                     net.critic_from_state(&mut f, &sn.normalize(&seen));
                 }
@@ -521,6 +581,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: Some(StateNoise::new(0.01, false).unwrap()),
+            perceived_by: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::I);
         let e = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap_err();
@@ -540,6 +601,7 @@ mod tests {
                 noise_correlation: rho,
                 claws_open_until_m: None,
                 state_noise: None,
+                perceived_by: None,
             };
             let tool = ToolChoice::Fixed(ToolKind::I);
             let (trace, _) = run_episode_from(&agent, tool, 6, None, &StartSettings::V0).unwrap();
@@ -571,6 +633,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m,
             state_noise: None,
+            perceived_by: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         // Handed over at the handle (the expert's closing step), the network to the episode's end.
@@ -612,6 +675,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let close = expert_close_step(tool.clone(), 4, &StartSettings::V0)
@@ -676,6 +740,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let success = expert_success_step(tool.clone(), 4, &StartSettings::V0)
@@ -728,6 +793,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         let tool = ToolChoice::Fixed(ToolKind::T);
         let run = |a: &Agent| run_episode_from(a, tool.clone(), 2, None, &StartSettings::V0);
@@ -746,11 +812,72 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: Some(StateNoise::new(sigma, true).unwrap()),
+            perceived_by: None,
         };
         assert_eq!(run(&noisy(0.0)).unwrap().0, trace);
         let (moved, _) = run(&noisy(0.05)).unwrap();
         assert_ne!(moved.steps[1].action, trace.steps[1].action);
         assert_eq!(run(&noisy(0.05)).unwrap().0, moved);
+        // The diagnostic's perceived scene: a pixel network's auxiliary head stands in for
+        // the scene; another episode, the same one twice; refused for a mismatched head, with
+        // a state noise, and for a pixel policy.
+        use corvid_rl::aux_state::AuxTargetSet;
+        let eyes = Network::new(
+            NetConfig {
+                aux_outputs: AuxTargetSet::SceneAndPinch.outputs(),
+                ..NetConfig::default()
+            },
+            5,
+        );
+        let perceiver = |targets| Perceiver {
+            net: &eyes,
+            norm: &norm,
+            targets,
+        };
+        let seeing = |p: Perceiver<'_>, noise: Option<StateNoise>| {
+            run(&Agent::Network {
+                net: &net,
+                norm: &norm,
+                state_norm: Some(&state_norm),
+                mode: ActionMode::Sample,
+                noise_correlation: 0.0,
+                claws_open_until_m: None,
+                state_noise: noise,
+                perceived_by: Some(p),
+            })
+        };
+        let (seen, _) = seeing(perceiver(AuxTargetSet::SceneAndPinch), None).unwrap();
+        assert_ne!(seen.steps[1].action, trace.steps[1].action);
+        assert_eq!(
+            seeing(perceiver(AuxTargetSet::SceneAndPinch), None)
+                .unwrap()
+                .0,
+            seen
+        );
+        let e = seeing(perceiver(AuxTargetSet::Scene), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("auxiliary head"), "{e}");
+        let e = seeing(
+            perceiver(AuxTargetSet::SceneAndPinch),
+            Some(StateNoise::new(0.01, false).unwrap()),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("choose one"), "{e}");
+        let e = run(&Agent::Network {
+            net: &eyes,
+            norm: &norm,
+            state_norm: None,
+            mode: ActionMode::Mean,
+            noise_correlation: 0.0,
+            claws_open_until_m: None,
+            state_noise: None,
+            perceived_by: Some(perceiver(AuxTargetSet::SceneAndPinch)),
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("pixel policy"), "{e}");
         // In the PD action mode the env gets the PD law's torques, not the raw outputs.
         let pd = Network::new(
             NetConfig {
@@ -767,6 +894,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         let (pd_trace, _) = run(&pd_agent).unwrap();
         let first = pd_trace.steps[0].action;
@@ -793,6 +921,7 @@ mod tests {
             noise_correlation: 0.0,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         let handover = Some(Handover::BeforeSuccess { steps: 40 });
         let (trace, from) =

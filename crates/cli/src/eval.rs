@@ -19,6 +19,7 @@ pub(crate) fn cmd_eval(
     expert_handover: Option<corvid_analysis::eval::Handover>,
     claws_open_until_m: Option<f32>,
     state_noise: Option<corvid_env::scene_noise::StateNoise>,
+    perceived_by: Option<&Path>,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
@@ -54,6 +55,26 @@ pub(crate) fn cmd_eval(
     if groups.is_empty() {
         bail!("no tools to evaluate: give --tools or --tool-file");
     }
+    let perceiver_loaded = perceived_by
+        .map(|p| -> Result<_> {
+            let dir = resolve_checkpoint(p)?;
+            let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+            if cfg.aux_state_coef == 0.0 {
+                bail!(
+                    "--perceived-by {}: that checkpoint has no auxiliary head (aux_state_coef = 0)",
+                    dir.display()
+                );
+            }
+            Ok((cfg.aux_state_targets, net, norm, dir))
+        })
+        .transpose()?;
+    let perceiver = perceiver_loaded
+        .as_ref()
+        .map(|(targets, net, norm, _)| eval::Perceiver {
+            net,
+            norm,
+            targets: *targets,
+        });
     let loaded;
     let (agent, source) = if use_expert {
         (Agent::Expert, "expert".to_string())
@@ -86,6 +107,7 @@ pub(crate) fn cmd_eval(
                 noise_correlation: loaded.0.action_noise_correlation,
                 claws_open_until_m,
                 state_noise,
+                perceived_by: perceiver,
             },
             dir.display().to_string(),
         )
@@ -106,6 +128,9 @@ pub(crate) fn cmd_eval(
         "claws_open_until_m": claws_open_until_m,
         // A diagnostic perturbation of a state policy's scene ({"sigma_m", "per_step"}), or null.
         "state_noise": state_noise,
+        // A diagnostic: the pixel checkpoint whose auxiliary head gave a state policy its
+        // scene, or null.
+        "perceived_by": perceiver_loaded.as_ref().map(|p| p.3.display().to_string()),
         "noise_correlation": match &agent {
             Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
             _ => 0.0,
@@ -122,7 +147,7 @@ pub(crate) fn cmd_eval(
         say!("{report}");
     } else {
         say!(
-            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant}{claws}{noise})",
+            "Table 1 — {source} ({policy} actions, seeds {seed}…{variant}{claws}{noise}{perceived})",
             policy = if use_expert { "expert" } else { policy },
             variant = if start.is_v0() {
                 String::new()
@@ -141,6 +166,13 @@ pub(crate) fn cmd_eval(
                     "; DIAGNOSTIC: the scene seen to σ = {} m ({})",
                     n.sigma_m,
                     if n.per_step { "every step" } else { "once an episode" }
+                ),
+                None => String::new(),
+            },
+            perceived = match &perceiver_loaded {
+                Some(p) => format!(
+                    "; DIAGNOSTIC: the scene seen by the auxiliary head of {}",
+                    p.3.display()
                 ),
                 None => String::new(),
             }

@@ -188,6 +188,13 @@ enum Command {
         /// With --state-noise-m: draw the error afresh every step.
         #[arg(long, requires = "state_noise_m")]
         state_noise_per_step: bool,
+        /// A diagnostic of a state policy (a teacher), not an evaluation: the scene it reads
+        /// (the tool's pose, the handle, the object) is what this pixel checkpoint's auxiliary
+        /// head sees in the rendered frames, every step; the arm and the speeds stay true. The
+        /// teacher steered by a student's perception bounds what that student can do by
+        /// copying it.
+        #[arg(long, value_name = "PIXEL_CHECKPOINT", conflicts_with_all = ["expert", "state_noise_m"])]
+        perceived_by: Option<PathBuf>,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -577,6 +584,7 @@ fn run(cli: Cli) -> Result<()> {
             claws_open_until,
             state_noise_m,
             state_noise_per_step,
+            perceived_by,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -600,6 +608,7 @@ fn run(cli: Cli) -> Result<()> {
                 .map(|m| corvid_env::scene_noise::StateNoise::new(m, state_noise_per_step))
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("--state-noise-m: {e}"))?,
+            perceived_by.as_deref(),
             &start.settings()?,
             &out,
             json,

@@ -30,6 +30,7 @@ pub(crate) fn cmd_probe_grasp(
             noise_correlation: config.action_noise_correlation,
             claws_open_until_m: None,
             state_noise: None,
+            perceived_by: None,
         };
         probe_network(&agent, episodes, seed, start)?
     } else {

@@ -52,6 +52,7 @@ pub(crate) fn cmd_report(
             None,
             None,
             None,
+            None,
             &start,
             &eval_dir,
             false,

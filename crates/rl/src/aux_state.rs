@@ -141,9 +141,63 @@ impl AuxTargets {
     }
 }
 
+/// Writes a head's predictions `aux` (of the targets of `set`) into the scene entries of
+/// `state`, as a perception would report the scene: the tool's pose (its cos/sin rescaled to
+/// a unit vector) and the object from the scene targets; the handle from the scene target,
+/// or with [`AuxTargetSet::SceneAndPinch`] from the predicted handle-minus-pinch offset added
+/// to the state's own pinch (the arm's pinch follows from its joints, and the offset is what
+/// the head sees best near the grasp). The arm's entries and every speed stay as they are. A
+/// diagnostic's inverse of [`AuxTargets::targets`] (`corvid eval --perceived-by`).
+pub fn apply_predicted_scene(set: AuxTargetSet, aux: &[f32], state: &mut [f32; STATE_DIM]) {
+    assert_eq!(aux.len(), set.outputs(), "one prediction per target"); // callers' contract
+    for (name, v) in AUX_STATE_ENTRIES.iter().zip(aux) {
+        state[index(name)] = *v;
+    }
+    let (c, s) = (index("tool_cos"), index("tool_sin"));
+    let r = state[c].hypot(state[s]);
+    if r > 1e-6 {
+        state[c] /= r;
+        state[s] /= r;
+    } else {
+        (state[c], state[s]) = (1.0, 0.0);
+    }
+    if set == AuxTargetSet::SceneAndPinch {
+        let at = AUX_STATE_ENTRIES.len() + 2; // after the pinch's x, y
+        state[index("handle_x_m")] = state[index("pinch_x_m")] + aux[at] / RELATIVE_SCALE;
+        state[index("handle_y_m")] = state[index("pinch_y_m")] + aux[at + 1] / RELATIVE_SCALE;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn predicted_targets_written_back_give_the_scene_they_came_from() {
+        let mut truth = [0.0; STATE_DIM];
+        for (i, v) in truth.iter_mut().enumerate() {
+            *v = 0.01 * i as f32 + 0.05;
+        }
+        let (c, s) = (index("tool_cos"), index("tool_sin"));
+        (truth[c], truth[s]) = (0.6, 0.8);
+        for set in [AuxTargetSet::Scene, AuxTargetSet::SceneAndPinch] {
+            let aux = AuxTargets::new(set).targets(&truth);
+            let mut seen = truth;
+            for name in AUX_STATE_ENTRIES {
+                seen[index(name)] = -7.0; // what the perception must replace
+            }
+            apply_predicted_scene(set, &aux, &mut seen);
+            for (a, b) in seen.iter().zip(&truth) {
+                assert!((a - b).abs() < 1e-6, "{set:?}: {a} vs {b}");
+            }
+        }
+        // A prediction off the unit circle is rescaled onto it.
+        let mut aux = AuxTargets::new(AuxTargetSet::Scene).targets(&truth);
+        (aux[2], aux[3]) = (1.2, 1.6);
+        let mut seen = truth;
+        apply_predicted_scene(AuxTargetSet::Scene, &aux, &mut seen);
+        assert!((seen[c] - 0.6).abs() < 1e-6 && (seen[s] - 0.8).abs() < 1e-6);
+    }
 
     fn numbered_state() -> [f32; STATE_DIM] {
         let mut state = [0.0; STATE_DIM];
