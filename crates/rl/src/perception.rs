@@ -196,6 +196,19 @@ fn median(v: &mut [f32]) -> f32 {
     v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
 }
 
+/// The network's forward pass over `frames` as one batch (their proprioception normalised).
+fn forward_frames(net: &Network, norm: &RunningNorm, frames: &[&Frame]) -> crate::network::Forward {
+    let px: Vec<u8> = frames
+        .iter()
+        .flat_map(|f| f.pixels.iter().copied())
+        .collect();
+    let pr: Vec<f32> = frames
+        .iter()
+        .flat_map(|f| norm.normalize(&f.proprio))
+        .collect();
+    net.forward(&px, &pr, frames.len())
+}
+
 /// The head's errors on `frames` (`set` names the head's targets).
 pub fn perception_errors(
     net: &Network,
@@ -207,15 +220,7 @@ pub fn perception_errors(
     let mut handle: [Vec<f32>; 4] = Default::default();
     let k = net.config.aux_outputs;
     for chunk in frames.chunks(64) {
-        let px: Vec<u8> = chunk
-            .iter()
-            .flat_map(|s| s.pixels.iter().copied())
-            .collect();
-        let pr: Vec<f32> = chunk
-            .iter()
-            .flat_map(|s| norm.normalize(&s.proprio))
-            .collect();
-        let f = net.forward(&px, &pr, chunk.len());
+        let f = forward_frames(net, norm, &chunk.iter().collect::<Vec<_>>());
         for (i, frame) in chunk.iter().enumerate() {
             let Some(bin) = ERROR_BINS
                 .iter()
@@ -249,15 +254,7 @@ pub fn aux_mse(net: &Network, norm: &RunningNorm, frames: &[Frame]) -> f32 {
     let k = net.config.aux_outputs;
     let mut sum = 0.0f64;
     for chunk in frames.chunks(64) {
-        let px: Vec<u8> = chunk
-            .iter()
-            .flat_map(|s| s.pixels.iter().copied())
-            .collect();
-        let pr: Vec<f32> = chunk
-            .iter()
-            .flat_map(|s| norm.normalize(&s.proprio))
-            .collect();
-        let f = net.forward(&px, &pr, chunk.len());
+        let f = forward_frames(net, norm, &chunk.iter().collect::<Vec<_>>());
         for (i, frame) in chunk.iter().enumerate() {
             for j in 0..k {
                 sum += ((f.aux[i * k + j] - frame.targets[j]) as f64).powi(2);
@@ -436,15 +433,7 @@ pub fn fit(
             adam.lr = lr * 0.5 * (1.0 + (std::f32::consts::PI * done).cos());
         }
         let drawn: Vec<&Frame> = (0..batch).map(|_| pool.draw(rng)).collect();
-        let px: Vec<u8> = drawn
-            .iter()
-            .flat_map(|f| f.pixels.iter().copied())
-            .collect();
-        let pr: Vec<f32> = drawn
-            .iter()
-            .flat_map(|f| norm.normalize(&f.proprio))
-            .collect();
-        let f = net.forward(&px, &pr, batch);
+        let f = forward_frames(net, norm, &drawn);
         let mut d_aux = vec![0.0; batch * k];
         for (r, frame) in drawn.iter().enumerate() {
             for j in 0..k {
