@@ -47,7 +47,7 @@ pub(crate) fn cmd_train(
                     r.steps,
                     r.train_frames,
                     r.seconds,
-                    r.held_out_mse,
+                    r.held_out.mse,
                     e.gap_cm[0],
                     e.gap_cm[1],
                     e.gap_cm[3]

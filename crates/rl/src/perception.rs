@@ -181,6 +181,8 @@ pub struct PerceptionErrors {
     pub handle_cm: [f32; 4],
     /// Frames in each bin.
     pub frames: [usize; 4],
+    /// The mean squared error per target over all the frames.
+    pub mse: f32,
 }
 
 /// The bins of [`PerceptionErrors`], as (low, high) on `Frame::gap_m`, and their names.
@@ -219,9 +221,13 @@ pub fn perception_errors(
     let mut gap: [Vec<f32>; 4] = Default::default();
     let mut handle: [Vec<f32>; 4] = Default::default();
     let k = net.config.aux_outputs;
+    let mut sum = 0.0f64;
     for chunk in frames.chunks(64) {
         let f = forward_frames(net, norm, &chunk.iter().collect::<Vec<_>>());
         for (i, frame) in chunk.iter().enumerate() {
+            for j in 0..k {
+                sum += ((f.aux[i * k + j] - frame.targets[j]) as f64).powi(2);
+            }
             let Some(bin) = ERROR_BINS
                 .iter()
                 .position(|(lo, hi, _)| frame.gap_m >= *lo && frame.gap_m < *hi)
@@ -240,6 +246,7 @@ pub fn perception_errors(
         gap_cm: [f32::NAN; 4],
         handle_cm: [f32::NAN; 4],
         frames: [0; 4],
+        mse: (sum / (frames.len() * k).max(1) as f64) as f32,
     };
     for b in 0..4 {
         out.frames[b] = handle[b].len();
@@ -249,19 +256,10 @@ pub fn perception_errors(
     out
 }
 
-/// The mean squared error of the head on `frames`, per target (the auxiliary loss's scale).
+/// The mean squared error of the head on `frames`, per target (the auxiliary loss's scale):
+/// [`perception_errors`]' `mse` (the target set decides only its gap columns).
 pub fn aux_mse(net: &Network, norm: &RunningNorm, frames: &[Frame]) -> f32 {
-    let k = net.config.aux_outputs;
-    let mut sum = 0.0f64;
-    for chunk in frames.chunks(64) {
-        let f = forward_frames(net, norm, &chunk.iter().collect::<Vec<_>>());
-        for (i, frame) in chunk.iter().enumerate() {
-            for j in 0..k {
-                sum += ((f.aux[i * k + j] - frame.targets[j]) as f64).powi(2);
-            }
-        }
-    }
-    (sum / (frames.len() * k).max(1) as f64) as f32
+    perception_errors(net, norm, frames, AuxTargetSet::Scene).mse
 }
 
 /// The proprioception normaliser's statistics of `frames`. The trunk and the auxiliary head

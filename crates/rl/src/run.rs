@@ -371,7 +371,7 @@ fn pretrain_row(r: &crate::trainer::PretrainReport) -> String {
         r.train_frames,
         r.held_out_frames,
         r.seconds,
-        r.held_out_mse,
+        r.held_out.mse,
         cells.join(",")
     )
 }

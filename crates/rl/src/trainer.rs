@@ -1702,9 +1702,8 @@ pub struct PretrainReport {
     pub train_frames: usize,
     /// Frames held out (other episodes) for the report.
     pub held_out_frames: usize,
-    /// The auxiliary head's mean squared error per target on the held-out frames.
-    pub held_out_mse: f32,
-    /// Its median errors on the held-out frames, by the pinch's distance from the handle.
+    /// The auxiliary head's errors on the held-out frames: its mean squared error per target,
+    /// and its median errors by the pinch's distance from the handle.
     pub held_out: crate::perception::PerceptionErrors,
     /// Seconds since the phase began (collection included).
     pub seconds: f64,
@@ -1959,7 +1958,6 @@ impl Trainer {
                 steps,
                 train_frames,
                 held_out_frames: test.len(),
-                held_out_mse: crate::perception::aux_mse(net, &norm, &test),
                 held_out: crate::perception::perception_errors(net, &norm, &test, set),
                 seconds: t0.elapsed().as_secs_f64(),
             })

@@ -67,8 +67,10 @@ fn the_pretrained_head_sees_held_out_scenes_better_than_the_best_constant() {
         train.len(),
         test.len()
     );
+    // Measured (AMD EPYC, December 2026): untrained 1.47, the targets' mean 0.161, fitted 0.046
+    // (0.12-0.20 after 300-900 steps: the trunk learns late).
     assert!(
-        fitted < 0.5 * baseline,
+        fitted < 0.4 * baseline,
         "fitted {fitted}, constant {baseline}"
     );
 }
