@@ -77,6 +77,10 @@ pub struct Perceiver<'a> {
     pub norm: &'a RunningNorm,
     /// Its head's targets.
     pub targets: corvid_rl::aux_state::AuxTargetSet,
+    /// The scene parts it reports; the others stay true (`ScenePart::ALL`: the whole scene).
+    pub parts: corvid_rl::aux_state::ScenePart,
+    /// Where its handle comes from (`HandleFrom::Gap`: the pinch plus the predicted gap).
+    pub handle: corvid_rl::aux_state::HandleFrom,
 }
 
 /// A group of evaluated episodes: the paper's T, L (both tips) and I, or a custom shape.
@@ -360,9 +364,11 @@ pub fn run_episode_from(
                         let seen_by =
                             p.net
                                 .forward(&stacked.pixels, &p.norm.normalize(&stacked.proprio), 1);
-                        corvid_rl::aux_state::apply_predicted_scene(
+                        corvid_rl::aux_state::apply_predicted_parts(
                             p.targets,
                             &seen_by.aux,
+                            p.parts,
+                            p.handle,
                             &mut seen,
                         );
                     }
@@ -833,6 +839,8 @@ mod tests {
             net: &eyes,
             norm: &norm,
             targets,
+            parts: corvid_rl::aux_state::ScenePart::ALL,
+            handle: corvid_rl::aux_state::HandleFrom::Gap,
         };
         let seeing = |p: Perceiver<'_>, noise: Option<StateNoise>| {
             run(&Agent::Network {
@@ -854,6 +862,16 @@ mod tests {
                 .0,
             seen
         );
+        // Only the object perceived: its error moves the object, not the steps the policy's
+        // grasp depends on first, and the run is still its own (repeatable).
+        let object_only = Perceiver {
+            parts: corvid_rl::aux_state::ScenePart::parse("object").unwrap(),
+            ..perceiver(AuxTargetSet::SceneAndPinch)
+        };
+        let (object_seen, _) = seeing(object_only, None).unwrap();
+        assert_ne!(object_seen.steps[1].action, trace.steps[1].action);
+        assert_ne!(object_seen.steps[1].action, seen.steps[1].action);
+        assert_eq!(seeing(object_only, None).unwrap().0, object_seen);
         let e = seeing(perceiver(AuxTargetSet::Scene), None)
             .unwrap_err()
             .to_string();

@@ -20,6 +20,8 @@ pub(crate) fn cmd_eval(
     claws_open_until_m: Option<f32>,
     state_noise: Option<corvid_env::scene_noise::StateNoise>,
     perceived_by: Option<&Path>,
+    perceived_parts: corvid_rl::aux_state::ScenePart,
+    perceived_handle: corvid_rl::aux_state::HandleFrom,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
@@ -74,6 +76,8 @@ pub(crate) fn cmd_eval(
             net,
             norm,
             targets: *targets,
+            parts: perceived_parts,
+            handle: perceived_handle,
         });
     let loaded;
     let (agent, source) = if use_expert {
@@ -131,6 +135,10 @@ pub(crate) fn cmd_eval(
         // A diagnostic: the pixel checkpoint whose auxiliary head gave a state policy its
         // scene, or null.
         "perceived_by": perceiver_loaded.as_ref().map(|p| p.3.display().to_string()),
+        // With perceived_by: the scene parts the perceiver reported (the others true).
+        "perceived_parts": perceiver_loaded.as_ref().map(|_| perceived_parts),
+        // With perceived_by: where the perceived handle came from (gap, absolute, tool_pose).
+        "perceived_handle": perceiver_loaded.as_ref().map(|_| perceived_handle),
         "noise_correlation": match &agent {
             Agent::Network { mode: ActionMode::Sample, noise_correlation, .. } => *noise_correlation,
             _ => 0.0,

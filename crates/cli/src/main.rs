@@ -195,6 +195,18 @@ enum Command {
         /// copying it.
         #[arg(long, value_name = "PIXEL_CHECKPOINT", conflicts_with_all = ["expert", "state_noise_m"])]
         perceived_by: Option<PathBuf>,
+        /// With --perceived-by: the scene parts the perceiver reports, a comma-separated list
+        /// of tool (its centre and angle), handle, object; the others stay true. Which of the
+        /// perceiver's errors cost the teacher its success.
+        /// [default: tool,handle,object]
+        #[arg(long, value_name = "PARTS", requires = "perceived_by")]
+        perceived_parts: Option<String>,
+        /// With --perceived-by: where the perceived handle comes from: gap (the arm's pinch
+        /// plus the head's handle-minus-pinch offset), absolute (the head's handle position),
+        /// or tool_pose (the head's tool pose carrying the handle's true offset in the tool's
+        /// frame). [default: gap]
+        #[arg(long, value_name = "SOURCE", requires = "perceived_by")]
+        perceived_handle: Option<String>,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -585,6 +597,8 @@ fn run(cli: Cli) -> Result<()> {
             state_noise_m,
             state_noise_per_step,
             perceived_by,
+            perceived_parts,
+            perceived_handle,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -609,6 +623,16 @@ fn run(cli: Cli) -> Result<()> {
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("--state-noise-m: {e}"))?,
             perceived_by.as_deref(),
+            match perceived_parts {
+                Some(list) => corvid_rl::aux_state::ScenePart::parse(&list)
+                    .map_err(|e| anyhow::anyhow!("--perceived-parts: {e}"))?,
+                None => corvid_rl::aux_state::ScenePart::ALL,
+            },
+            match perceived_handle {
+                Some(name) => corvid_rl::aux_state::HandleFrom::parse(&name)
+                    .map_err(|e| anyhow::anyhow!("--perceived-handle: {e}"))?,
+                None => corvid_rl::aux_state::HandleFrom::Gap,
+            },
             &start.settings()?,
             &out,
             json,

@@ -53,6 +53,8 @@ pub(crate) fn cmd_report(
             None,
             None,
             None,
+            corvid_rl::aux_state::ScenePart::ALL,
+            corvid_rl::aux_state::HandleFrom::Gap,
             &start,
             &eval_dir,
             false,

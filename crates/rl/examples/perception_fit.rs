@@ -53,8 +53,20 @@ fn main() {
         ..TrainConfig::default()
     };
     let t0 = std::time::Instant::now();
-    let train = perception::expert_frames(&config, 0, train_eps, perception::KEEP_EVERY).unwrap();
-    let test = perception::expert_frames(&config, 10_000, 16, 2 * perception::KEEP_EVERY).unwrap();
+    let train = perception::expert_frames(
+        &config,
+        0,
+        train_eps,
+        perception::Thinning::every(perception::KEEP_EVERY),
+    )
+    .unwrap();
+    let test = perception::expert_frames(
+        &config,
+        10_000,
+        16,
+        perception::Thinning::every(2 * perception::KEEP_EVERY),
+    )
+    .unwrap();
     println!(
         "{} training and {} held-out frames in {:.0} s; Adam lr {lr}{}, batch 32",
         train.len(),

@@ -34,6 +34,10 @@ pub const AUX_PINCH_ENTRIES: [&str; 6] = [
     "sin_tool_minus_heading",
 ];
 
+/// The indices of the handle-minus-pinch targets (x, y) in [`AuxTargetSet::SceneAndPinch`]'s
+/// outputs.
+pub const GAP_TARGETS: [usize; 2] = [AUX_STATE_ENTRIES.len() + 2, AUX_STATE_ENTRIES.len() + 3];
+
 /// The handle-to-pinch offset is given in dm (×10 on metres), so that a 2 cm gap is a target of
 /// 0.2, the order of the scene's.
 const RELATIVE_SCALE: f32 = 10.0;
@@ -162,9 +166,150 @@ pub fn apply_predicted_scene(set: AuxTargetSet, aux: &[f32], state: &mut [f32; S
         (state[c], state[s]) = (1.0, 0.0);
     }
     if set == AuxTargetSet::SceneAndPinch {
-        let at = AUX_STATE_ENTRIES.len() + 2; // after the pinch's x, y
-        state[index("handle_x_m")] = state[index("pinch_x_m")] + aux[at] / RELATIVE_SCALE;
-        state[index("handle_y_m")] = state[index("pinch_y_m")] + aux[at + 1] / RELATIVE_SCALE;
+        let [x, y] = GAP_TARGETS;
+        state[index("handle_x_m")] = state[index("pinch_x_m")] + aux[x] / RELATIVE_SCALE;
+        state[index("handle_y_m")] = state[index("pinch_y_m")] + aux[y] / RELATIVE_SCALE;
+    }
+}
+
+/// Which parts of the scene a perception reports ([`apply_predicted_parts`]); the others stay
+/// true. A diagnostic's split: which of a perceiver's errors cost a teacher its success.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ScenePart {
+    /// The tool's centre and angle (`tool_x_m`, `tool_y_m`, `tool_cos`, `tool_sin`).
+    pub tool: bool,
+    /// The handle (`handle_x_m`, `handle_y_m`).
+    pub handle: bool,
+    /// The object (`object_x_m`, `object_y_m`).
+    pub object: bool,
+}
+
+impl ScenePart {
+    /// Every part perceived: [`apply_predicted_scene`].
+    pub const ALL: ScenePart = ScenePart {
+        tool: true,
+        handle: true,
+        object: true,
+    };
+
+    /// Parses a comma-separated list of `tool`, `handle`, `object` (at least one).
+    pub fn parse(list: &str) -> Result<ScenePart, String> {
+        let mut parts = ScenePart {
+            tool: false,
+            handle: false,
+            object: false,
+        };
+        for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+            match name {
+                "tool" => parts.tool = true,
+                "handle" => parts.handle = true,
+                "object" => parts.object = true,
+                other => {
+                    return Err(format!(
+                        "unknown scene part {other:?}: the parts are tool, handle and object"
+                    ))
+                }
+            }
+        }
+        if parts
+            == (ScenePart {
+                tool: false,
+                handle: false,
+                object: false,
+            })
+        {
+            return Err("name at least one scene part (tool, handle, object)".into());
+        }
+        Ok(parts)
+    }
+
+    fn entries(self) -> Vec<&'static str> {
+        let mut names = Vec::new();
+        if self.tool {
+            names.extend(["tool_x_m", "tool_y_m", "tool_cos", "tool_sin"]);
+        }
+        if self.handle {
+            names.extend(["handle_x_m", "handle_y_m"]);
+        }
+        if self.object {
+            names.extend(["object_x_m", "object_y_m"]);
+        }
+        names
+    }
+}
+
+/// Where a perceived handle comes from ([`apply_predicted_parts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HandleFrom {
+    /// The arm's pinch plus the predicted handle-minus-pinch offset (with
+    /// [`AuxTargetSet::SceneAndPinch`]; the handle's own target with `Scene`):
+    /// [`apply_predicted_scene`]'s.
+    #[default]
+    Gap,
+    /// The handle's own (absolute) target.
+    Absolute,
+    /// The predicted tool pose carrying the handle's true offset in the tool's frame (a
+    /// constant of the tool's shape): the handle where the perceived tool puts it, so that the
+    /// perceived tool and handle agree.
+    ToolPose,
+}
+
+impl HandleFrom {
+    /// Parses `gap`, `absolute` or `tool_pose`.
+    pub fn parse(name: &str) -> Result<HandleFrom, String> {
+        match name.trim() {
+            "gap" => Ok(HandleFrom::Gap),
+            "absolute" => Ok(HandleFrom::Absolute),
+            "tool_pose" | "tool-pose" => Ok(HandleFrom::ToolPose),
+            other => Err(format!(
+                "unknown handle source {other:?}: gap, absolute or tool_pose"
+            )),
+        }
+    }
+}
+
+/// [`apply_predicted_scene`] for the `parts` named only, the handle from `handle`: the entries
+/// of the other parts keep the values `state` had.
+pub fn apply_predicted_parts(
+    set: AuxTargetSet,
+    aux: &[f32],
+    parts: ScenePart,
+    handle: HandleFrom,
+    state: &mut [f32; STATE_DIM],
+) {
+    let truth = *state;
+    apply_predicted_scene(set, aux, state);
+    let (hx, hy) = (index("handle_x_m"), index("handle_y_m"));
+    match handle {
+        HandleFrom::Gap => {}
+        HandleFrom::Absolute => {
+            // The scene targets are AUX_STATE_ENTRIES' order: the handle's are 4 and 5.
+            (state[hx], state[hy]) = (aux[4], aux[5]);
+        }
+        HandleFrom::ToolPose => {
+            let (tx, ty, c, s) = (
+                index("tool_x_m"),
+                index("tool_y_m"),
+                index("tool_cos"),
+                index("tool_sin"),
+            );
+            // The handle's offset in the true tool's frame, turned and carried by the
+            // perceived tool (whose cos/sin apply_predicted_scene made a unit vector).
+            let (dx, dy) = (truth[hx] - truth[tx], truth[hy] - truth[ty]);
+            let (u, v) = (
+                truth[c] * dx + truth[s] * dy,
+                -truth[s] * dx + truth[c] * dy,
+            );
+            state[hx] = state[tx] + state[c] * u - state[s] * v;
+            state[hy] = state[ty] + state[s] * u + state[c] * v;
+        }
+    }
+    let perceived = parts.entries();
+    for name in AUX_STATE_ENTRIES {
+        if !perceived.contains(&name) {
+            state[index(name)] = truth[index(name)];
+        }
     }
 }
 
@@ -197,6 +342,103 @@ mod tests {
         let mut seen = truth;
         apply_predicted_scene(AuxTargetSet::Scene, &aux, &mut seen);
         assert!((seen[c] - 0.6).abs() < 1e-6 && (seen[s] - 0.8).abs() < 1e-6);
+    }
+
+    #[test]
+    fn only_the_named_parts_take_the_perceived_values() {
+        let mut truth = [0.0; STATE_DIM];
+        for (i, v) in truth.iter_mut().enumerate() {
+            *v = 0.01 * i as f32 + 0.05;
+        }
+        let (c, s) = (index("tool_cos"), index("tool_sin"));
+        (truth[c], truth[s]) = (0.6, 0.8);
+        let set = AuxTargetSet::SceneAndPinch;
+        // A perception that is wrong everywhere: every target off by 0.1.
+        let aux: Vec<f32> = AuxTargets::new(set)
+            .targets(&truth)
+            .iter()
+            .map(|v| v + 0.1)
+            .collect();
+        let mut all = truth;
+        apply_predicted_scene(set, &aux, &mut all);
+        for parts in [
+            "tool",
+            "handle",
+            "object",
+            "tool,object",
+            "handle, tool,object",
+        ] {
+            let p = ScenePart::parse(parts).unwrap();
+            let mut seen = truth;
+            apply_predicted_parts(set, &aux, p, HandleFrom::Gap, &mut seen);
+            for name in AUX_STATE_ENTRIES {
+                let i = index(name);
+                let part_on = p.entries().contains(&name);
+                let want = if part_on { all[i] } else { truth[i] };
+                assert_eq!(seen[i], want, "{parts}: {name}");
+                if part_on {
+                    assert!(
+                        (seen[i] - truth[i]).abs() > 1e-3,
+                        "{parts}: {name} perceived"
+                    );
+                }
+            }
+            // The arm and the speeds are never touched.
+            for (i, (a, b)) in seen.iter().zip(&truth).enumerate() {
+                if !AUX_STATE_ENTRIES.iter().any(|n| index(n) == i) {
+                    assert_eq!(a, b);
+                }
+            }
+        }
+        assert_eq!(
+            ScenePart::parse("tool,handle,object").unwrap(),
+            ScenePart::ALL
+        );
+        // The handle's other sources: its own target, and where the perceived tool puts it.
+        let mut absolute = truth;
+        apply_predicted_parts(
+            set,
+            &aux,
+            ScenePart::ALL,
+            HandleFrom::Absolute,
+            &mut absolute,
+        );
+        let (hx, hy) = (index("handle_x_m"), index("handle_y_m"));
+        assert!((absolute[hx] - (truth[hx] + 0.1)).abs() < 1e-6);
+        assert!((absolute[hy] - (truth[hy] + 0.1)).abs() < 1e-6);
+        // A perceived tool moved by (0.1, 0.1) and turned by a quarter turn carries the
+        // handle with it.
+        let mut turned = AuxTargets::new(set).targets(&truth);
+        turned[0] += 0.1;
+        turned[1] += 0.1;
+        (turned[2], turned[3]) = (-0.8, 0.6); // (0.6, 0.8) turned by +90°
+        let mut posed = truth;
+        apply_predicted_parts(
+            set,
+            &turned,
+            ScenePart::ALL,
+            HandleFrom::ToolPose,
+            &mut posed,
+        );
+        let (tx, ty) = (index("tool_x_m"), index("tool_y_m"));
+        let (dx, dy) = (truth[hx] - truth[tx], truth[hy] - truth[ty]);
+        assert!(
+            (posed[hx] - (truth[tx] + 0.1 - dy)).abs() < 1e-5,
+            "x: {}",
+            posed[hx]
+        );
+        assert!(
+            (posed[hy] - (truth[ty] + 0.1 + dx)).abs() < 1e-5,
+            "y: {}",
+            posed[hy]
+        );
+        assert_eq!(
+            HandleFrom::parse("tool_pose").unwrap(),
+            HandleFrom::ToolPose
+        );
+        assert!(HandleFrom::parse("pinch").is_err());
+        assert!(ScenePart::parse("gripper").unwrap_err().contains("gripper"));
+        assert!(ScenePart::parse(" , ").is_err());
     }
 
     fn numbered_state() -> [f32; STATE_DIM] {

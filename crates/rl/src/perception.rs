@@ -23,7 +23,7 @@ use corvid_env::rng::Rng;
 use corvid_env::state_obs::state_vector;
 use corvid_env::{Env, EnvError, ToolChoice, STATE_DIM, STATE_NAMES};
 
-use crate::aux_state::{AuxTargetSet, AuxTargets};
+use crate::aux_state::{AuxTargetSet, AuxTargets, GAP_TARGETS};
 use crate::network::{Network, ACTION_DIM, PROPRIO_IN};
 use crate::normalizer::RunningNorm;
 use crate::sac::Adam;
@@ -36,6 +36,41 @@ const PERCEPTION_SEED_SALT: u64 = 0x9E2C_E970_0000_0000;
 /// One frame in `KEEP_EVERY` steps of an episode is kept: consecutive stacks share three of
 /// their four frames, so denser frames add little.
 pub const KEEP_EVERY: u32 = 4;
+
+/// Which steps of an episode give frames: one in `every`, and (`dense_within_m` > 0) every
+/// step while the pinch is within `dense_within_m` of the handle, unheld. Why the second: the
+/// handle-to-pinch gap near the grasp is what a teacher steered by the trunk needs most
+/// precisely (`corvid eval --perceived-parts`, session 27), and an episode spends few of its
+/// steps there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Thinning {
+    /// One step in this many.
+    pub every: u32,
+    /// Every step while the pinch is this near the handle (m; 0 = off).
+    pub dense_within_m: f32,
+}
+
+impl Thinning {
+    /// One step in `every`, nothing dense.
+    pub const fn every(every: u32) -> Thinning {
+        Thinning {
+            every,
+            dense_within_m: 0.0,
+        }
+    }
+
+    /// The pretraining pool's thinning for `config`.
+    pub fn pool(config: &TrainConfig) -> Thinning {
+        Thinning {
+            every: KEEP_EVERY,
+            dense_within_m: config.perception_pretrain_dense_within_m,
+        }
+    }
+
+    fn keeps(&self, step: u32, gap_m: f32) -> bool {
+        step % self.every == 0 || (gap_m >= 0.0 && gap_m < self.dense_within_m)
+    }
+}
 
 /// The torque noise (standard deviation, on actions in [−1, 1]) of the perturbed half of the
 /// episodes. Session 25's fits used it: it spreads the arm's states off the expert's path
@@ -71,7 +106,7 @@ pub fn expert_episode_frames(
     tool: ToolChoice,
     seed: u64,
     torque_sd: f32,
-    keep_every: u32,
+    keep: Thinning,
     targets: &AuxTargets,
 ) -> Result<Vec<Frame>, EnvError> {
     let mut env = Env::new(tool);
@@ -87,17 +122,18 @@ pub fn expert_episode_frames(
     );
     let mut out = Vec::new();
     loop {
-        if info.step % keep_every == 0 {
-            let v: [f32; STATE_DIM] = state_vector(&info);
+        let v: [f32; STATE_DIM] = state_vector(&info);
+        let gap_m = if info.grasping {
+            -1.0
+        } else {
+            (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]])
+        };
+        if keep.keeps(info.step, gap_m) {
             out.push(Frame {
                 pixels: stacked.pixels.clone(),
                 proprio: stacked.proprio.clone(),
                 targets: targets.targets(&v),
-                gap_m: if info.grasping {
-                    -1.0
-                } else {
-                    (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]])
-                },
+                gap_m,
             });
         }
         let shape = env
@@ -126,7 +162,7 @@ pub fn expert_episodes(
     config: &TrainConfig,
     first: u64,
     episodes: u64,
-    keep_every: u32,
+    keep: Thinning,
 ) -> Result<Vec<Vec<Frame>>, EnvError> {
     let tools = config
         .workers
@@ -150,7 +186,7 @@ pub fn expert_episodes(
                 tools[(i as usize) % tools.len()].clone(),
                 (config.seed ^ PERCEPTION_SEED_SALT).wrapping_add(i),
                 sd,
-                keep_every,
+                keep,
                 &targets,
             )
         })
@@ -162,9 +198,9 @@ pub fn expert_frames(
     config: &TrainConfig,
     first: u64,
     episodes: u64,
-    keep_every: u32,
+    keep: Thinning,
 ) -> Result<Vec<Frame>, EnvError> {
-    Ok(expert_episodes(config, first, episodes, keep_every)?
+    Ok(expert_episodes(config, first, episodes, keep)?
         .into_iter()
         .flatten()
         .collect())
@@ -238,7 +274,8 @@ pub fn perception_errors(
             handle[bin].push(100.0 * (p[4] - t[4]).hypot(p[5] - t[5]));
             if set == AuxTargetSet::SceneAndPinch {
                 // The gap's targets are in dm.
-                gap[bin].push(10.0 * (p[10] - t[10]).hypot(p[11] - t[11]));
+                let [x, y] = GAP_TARGETS;
+                gap[bin].push(10.0 * (p[x] - t[x]).hypot(p[y] - t[y]));
             }
         }
     }
@@ -299,7 +336,7 @@ impl FramePool {
     /// The frames of expert episodes `0..episodes` ([`expert_frames`]), one slot each;
     /// refreshes play episodes from [`STREAM_FIRST_EPISODE`] on.
     pub fn expert(config: &TrainConfig, episodes: u64) -> Result<FramePool, EnvError> {
-        let slots = expert_episodes(config, 0, episodes, KEEP_EVERY)?;
+        let slots = expert_episodes(config, 0, episodes, Thinning::pool(config))?;
         Ok(FramePool::from_slots(slots, STREAM_FIRST_EPISODE))
     }
 
@@ -353,7 +390,7 @@ impl FramePool {
             self.next_episode != u64::MAX,
             "a pool of given frames cannot refresh"
         ); // callers' contract
-        let mut fresh = expert_episodes(config, self.next_episode, 1, KEEP_EVERY)?;
+        let mut fresh = expert_episodes(config, self.next_episode, 1, Thinning::pool(config))?;
         self.slots[self.oldest] = fresh.pop().expect("one episode asked");
         self.next_episode += 1;
         self.oldest = (self.oldest + 1) % self.slots.len();
@@ -390,6 +427,9 @@ pub struct FitSettings {
     /// Streaming: a fresh expert episode replaces the pool's oldest every this many steps (0 =
     /// the pool stays as it is).
     pub new_episode_every: u64,
+    /// The weight of the handle-minus-pinch targets' squared errors in the loss (1 = the
+    /// others'; only with the `scene_and_pinch` targets).
+    pub gap_weight: f32,
 }
 
 /// Fits `net`'s trunk and auxiliary head to the targets of `pool`'s frames: Adam steps on
@@ -420,9 +460,20 @@ pub fn fit(
         cosine,
         batch,
         new_episode_every,
+        gap_weight,
     } = settings;
+    let mut weights = vec![1.0f32; net.config.aux_outputs];
+    if gap_weight != 1.0 {
+        assert_eq!(
+            net.config.aux_outputs,
+            AuxTargetSet::SceneAndPinch.outputs(),
+            "a gap weight needs the scene_and_pinch head" // validated by the config
+        );
+        for j in GAP_TARGETS {
+            weights[j] = gap_weight;
+        }
+    }
     let mut adam = Adam::new(lr, &shapes);
-    let k = net.config.aux_outputs;
     let zeros_a = vec![0.0; batch * ACTION_DIM];
     let zeros_v = vec![0.0; batch];
     for step in 1..=steps {
@@ -432,12 +483,7 @@ pub fn fit(
         }
         let drawn: Vec<&Frame> = (0..batch).map(|_| pool.draw(rng)).collect();
         let f = forward_frames(net, norm, &drawn);
-        let mut d_aux = vec![0.0; batch * k];
-        for (r, frame) in drawn.iter().enumerate() {
-            for j in 0..k {
-                d_aux[r * k + j] = 2.0 * (f.aux[r * k + j] - frame.targets[j]) / batch as f32;
-            }
-        }
+        let d_aux = aux_loss_gradient(&f.aux, &drawn, &weights);
         let grads = net.backward_with_aux(&f, &zeros_a, &zeros_a, &zeros_v, &d_aux);
         adam.step(&grads.named, |name, delta| {
             if let Some(p) = net.param_mut(name) {
@@ -452,6 +498,20 @@ pub fn fit(
         each(step, net);
     }
     Ok(())
+}
+
+/// The gradient of the fit's loss, the batch mean of Σⱼ wⱼ (predictionⱼ − targetⱼ)², in the
+/// predictions `aux` (`[frames, k]`).
+fn aux_loss_gradient(aux: &[f32], frames: &[&Frame], weights: &[f32]) -> Vec<f32> {
+    let k = weights.len();
+    let n = frames.len() as f32;
+    let mut d = vec![0.0; frames.len() * k];
+    for (r, frame) in frames.iter().enumerate() {
+        for j in 0..k {
+            d[r * k + j] = 2.0 * weights[j] * (aux[r * k + j] - frame.targets[j]) / n;
+        }
+    }
+    d
 }
 
 /// The episodes held out of the pretraining's fit for its report: one in 64, at least 2.
@@ -470,6 +530,91 @@ mod tests {
             targets: vec![],
             gap_m: 1.0,
         }
+    }
+
+    #[test]
+    fn the_gap_weight_scales_only_the_gaps_share_of_the_gradient() {
+        let k = AuxTargetSet::SceneAndPinch.outputs();
+        let frame = Frame {
+            pixels: vec![],
+            proprio: vec![],
+            targets: vec![0.5; k],
+            gap_m: 0.1,
+        };
+        let frames = [&frame, &frame];
+        let aux = vec![0.7; 2 * k]; // every prediction 0.2 too high
+        let plain = aux_loss_gradient(&aux, &frames, &vec![1.0; k]);
+        let mut w = vec![1.0; k];
+        for j in GAP_TARGETS {
+            w[j] = 10.0;
+        }
+        let weighted = aux_loss_gradient(&aux, &frames, &w);
+        for r in 0..2 {
+            for j in 0..k {
+                let (p, q) = (plain[r * k + j], weighted[r * k + j]);
+                assert!((p - 0.2).abs() < 1e-6, "2 · 0.2 / 2 frames"); // d/dp of the mean
+                let want = if GAP_TARGETS.contains(&j) {
+                    10.0 * p
+                } else {
+                    p
+                };
+                assert!((q - want).abs() < 1e-5, "target {j}: {q} against {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn dense_thinning_adds_every_step_near_the_handle_and_nothing_else() {
+        let every = Thinning::every(4);
+        assert!(every.keeps(8, 0.01) && !every.keeps(9, 0.01));
+        let dense = Thinning {
+            every: 4,
+            dense_within_m: 0.1,
+        };
+        assert!(dense.keeps(9, 0.05) && dense.keeps(8, 0.5));
+        assert!(
+            !dense.keeps(9, 0.1) && !dense.keeps(9, -1.0),
+            "the bound and a held tool"
+        );
+        let config = TrainConfig {
+            aux_state_coef: 1.0,
+            learner: crate::trainer::Learner::A2c,
+            aux_state_targets: AuxTargetSet::SceneAndPinch,
+            ..TrainConfig::default()
+        };
+        let targets = AuxTargets::new(config.aux_state_targets);
+        let episode = |keep| {
+            expert_episode_frames(
+                &config,
+                ToolChoice::Fixed(corvid_env::ToolKind::T),
+                7,
+                0.0,
+                keep,
+                &targets,
+            )
+            .unwrap()
+        };
+        let (sparse, thick) = (episode(every), episode(dense));
+        assert!(
+            thick.len() > sparse.len() + 10,
+            "{} vs {}",
+            thick.len(),
+            sparse.len()
+        );
+        // The every-4th frames are a subsequence of the dense ones; the others are near the handle.
+        let mut i = 0;
+        for f in &thick {
+            if i < sparse.len() && f.pixels == sparse[i].pixels && f.targets == sparse[i].targets {
+                i += 1;
+            } else {
+                assert!(
+                    f.gap_m >= 0.0 && f.gap_m < 0.1,
+                    "an extra frame at {} m",
+                    f.gap_m
+                );
+            }
+        }
+        assert_eq!(i, sparse.len());
     }
 
     #[test]
@@ -504,7 +649,8 @@ mod tests {
         assert_ne!(pool.slots[0][3].pixels, first[0], "slot 0 is a new episode");
         assert_eq!(pool.slots[1][3].pixels, first[1], "slot 1 is kept");
         assert_eq!(pool.len(), pool.slots[0].len() + pool.slots[1].len());
-        let played = expert_episodes(&config, STREAM_FIRST_EPISODE, 1, KEEP_EVERY).unwrap();
+        let played =
+            expert_episodes(&config, STREAM_FIRST_EPISODE, 1, Thinning::pool(&config)).unwrap();
         assert_eq!(pool.slots[0][3].pixels, played[0][3].pixels);
         pool.refresh(&config).unwrap();
         assert_ne!(pool.slots[1][3].pixels, first[1], "then slot 1");

@@ -637,6 +637,18 @@ pub struct TrainConfig {
     /// (training-set errors ⅔ of the held-out ones) and each ×4 in frames bought precision.
     #[serde(default)]
     pub perception_pretrain_new_episode_every: u64,
+    /// See `perception_pretrain_steps` (0 = off): the pool's episodes give a frame at every
+    /// step, not every 4th, while the pinch is within this distance of the handle (m), unheld.
+    /// Why: the handle-to-pinch gap before the grasp is the perception a teacher steered by the
+    /// trunk misses most (`corvid eval --perceived-parts`, LEARNER_NOTES session 27), and an
+    /// episode spends few steps there. The held-out frames stay every 8th step.
+    #[serde(default)]
+    pub perception_pretrain_dense_within_m: f32,
+    /// See `perception_pretrain_steps` (1 = off): the weight of the two handle-minus-pinch
+    /// targets' squared errors in the pretraining's loss, the others' 1 (`aux_state_targets =
+    /// "scene_and_pinch"` only). The run's auxiliary loss after the phase is unweighted.
+    #[serde(default = "one_f32")]
+    pub perception_pretrain_gap_weight: f32,
 }
 
 fn perception_default_lr() -> f32 {
@@ -968,6 +980,8 @@ impl Default for TrainConfig {
             perception_pretrain_lr: perception_default_lr(),
             perception_pretrain_batch: perception_default_batch(),
             perception_pretrain_new_episode_every: 0,
+            perception_pretrain_dense_within_m: 0.0,
+            perception_pretrain_gap_weight: 1.0,
         }
     }
 }
@@ -1388,10 +1402,27 @@ impl TrainConfig {
             if self.perception_pretrain_batch == 0 {
                 return Err("perception_pretrain_batch must be ≥ 1".into());
             }
+            let dense = self.perception_pretrain_dense_within_m;
+            if !(dense.is_finite() && dense >= 0.0) {
+                return Err(format!(
+                    "perception_pretrain_dense_within_m must be a distance in metres (finite, ≥ 0; 0 = off), got {dense}"
+                ));
+            }
+            let w = self.perception_pretrain_gap_weight;
+            if !(w.is_finite() && w > 0.0) {
+                return Err(format!(
+                    "perception_pretrain_gap_weight must be a number > 0 (1 = off), got {w}"
+                ));
+            }
+            if w != 1.0 && self.aux_state_targets != crate::aux_state::AuxTargetSet::SceneAndPinch {
+                return Err("perception_pretrain_gap_weight weights the handle-minus-pinch targets: set aux_state_targets = \"scene_and_pinch\"".into());
+            }
         } else if self.perception_pretrain_episodes > 0
             || self.perception_pretrain_new_episode_every > 0
+            || self.perception_pretrain_dense_within_m != 0.0
+            || self.perception_pretrain_gap_weight != 1.0
         {
-            return Err("perception_pretrain_episodes / perception_pretrain_new_episode_every are the pretraining's data; set perception_pretrain_steps > 0".into());
+            return Err("perception_pretrain_episodes / _new_episode_every / _dense_within_m / _gap_weight are the pretraining's settings; set perception_pretrain_steps > 0".into());
         }
         if aux > 0.0 && self.learner != Learner::A2c {
             return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
@@ -1946,7 +1977,9 @@ impl Trainer {
             &self.config,
             episodes,
             held,
-            2 * crate::perception::KEEP_EVERY,
+            // The held-out frames are thinned alike whatever the pool's thinning, so that
+            // pretrainings compare.
+            crate::perception::Thinning::every(2 * crate::perception::KEEP_EVERY),
         )?;
         self.norm = crate::perception::proprio_norm(pool.frames());
         let set = self.config.aux_state_targets;
@@ -1970,6 +2003,7 @@ impl Trainer {
             cosine: true,
             batch: self.config.perception_pretrain_batch,
             new_episode_every: self.config.perception_pretrain_new_episode_every,
+            gap_weight: self.config.perception_pretrain_gap_weight,
         };
         crate::perception::fit(
             &mut self.net,
@@ -3479,6 +3513,38 @@ mod tests {
                     ..on.clone()
                 },
                 "perception_pretrain_steps",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_steps: 0,
+                    perception_pretrain_episodes: 0,
+                    perception_pretrain_gap_weight: 10.0,
+                    ..on.clone()
+                },
+                "perception_pretrain_steps",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_dense_within_m: -0.1,
+                    ..on.clone()
+                },
+                "perception_pretrain_dense_within_m",
+            ),
+            (
+                TrainConfig {
+                    perception_pretrain_gap_weight: 0.0,
+                    aux_state_targets: AuxTargetSet::SceneAndPinch,
+                    ..on.clone()
+                },
+                "perception_pretrain_gap_weight",
+            ),
+            (
+                // The scene set has no gap to weight.
+                TrainConfig {
+                    perception_pretrain_gap_weight: 10.0,
+                    ..on.clone()
+                },
+                "scene_and_pinch",
             ),
         ] {
             let e = bad.validate().unwrap_err();

@@ -29,8 +29,20 @@ fn the_pretrained_head_sees_held_out_scenes_better_than_the_best_constant() {
         aux_state_targets: AuxTargetSet::Scene,
         ..TrainConfig::default()
     };
-    let train = perception::expert_frames(&config, 0, 24, perception::KEEP_EVERY).unwrap();
-    let test = perception::expert_frames(&config, 1000, 8, 2 * perception::KEEP_EVERY).unwrap();
+    let train = perception::expert_frames(
+        &config,
+        0,
+        24,
+        perception::Thinning::every(perception::KEEP_EVERY),
+    )
+    .unwrap();
+    let test = perception::expert_frames(
+        &config,
+        1000,
+        8,
+        perception::Thinning::every(2 * perception::KEEP_EVERY),
+    )
+    .unwrap();
     let k = AuxTargetSet::Scene.outputs();
     let mut mean = vec![0.0f32; k];
     for f in &train {
