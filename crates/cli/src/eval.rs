@@ -57,7 +57,24 @@ pub(crate) fn cmd_eval(
     if groups.is_empty() {
         bail!("no tools to evaluate: give --tools or --tool-file");
     }
+    // A teacher trained through a perceiver (`actor_perceived_by`) is evaluated as it acted:
+    // through that perceiver, unless --perceived-by names another.
+    let own_perceiver: Option<PathBuf> = match (checkpoint, use_expert, perceived_by) {
+        (Some(c), false, None) => {
+            let dir = resolve_checkpoint(c)?;
+            let (cfg, _, _) = corvid_rl::checkpoint::load_policy(&dir)?;
+            cfg.actor_perceived_by.map(PathBuf::from)
+        }
+        _ => None,
+    };
+    if let Some(p) = &own_perceiver {
+        eprintln!(
+            "note: the policy's actor was trained through the perceiver {} (actor_perceived_by): it reads the scene through it here too",
+            p.display()
+        );
+    }
     let perceiver_loaded = perceived_by
+        .or(own_perceiver.as_deref())
         .map(|p| -> Result<_> {
             let dir = resolve_checkpoint(p)?;
             let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;

@@ -417,6 +417,14 @@ fn replay_bytes(sac: &crate::sac::Sac) -> Result<Vec<u8>, String> {
         let e = corvid_env::scene_noise::SCENE_ERROR_DIM;
         w.f32("sac.replay.scene_errors", vec![n, e], &r.scene_errors);
     }
+    if !r.actor_states.is_empty() {
+        w.f32("sac.replay.actor_states", vec![n, sd], &r.actor_states);
+        w.f32(
+            "sac.replay.actor_next_states",
+            vec![n, sd],
+            &r.actor_next_states,
+        );
+    }
     w.bytes()
 }
 
@@ -426,6 +434,7 @@ fn read_sac(
     replay_reader: &TensorReader,
     sac: &mut crate::sac::Sac,
     scene_errors: bool,
+    perceived: bool,
     path: &Path,
 ) -> Result<(), CheckpointError> {
     for (who, k) in [("critic", 0), ("target", 0), ("critic", 1), ("target", 1)] {
@@ -488,6 +497,16 @@ fn read_sac(
         let e = corvid_env::scene_noise::SCENE_ERROR_DIM;
         replay.scene_errors.resize(n * e, 0.0);
         replay_reader.f32_into("sac.replay.scene_errors", &mut replay.scene_errors)?;
+    }
+    // A run whose actor reads a perceiver's scene keeps the rows it read.
+    if perceived {
+        for (name, v) in [
+            ("actor_states", &mut replay.actor_states),
+            ("actor_next_states", &mut replay.actor_next_states),
+        ] {
+            v.resize(n * sd, 0.0);
+            replay_reader.f32_into(&format!("sac.replay.{name}"), v)?;
+        }
     }
     Ok(())
 }
@@ -884,6 +903,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         r.f32_into("exploration.noise", &mut t.action_noise)?;
     }
     let scene_errors = t.config.actor_state_noise_m > 0.0;
+    let perceived = t.config.actor_perceived_by.is_some();
     if let Some(sac) = &mut t.sac {
         // The buffer's own file; checkpoints written before it kept the buffer in
         // state.safetensors (their state.json names no replay digest).
@@ -898,9 +918,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                     ));
                 }
                 let rr = TensorReader::new(&replay_path, &bytes)?;
-                read_sac(&r, &rr, sac, scene_errors, &state_path)?;
+                read_sac(&r, &rr, sac, scene_errors, perceived, &state_path)?;
             }
-            None => read_sac(&r, &r, sac, scene_errors, &state_path)?,
+            None => read_sac(&r, &r, sac, scene_errors, perceived, &state_path)?,
         }
     }
     let mut logs = Vec::with_capacity(json.envs.len());
@@ -1378,6 +1398,145 @@ mod tests {
             );
             let _ = fs::remove_dir_all(&dir);
         }
+    }
+
+    #[test]
+    fn a_sac_actor_reading_a_perceivers_scene_keeps_the_truth_and_resumes_exactly() {
+        use crate::aux_state::{AuxTargetSet, AUX_STATE_ENTRIES};
+        use crate::trainer::Learner;
+        let root = std::env::temp_dir().join(format!("corvid-perceived-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        // The perceiver: an untrained pixel network with the scene_and_pinch head (its
+        // predictions are wrong, which is all the test needs).
+        let eyes = Trainer::new(TrainConfig {
+            workers: vec!["T".into()],
+            learner: Learner::A2c,
+            aux_state_coef: 1.0,
+            aux_state_targets: AuxTargetSet::SceneAndPinch,
+            ..Default::default()
+        })
+        .unwrap();
+        let eyes_dir = save(&eyes, &root.join("eyes")).unwrap();
+        let cfg = TrainConfig {
+            critic_sees_state: true,
+            actor_sees_state: true,
+            sac_hidden: 16,
+            sac_batch: 32,
+            sac_buffer_capacity: 300,
+            sac_learning_starts: 100,
+            sac_gradient_steps: 2,
+            actor_perceived_by: Some(eyes_dir.display().to_string()),
+            ..small(Learner::Sac)
+        };
+        cfg.validate().unwrap();
+        assert_eq!(
+            cfg.obs_mode(),
+            corvid_env::ObsMode::Pixels,
+            "the perceiver reads frames"
+        );
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        let want: Vec<_> = (0..5).map(|_| key(&straight.update().unwrap())).collect();
+        // The replay keeps the truth, and beside it the rows the actor read: the arm, the
+        // speeds and the tool's kind true, the scene entries the perceiver's.
+        let replay = &straight.sac.as_ref().unwrap().replay;
+        let d = corvid_env::STATE_DIM;
+        assert_eq!(replay.actor_states.len(), replay.len() * d);
+        assert_eq!(replay.actor_next_states.len(), replay.len() * d);
+        let scene: Vec<usize> = AUX_STATE_ENTRIES
+            .iter()
+            .map(|n| corvid_env::STATE_NAMES.iter().position(|m| m == n).unwrap())
+            .collect();
+        for (truth, seen) in [
+            (&replay.states, &replay.actor_states),
+            (&replay.next_states, &replay.actor_next_states),
+        ] {
+            let mut moved = 0;
+            for (t, s) in truth.chunks_exact(d).zip(seen.chunks_exact(d)) {
+                for i in 0..d {
+                    if scene.contains(&i) {
+                        moved += usize::from((t[i] - s[i]).abs() > 1e-4);
+                    } else {
+                        assert_eq!(t[i], s[i], "{} is the truth", corvid_env::STATE_NAMES[i]);
+                    }
+                }
+            }
+            assert!(
+                moved > replay.len(),
+                "the scene entries are the perceiver's"
+            );
+        }
+        // Resumed, the run goes on exactly (the ring wrapped: capacity 300).
+        let dir = root.join("run");
+        let mut first = Trainer::new(cfg.clone()).unwrap();
+        for _ in 0..2 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        let sac = resumed.sac.as_ref().unwrap();
+        assert_eq!((sac.replay.len(), sac.replay.head), (300, 180));
+        assert_eq!(sac.replay.actor_states.len(), 300 * d);
+        let got: Vec<_> = (0..3).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[2..], &got[..]);
+        assert_eq!(
+            model_bytes(&straight).unwrap(),
+            model_bytes(&resumed).unwrap()
+        );
+        // As DAgger's teacher it labels the scene its perceiver sees in the student's frames.
+        let teacher_dir = save(&straight, &root.join("teacher")).unwrap();
+        let teacher = crate::dagger::StatePolicyTeacher::load(&teacher_dir).unwrap();
+        let p = teacher
+            .perceiver
+            .as_ref()
+            .expect("the teacher's perceiver is loaded");
+        let (px, pr) = (&straight.pixels, &straight.proprio);
+        let seen = p.perceive(
+            &px.iter().map(|v| v.as_slice()).collect::<Vec<_>>(),
+            &pr.iter().map(|v| v.as_slice()).collect::<Vec<_>>(),
+            &straight.state,
+        );
+        let labels = teacher.labels_seen(px, pr, &straight.state);
+        assert_eq!(labels, teacher.labels(&seen));
+        assert_ne!(labels, teacher.labels(&straight.state));
+        // Refused: not SAC, with a state noise too, and a perceiver without a head.
+        for (bad, what) in [
+            (
+                TrainConfig {
+                    learner: Learner::Acktr,
+                    ..cfg.clone()
+                },
+                "SAC's",
+            ),
+            (
+                TrainConfig {
+                    actor_state_noise_m: 0.01,
+                    ..cfg.clone()
+                },
+                "choose one",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(what), "{what}: {e}");
+        }
+        let headless = save(
+            &Trainer::new(TrainConfig {
+                workers: vec!["T".into()],
+                ..Default::default()
+            })
+            .unwrap(),
+            &root.join("headless"),
+        )
+        .unwrap();
+        let e = Trainer::new(TrainConfig {
+            actor_perceived_by: Some(headless.display().to_string()),
+            ..cfg.clone()
+        })
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("auxiliary head"), "{e}");
+        let _ = fs::remove_dir_all(&root);
     }
 
     #[test]

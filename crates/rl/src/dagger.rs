@@ -74,6 +74,9 @@ pub struct StatePolicyTeacher {
     pub net: crate::network::Network,
     /// Its state normaliser, as saved with it.
     pub norm: crate::state_input::StateNorm,
+    /// The perceiver its actor was trained through (its run's `actor_perceived_by`): it then
+    /// labels the scene as that perceiver sees it in the student's frames, as it acted.
+    pub perceiver: Option<crate::perception::ScenePerceiver>,
 }
 
 impl StatePolicyTeacher {
@@ -103,7 +106,35 @@ impl StatePolicyTeacher {
         let norm = crate::checkpoint::load_state_norm(&dir)
             .map_err(bad)?
             .expect("a state policy's checkpoint has its state normaliser"); // actor_sees_state
-        Ok(StatePolicyTeacher { net, norm })
+        let perceiver = cfg
+            .actor_perceived_by
+            .as_ref()
+            .map(|p| crate::perception::ScenePerceiver::load(std::path::Path::new(p)))
+            .transpose()
+            .map_err(|e| format!("dagger_teacher_checkpoint {}: {e}", dir.display()))?;
+        Ok(StatePolicyTeacher {
+            net,
+            norm,
+            perceiver,
+        })
+    }
+
+    /// [`StatePolicyTeacher::labels`] of the workers' states as the teacher reads them: through
+    /// its perceiver, from the workers' frames and proprioception, when it has one.
+    pub fn labels_seen(
+        &self,
+        pixels: &[Vec<u8>],
+        proprio: &[Vec<f32>],
+        states: &[[f32; corvid_env::STATE_DIM]],
+    ) -> Vec<f32> {
+        match &self.perceiver {
+            Some(p) => {
+                let px: Vec<&[u8]> = pixels.iter().map(|v| v.as_slice()).collect();
+                let pr: Vec<&[f32]> = proprio.iter().map(|v| v.as_slice()).collect();
+                self.labels(&p.perceive(&px, &pr, states))
+            }
+            None => self.labels(states),
+        }
     }
 
     /// The labels of the workers' states `[n]` (raw, as the env gives them): `[n, 4]` torque

@@ -514,6 +514,83 @@ fn aux_loss_gradient(aux: &[f32], frames: &[&Frame], weights: &[f32]) -> Vec<f32
     d
 }
 
+/// A pixel network's auxiliary head standing in for a state policy's perception of the scene
+/// (`actor_perceived_by`): what a pixel student with that trunk could know of the tool, its
+/// handle and the object, written into the state vector
+/// ([`crate::aux_state::apply_predicted_scene`]; the arm's entries and every speed stay true).
+#[derive(Debug, Clone)]
+pub struct ScenePerceiver {
+    /// The pixel network (its auxiliary head gives the scene).
+    pub net: Network,
+    /// Its proprioception normaliser, as saved with it.
+    pub norm: RunningNorm,
+    /// Its head's targets.
+    pub targets: AuxTargetSet,
+}
+
+impl ScenePerceiver {
+    /// Loads the perceiver from a checkpoint folder or a run folder (its latest checkpoint):
+    /// a pixel network with an auxiliary head.
+    pub fn load(path: &std::path::Path) -> Result<ScenePerceiver, String> {
+        let what = |e: &dyn std::fmt::Display| format!("perceiver {}: {e}", path.display());
+        let dir = crate::checkpoint::resolve(path).map_err(|e| what(&e))?;
+        let (cfg, net, norm) = crate::checkpoint::load_policy(&dir).map_err(|e| what(&e))?;
+        if cfg.actor_sees_state || cfg.aux_state_coef == 0.0 {
+            return Err(what(
+                &"not a pixel network with an auxiliary head (its run has actor_sees_state, or aux_state_coef = 0)",
+            ));
+        }
+        if net.config.aux_outputs != cfg.aux_state_targets.outputs() {
+            return Err(what(&format!(
+                "its auxiliary head has {} outputs, its targets {:?} want {}",
+                net.config.aux_outputs,
+                cfg.aux_state_targets,
+                cfg.aux_state_targets.outputs()
+            )));
+        }
+        Ok(ScenePerceiver {
+            net,
+            norm,
+            targets: cfg.aux_state_targets,
+        })
+    }
+
+    /// The states `[n]` with their scene entries as the head sees them in the stacked frames
+    /// `pixels[i]` (with proprioception `proprio[i]`, raw): one forward pass of batch n.
+    pub fn perceive(
+        &self,
+        pixels: &[&[u8]],
+        proprio: &[&[f32]],
+        states: &[[f32; STATE_DIM]],
+    ) -> Vec<[f32; STATE_DIM]> {
+        let n = states.len();
+        assert!(
+            pixels.len() == n && proprio.len() == n,
+            "one frame stack and one proprioception per state"
+        ); // caller bug
+        let px: Vec<u8> = pixels.concat();
+        let pr: Vec<f32> = proprio
+            .iter()
+            .flat_map(|p| self.norm.normalize(p))
+            .collect();
+        let f = self.net.forward(&px, &pr, n);
+        let k = self.net.config.aux_outputs;
+        states
+            .iter()
+            .enumerate()
+            .map(|(i, st)| {
+                let mut seen = *st;
+                crate::aux_state::apply_predicted_scene(
+                    self.targets,
+                    &f.aux[i * k..(i + 1) * k],
+                    &mut seen,
+                );
+                seen
+            })
+            .collect()
+    }
+}
+
 /// The episodes held out of the pretraining's fit for its report: one in 64, at least 2.
 pub fn held_out_episodes(episodes: u64) -> u64 {
     (episodes / 64).max(2)

@@ -315,6 +315,11 @@ pub struct Replay {
     /// [`corvid_env::scene_noise::SceneError::to_row`]) `[len, SCENE_ERROR_DIM]`, or empty
     /// when the actor reads the true state. The states above are always the true ones.
     pub scene_errors: Vec<f32>,
+    /// The states as the actor read them (`actor_perceived_by`: the scene as a perceiver saw
+    /// it) `[len, STATE_DIM]`, or empty when the actor reads the true state.
+    pub actor_states: Vec<f32>,
+    /// The next states as the actor reads them, `[len, STATE_DIM]` (empty likewise).
+    pub actor_next_states: Vec<f32>,
     /// Where the next transition goes once the ring is full.
     pub head: usize,
 }
@@ -330,6 +335,8 @@ impl Replay {
             next_states: Vec::new(),
             terminated: Vec::new(),
             scene_errors: Vec::new(),
+            actor_states: Vec::new(),
+            actor_next_states: Vec::new(),
             head: 0,
         }
     }
@@ -394,6 +401,44 @@ impl Replay {
         match slot {
             None => self.scene_errors.extend_from_slice(&error.to_row()),
             Some(i) => self.scene_errors[i * W..(i + 1) * W].copy_from_slice(&error.to_row()),
+        }
+    }
+}
+
+impl Replay {
+    /// [`Replay::push`] of a transition whose actor read the states `seen` and `seen2` (a
+    /// perceiver's scene; a buffer holds them for all its transitions or for none).
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_perceived(
+        &mut self,
+        s: &[f32],
+        a: &[f32],
+        r: f32,
+        s2: &[f32],
+        terminated: bool,
+        seen: &[f32],
+        seen2: &[f32],
+    ) {
+        const D: usize = STATE_DIM;
+        assert!(
+            self.actor_states.len() == self.len() * D && seen.len() == D && seen2.len() == D,
+            "a replay buffer holds the actor's states for all its transitions or none"
+        ); // caller bug
+        let slot = if self.len() < self.capacity {
+            None
+        } else {
+            Some(self.head)
+        };
+        self.push(s, a, r, s2, terminated);
+        match slot {
+            None => {
+                self.actor_states.extend_from_slice(seen);
+                self.actor_next_states.extend_from_slice(seen2);
+            }
+            Some(i) => {
+                self.actor_states[i * D..(i + 1) * D].copy_from_slice(seen);
+                self.actor_next_states[i * D..(i + 1) * D].copy_from_slice(seen2);
+            }
         }
     }
 }
@@ -566,7 +611,17 @@ impl Sac {
         let s2 = norm.normalize(&s2_raw);
         // What the actor reads (`actor_state_noise_m`): the replay's states through their
         // episodes' scene errors (the demonstrations' rows true); the critics read the truth.
-        let seen = |raw: &[f32]| -> Option<Vec<f32>> {
+        // With `actor_perceived_by`, the rows the actor read, kept beside the true ones.
+        let seen = |raw: &[f32], perceived: &[f32]| -> Option<Vec<f32>> {
+            if !perceived.is_empty() {
+                let mut v: Vec<f32> = idx
+                    .iter()
+                    .flat_map(|&i| &perceived[i * d..(i + 1) * d])
+                    .copied()
+                    .collect();
+                v.extend_from_slice(&raw[idx.len() * d..]); // the demonstrations' true rows
+                return Some(norm.normalize(&v));
+            }
             let errors = &self.replay.scene_errors;
             if errors.is_empty() {
                 return None;
@@ -580,7 +635,10 @@ impl Sac {
             Some(norm.normalize(&v))
         };
         // Without scene errors the actor reads the critics' rows themselves (no copy).
-        let (seen_s, seen_s2) = (seen(&s_raw), seen(&s2_raw));
+        let (seen_s, seen_s2) = (
+            seen(&s_raw, &self.replay.actor_states),
+            seen(&s2_raw, &self.replay.actor_next_states),
+        );
         let s_actor: &[f32] = seen_s.as_deref().unwrap_or(&s);
         let s2_actor: &[f32] = seen_s2.as_deref().unwrap_or(&s2);
         let a = gather(|r| &r.actions, ACTION_DIM);

@@ -296,6 +296,19 @@ pub struct TrainConfig {
     /// --state-noise-m`), which no student that sees 2.5 cm pixels can match.
     #[serde(default)]
     pub actor_state_noise_m: f32,
+    /// SAC: the actor reads the scene as a pixel network's auxiliary head sees it (a
+    /// checkpoint or run folder; `None` = the true state): every step the envs render their
+    /// frames, the frozen perceiver's head predicts the tool's pose, the handle and the
+    /// object, and those replace the scene entries of the actor's state
+    /// ([`crate::perception::ScenePerceiver`]; the arm's entries and every speed stay true).
+    /// The critics, the relabelling's labels and the demonstrations read the true state; the
+    /// replay keeps the actor's rows beside the true ones. Why: a teacher trained on the exact
+    /// scene falls from 62 % to 6–8 % steered by the best pretrained trunk (`corvid eval
+    /// --perceived-by`), so a pixel student that copies it cannot do better; a teacher that
+    /// learns on what the student's trunk sees is one a student with that trunk can copy
+    /// (LEARNER_NOTES, sessions 26–27). Not with `actor_state_noise_m`.
+    #[serde(default)]
+    pub actor_perceived_by: Option<String>,
     /// SAC: DART's noise on the demonstrations' torques (σ, 0 = off): the executed torques
     /// are the expert's plus N(0, σ²), clamped; the behaviour-cloning target stays the
     /// expert's own action ([`crate::demos`]).
@@ -933,6 +946,7 @@ impl Default for TrainConfig {
             sac_bc_relabel_max_distance_m: sac_default_relabel_max_distance_m(),
             sac_bc_relabel_approach: false,
             actor_state_noise_m: 0.0,
+            actor_perceived_by: None,
             sac_demo_action_noise: 0.0,
             sac_demo_gripper_flip: 0.0,
             state_independent_std: false,
@@ -1103,6 +1117,14 @@ impl TrainConfig {
         }
         if noise > 0.0 && self.learner != Learner::Sac {
             return Err("actor_state_noise_m is SAC's (learner = \"sac\"): its replay buffer keeps each transition's error beside the true state".into());
+        }
+        if self.actor_perceived_by.is_some() {
+            if self.learner != Learner::Sac {
+                return Err("actor_perceived_by is SAC's (learner = \"sac\"): its replay buffer keeps the actor's perceived states beside the true ones".into());
+            }
+            if noise > 0.0 {
+                return Err("actor_perceived_by and actor_state_noise_m are two perceptions of the scene: choose one".into());
+            }
         }
         if self.learner == Learner::Sac {
             if !self.actor_sees_state {
@@ -1519,9 +1541,10 @@ impl TrainConfig {
         (self.aux_state_coef > 0.0).then(|| AuxTargets::new(self.aux_state_targets))
     }
 
-    /// What the envs' observations carry: the state alone for a state policy, else pixels.
+    /// What the envs' observations carry: the state alone for a state policy (unless a
+    /// perceiver reads its frames: `actor_perceived_by`), else pixels.
     pub fn obs_mode(&self) -> ObsMode {
-        if self.actor_sees_state {
+        if self.actor_sees_state && self.actor_perceived_by.is_none() {
             ObsMode::State
         } else {
             ObsMode::Pixels
@@ -1794,6 +1817,8 @@ pub struct Trainer {
     pub sac: Option<Box<crate::sac::Sac>>,
     /// The relabelling teacher's memoised labels (`sac_bc_relabel_approach`).
     pub(crate) label_memo: LabelMemo,
+    /// The frozen perception the SAC actor reads the scene through (`actor_perceived_by`).
+    pub(crate) perceiver: Option<crate::perception::ScenePerceiver>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -1875,6 +1900,12 @@ impl Trainer {
             .map(|p| StatePolicyTeacher::load(std::path::Path::new(p)))
             .transpose()
             .map_err(EnvError::BadSetting)?;
+        let perceiver = config
+            .actor_perceived_by
+            .as_ref()
+            .map(|p| crate::perception::ScenePerceiver::load(std::path::Path::new(p)))
+            .transpose()
+            .map_err(|e| EnvError::BadSetting(format!("actor_perceived_by: {e}")))?;
         let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
@@ -1937,6 +1968,7 @@ impl Trainer {
             return_norm: RunningNorm::new(1),
             patch_buffer: Vec::new(),
             label_memo: LabelMemo::default(),
+            perceiver,
             curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
             state_teacher,
@@ -2021,8 +2053,13 @@ impl Trainer {
     }
 
     fn batch_inputs(&self, pixels: &[Vec<u8>], proprio: &[Vec<f32>]) -> (Vec<u8>, Vec<f32>) {
-        // Whole-slice copies: flattening byte by byte cost ~3 % of an update (perf).
-        let px: Vec<u8> = pixels.concat();
+        // Whole-slice copies: flattening byte by byte cost ~3 % of an update (perf). A state
+        // policy reads no pixels (the envs render some only for a perceiver).
+        let px: Vec<u8> = if self.net.config.uses_trunk() {
+            pixels.concat()
+        } else {
+            Vec::new()
+        };
         let pr: Vec<f32> = proprio.concat();
         (px, self.norm.normalize(&pr))
     }
@@ -2239,11 +2276,19 @@ impl Trainer {
             // Each worker's episode's scene error, as its actor sees the scene
             // (`actor_state_noise_m`; `None`: the true state).
             let scene_errors = self.actor_scene_errors();
+            // The states as the actor reads them through its perceiver (`actor_perceived_by`).
+            let perceived = self.perceived(&self.pixels, &self.proprio, &self.state);
             if self.config.critic_sees_state {
                 let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
                 self.critic_norm.update(&raw);
                 let cs = self.critic_norm.normalize(&raw);
                 match &scene_errors {
+                    _ if perceived.is_some() => {
+                        let seen: Vec<f32> =
+                            perceived.iter().flatten().flatten().copied().collect();
+                        let seen = self.critic_norm.normalize(&seen);
+                        self.net.critic_from_state(&mut f, &seen);
+                    }
                     // Only SAC's actor reads it (validated): its critics are its own MLPs.
                     Some(errors) => {
                         let mut seen = raw.clone();
@@ -2273,7 +2318,10 @@ impl Trainer {
                 // Each worker's expert labels the state the worker is in (and keeps track of
                 // its episode); with probability β the expert's action is the one executed.
                 // A state-policy teacher labels all workers' states in one pass.
-                let policy_labels = self.state_teacher.as_ref().map(|t| t.labels(&self.state));
+                let policy_labels = self
+                    .state_teacher
+                    .as_ref()
+                    .map(|t| t.labels_seen(&self.pixels, &self.proprio, &self.state));
                 for i in 0..n {
                     let label: [f32; 4] = match &policy_labels {
                         Some(l) => [l[4 * i], l[4 * i + 1], l[4 * i + 2], l[4 * i + 3]],
@@ -2354,6 +2402,27 @@ impl Trainer {
                 }
             }
             let learn_reward = self.learner_rewards(&out);
+            // The next states as the actor reads them (a finished episode's final frames).
+            let perceived_next = match &perceived {
+                Some(_) => {
+                    let obs = |o: &corvid_env::vec_env::VecStep| match &o.final_obs {
+                        Some(f) => (f.pixels.clone(), f.proprio.clone(), f.state),
+                        None => (o.obs.pixels.clone(), o.obs.proprio.clone(), o.obs.state),
+                    };
+                    let next: Vec<_> = out.iter().map(obs).collect();
+                    let (px, pr, st): (Vec<_>, Vec<_>, Vec<_>) = next.into_iter().fold(
+                        (Vec::new(), Vec::new(), Vec::new()),
+                        |(mut a, mut b, mut c), (x, y, z)| {
+                            a.push(x);
+                            b.push(y);
+                            c.push(z);
+                            (a, b, c)
+                        },
+                    );
+                    self.perceived(&px, &pr, &st)
+                }
+                None => None,
+            };
             if let (Some(sac), Some(before)) = (&mut self.sac, &states_before) {
                 // The sampled action (before the env's clip), and the state after it: the
                 // finished episode's final state where it ended (a truncation bootstraps
@@ -2364,6 +2433,18 @@ impl Trainer {
                         None => &o.obs.state,
                     };
                     let a = &actions[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+                    if let (Some(seen), Some(seen2)) = (&perceived, &perceived_next) {
+                        sac.replay.push_perceived(
+                            &before[i],
+                            a,
+                            learn_reward[i],
+                            next,
+                            o.terminated,
+                            &seen[i],
+                            &seen2[i],
+                        );
+                        continue;
+                    }
                     match &scene_errors {
                         Some(errors) => sac.replay.push_seen(
                             &before[i],
@@ -2447,6 +2528,21 @@ impl Trainer {
             noise_links,
             transitions: trans,
             finished,
+        })
+    }
+
+    /// The states `states` as the actor reads them through its perceiver, from the workers'
+    /// frames and proprioception (`actor_perceived_by`; `None` when off).
+    fn perceived(
+        &self,
+        pixels: &[Vec<u8>],
+        proprio: &[Vec<f32>],
+        states: &[[f32; STATE_DIM]],
+    ) -> Option<Vec<[f32; STATE_DIM]>> {
+        self.perceiver.as_ref().map(|p| {
+            let px: Vec<&[u8]> = pixels.iter().map(|v| v.as_slice()).collect();
+            let pr: Vec<&[f32]> = proprio.iter().map(|v| v.as_slice()).collect();
+            p.perceive(&px, &pr, states)
         })
     }
 
