@@ -89,6 +89,7 @@ fn main() {
         cosine,
         batch: 32,
         new_episode_every: 0,
+        gap_weight: 1.0,
     };
     perception::fit(
         &mut net,

@@ -61,6 +61,7 @@ fn the_pretrained_head_sees_held_out_scenes_better_than_the_best_constant() {
         cosine: true,
         batch: 16,
         new_episode_every: 0,
+        gap_weight: 1.0,
     };
     let mut pool = perception::FramePool::from_frames(train.clone());
     perception::fit(
