@@ -20,8 +20,9 @@ pub(crate) fn cmd_eval(
     claws_open_until_m: Option<f32>,
     state_noise: Option<corvid_env::scene_noise::StateNoise>,
     perceived_by: Option<&Path>,
-    perceived_parts: corvid_rl::aux_state::ScenePart,
-    perceived_handle: corvid_rl::aux_state::HandleFrom,
+    perceived_parts: Option<corvid_rl::aux_state::ScenePart>,
+    perceived_handle: Option<corvid_rl::aux_state::HandleFrom>,
+    true_scene: bool,
     start: &corvid_env::start::StartSettings,
     out: &Path,
     as_json: bool,
@@ -59,8 +60,9 @@ pub(crate) fn cmd_eval(
     }
     // A teacher trained through a perceiver (`actor_perceived_by`) is evaluated as it acted:
     // through that perceiver, unless --perceived-by names another.
+    // --true-scene runs it on the true state instead.
     let own_perceiver: Option<PathBuf> = match (checkpoint, use_expert, perceived_by) {
-        (Some(c), false, None) => {
+        (Some(c), false, None) if !true_scene => {
             let dir = resolve_checkpoint(c)?;
             let (cfg, _, _) = corvid_rl::checkpoint::load_policy(&dir)?;
             cfg.actor_perceived_by.map(PathBuf::from)
@@ -73,20 +75,34 @@ pub(crate) fn cmd_eval(
             p.display()
         );
     }
+    let named = if perceived_by.is_some() {
+        "--perceived-by"
+    } else {
+        "the policy's own perceiver (actor_perceived_by)"
+    };
     let perceiver_loaded = perceived_by
         .or(own_perceiver.as_deref())
         .map(|p| -> Result<_> {
-            let dir = resolve_checkpoint(p)?;
-            let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+            let dir = resolve_checkpoint(p).with_context(|| format!("{named} {}", p.display()))?;
+            let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)
+                .with_context(|| format!("{named} {}", dir.display()))?;
             if cfg.aux_state_coef == 0.0 {
                 bail!(
-                    "--perceived-by {}: that checkpoint has no auxiliary head (aux_state_coef = 0)",
+                    "{named} {}: that checkpoint has no auxiliary head (aux_state_coef = 0)",
                     dir.display()
                 );
             }
             Ok((cfg.aux_state_targets, net, norm, dir))
         })
         .transpose()?;
+    if perceiver_loaded.is_none() && (perceived_parts.is_some() || perceived_handle.is_some()) {
+        bail!("--perceived-parts and --perceived-handle split a perceiver's scene: give --perceived-by (or a policy trained with actor_perceived_by)");
+    }
+    let perceived_parts = perceived_parts.unwrap_or(corvid_rl::aux_state::ScenePart::ALL);
+    let perceived_handle = perceived_handle.unwrap_or_default();
+    perceived_handle
+        .check(perceived_parts)
+        .map_err(|e| anyhow::anyhow!("--perceived-handle: {e}"))?;
     let perceiver = perceiver_loaded
         .as_ref()
         .map(|(targets, net, norm, _)| eval::Perceiver {

@@ -199,14 +199,18 @@ enum Command {
         /// of tool (its centre and angle), handle, object; the others stay true. Which of the
         /// perceiver's errors cost the teacher its success.
         /// [default: tool,handle,object]
-        #[arg(long, value_name = "PARTS", requires = "perceived_by")]
+        #[arg(long, value_name = "PARTS")]
         perceived_parts: Option<String>,
         /// With --perceived-by: where the perceived handle comes from: gap (the arm's pinch
         /// plus the head's handle-minus-pinch offset), absolute (the head's handle position),
         /// or tool_pose (the head's tool pose carrying the handle's true offset in the tool's
         /// frame). [default: gap]
-        #[arg(long, value_name = "SOURCE", requires = "perceived_by")]
+        #[arg(long, value_name = "SOURCE")]
         perceived_handle: Option<String>,
+        /// A policy trained through a perceiver (actor_perceived_by) reads the scene through
+        /// it here too unless this is given: then it reads the true state.
+        #[arg(long, conflicts_with = "perceived_by")]
+        true_scene: bool,
         #[command(flatten)]
         start: StartArgs,
     },
@@ -599,6 +603,7 @@ fn run(cli: Cli) -> Result<()> {
             perceived_by,
             perceived_parts,
             perceived_handle,
+            true_scene,
             start,
         } => cmd_eval(
             checkpoint.as_deref(),
@@ -623,16 +628,15 @@ fn run(cli: Cli) -> Result<()> {
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("--state-noise-m: {e}"))?,
             perceived_by.as_deref(),
-            match perceived_parts {
-                Some(list) => corvid_rl::aux_state::ScenePart::parse(&list)
-                    .map_err(|e| anyhow::anyhow!("--perceived-parts: {e}"))?,
-                None => corvid_rl::aux_state::ScenePart::ALL,
-            },
-            match perceived_handle {
-                Some(name) => corvid_rl::aux_state::HandleFrom::parse(&name)
-                    .map_err(|e| anyhow::anyhow!("--perceived-handle: {e}"))?,
-                None => corvid_rl::aux_state::HandleFrom::Gap,
-            },
+            perceived_parts
+                .map(|list| corvid_rl::aux_state::ScenePart::parse(&list))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--perceived-parts: {e}"))?,
+            perceived_handle
+                .map(|name| corvid_rl::aux_state::HandleFrom::parse(&name))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--perceived-handle: {e}"))?,
+            true_scene,
             &start.settings()?,
             &out,
             json,

@@ -251,11 +251,26 @@ pub enum HandleFrom {
     Absolute,
     /// The predicted tool pose carrying the handle's true offset in the tool's frame (a
     /// constant of the tool's shape): the handle where the perceived tool puts it, so that the
-    /// perceived tool and handle agree.
+    /// perceived tool and handle agree (when the tool is perceived too; see
+    /// [`HandleFrom::check`]).
     ToolPose,
 }
 
 impl HandleFrom {
+    /// Whether this source means anything with `parts` perceived: another source than the
+    /// gap sets the perceived handle, so it needs the handle among them. (`ToolPose` without
+    /// the tool is allowed: the handle is where the perceived tool would put it, the tool's own
+    /// entries true — the handle's error as the tool's pose gives it, alone.)
+    pub fn check(self, parts: ScenePart) -> Result<(), String> {
+        match self {
+            HandleFrom::Gap => Ok(()),
+            _ if !parts.handle => Err(format!(
+                "{self:?} sets the perceived handle, but the handle is not among the perceived parts"
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// Parses `gap`, `absolute` or `tool_pose`.
     pub fn parse(name: &str) -> Result<HandleFrom, String> {
         match name.trim() {
@@ -437,6 +452,13 @@ mod tests {
             HandleFrom::ToolPose
         );
         assert!(HandleFrom::parse("pinch").is_err());
+        let handle_only = ScenePart::parse("handle").unwrap();
+        let tool_only = ScenePart::parse("tool").unwrap();
+        assert!(HandleFrom::Absolute.check(handle_only).is_ok());
+        assert!(HandleFrom::Absolute.check(tool_only).is_err());
+        assert!(HandleFrom::ToolPose.check(handle_only).is_ok());
+        assert!(HandleFrom::ToolPose.check(ScenePart::ALL).is_ok());
+        assert!(HandleFrom::Gap.check(tool_only).is_ok());
         assert!(ScenePart::parse("gripper").unwrap_err().contains("gripper"));
         assert!(ScenePart::parse(" , ").is_err());
     }

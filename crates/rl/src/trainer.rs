@@ -1819,6 +1819,10 @@ pub struct Trainer {
     pub(crate) label_memo: LabelMemo,
     /// The frozen perception the SAC actor reads the scene through (`actor_perceived_by`).
     pub(crate) perceiver: Option<crate::perception::ScenePerceiver>,
+    /// The workers' current states as the perceiver saw them at the end of the last step (a
+    /// batch-n pass over the same frames the next step would read; `None` after a restore,
+    /// when the next step computes it, with the same batch, afresh).
+    pub(crate) perceived_carry: Option<Vec<[f32; STATE_DIM]>>,
 }
 
 /// What a rollout gathered, step-major (`[t][env]`) like its forward passes.
@@ -1900,12 +1904,29 @@ impl Trainer {
             .map(|p| StatePolicyTeacher::load(std::path::Path::new(p)))
             .transpose()
             .map_err(EnvError::BadSetting)?;
-        let perceiver = config
-            .actor_perceived_by
+        let mut config = config;
+        let perceiver = match &config.actor_perceived_by {
+            Some(p) => {
+                // A run folder names its latest checkpoint *now*: the run keeps that folder,
+                // so that a resume (or the perceiver run going on) never swaps the perception.
+                let dir = crate::checkpoint::resolve(std::path::Path::new(p))
+                    .map_err(|e| EnvError::BadSetting(format!("actor_perceived_by {p}: {e}")))?;
+                let perceiver = crate::perception::ScenePerceiver::load(&dir)
+                    .map_err(|e| EnvError::BadSetting(format!("actor_perceived_by: {e}")))?;
+                config.actor_perceived_by = Some(dir.display().to_string());
+                Some(perceiver)
+            }
+            None => None,
+        };
+        if state_teacher
             .as_ref()
-            .map(|p| crate::perception::ScenePerceiver::load(std::path::Path::new(p)))
-            .transpose()
-            .map_err(|e| EnvError::BadSetting(format!("actor_perceived_by: {e}")))?;
+            .is_some_and(|t| t.perceiver.is_some())
+            && config.obs_mode() == ObsMode::State
+        {
+            return Err(EnvError::BadSetting(
+                "dagger_teacher_checkpoint: that teacher reads the scene through a perceiver (its run's actor_perceived_by), which needs the student's frames; a state-policy student renders none".into(),
+            ));
+        }
         let opt = Optimizer::new(&config, &net);
         let tools = config
             .workers
@@ -1969,6 +1990,7 @@ impl Trainer {
             patch_buffer: Vec::new(),
             label_memo: LabelMemo::default(),
             perceiver,
+            perceived_carry: None,
             curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
             state_teacher,
@@ -2277,7 +2299,10 @@ impl Trainer {
             // (`actor_state_noise_m`; `None`: the true state).
             let scene_errors = self.actor_scene_errors();
             // The states as the actor reads them through its perceiver (`actor_perceived_by`).
-            let perceived = self.perceived(&self.pixels, &self.proprio, &self.state);
+            let perceived = match self.perceived_carry.take() {
+                Some(carried) => Some(carried),
+                None => self.perceived(&self.pixels, &self.proprio, &self.state),
+            };
             if self.config.critic_sees_state {
                 let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
                 self.critic_norm.update(&raw);
@@ -2403,23 +2428,34 @@ impl Trainer {
             }
             let learn_reward = self.learner_rewards(&out);
             // The next states as the actor reads them (a finished episode's final frames).
+            // One pass over every worker's new observation (what the next step's actor reads,
+            // carried to it), and one over the final frames of the episodes that ended.
             let perceived_next = match &perceived {
                 Some(_) => {
-                    let obs = |o: &corvid_env::vec_env::VecStep| match &o.final_obs {
-                        Some(f) => (f.pixels.clone(), f.proprio.clone(), f.state),
-                        None => (o.obs.pixels.clone(), o.obs.proprio.clone(), o.obs.state),
-                    };
-                    let next: Vec<_> = out.iter().map(obs).collect();
-                    let (px, pr, st): (Vec<_>, Vec<_>, Vec<_>) = next.into_iter().fold(
-                        (Vec::new(), Vec::new(), Vec::new()),
-                        |(mut a, mut b, mut c), (x, y, z)| {
-                            a.push(x);
-                            b.push(y);
-                            c.push(z);
-                            (a, b, c)
-                        },
-                    );
-                    self.perceived(&px, &pr, &st)
+                    let px: Vec<Vec<u8>> = out.iter().map(|o| o.obs.pixels.clone()).collect();
+                    let pr: Vec<Vec<f32>> = out.iter().map(|o| o.obs.proprio.clone()).collect();
+                    let st: Vec<[f32; STATE_DIM]> = out.iter().map(|o| o.obs.state).collect();
+                    let carried = self.perceived(&px, &pr, &st).expect("a perceiver"); // perceived is Some
+                    let ended: Vec<(usize, &corvid_env::frame_stack::Stacked)> = out
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(i, o)| o.final_obs.as_ref().map(|f| (i, f)))
+                        .collect();
+                    let mut next = carried.clone();
+                    if !ended.is_empty() {
+                        let px: Vec<Vec<u8>> =
+                            ended.iter().map(|(_, f)| f.pixels.clone()).collect();
+                        let pr: Vec<Vec<f32>> =
+                            ended.iter().map(|(_, f)| f.proprio.clone()).collect();
+                        let st: Vec<[f32; STATE_DIM]> =
+                            ended.iter().map(|(_, f)| f.state).collect();
+                        let finals = self.perceived(&px, &pr, &st).expect("a perceiver");
+                        for ((i, _), row) in ended.iter().zip(finals) {
+                            next[*i] = row;
+                        }
+                    }
+                    self.perceived_carry = Some(carried);
+                    Some(next)
                 }
                 None => None,
             };
