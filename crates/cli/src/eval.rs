@@ -84,15 +84,9 @@ pub(crate) fn cmd_eval(
         .or(own_perceiver.as_deref())
         .map(|p| -> Result<_> {
             let dir = resolve_checkpoint(p).with_context(|| format!("{named} {}", p.display()))?;
-            let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)
-                .with_context(|| format!("{named} {}", dir.display()))?;
-            if cfg.aux_state_coef == 0.0 {
-                bail!(
-                    "{named} {}: that checkpoint has no auxiliary head (aux_state_coef = 0)",
-                    dir.display()
-                );
-            }
-            Ok((cfg.aux_state_targets, net, norm, dir))
+            let seen = corvid_rl::perception::ScenePerceiver::load(&dir)
+                .map_err(|e| anyhow::anyhow!("{named}: {e}"))?;
+            Ok((seen, dir))
         })
         .transpose()?;
     if perceiver_loaded.is_none() && (perceived_parts.is_some() || perceived_handle.is_some()) {
@@ -103,15 +97,13 @@ pub(crate) fn cmd_eval(
     perceived_handle
         .check(perceived_parts)
         .map_err(|e| anyhow::anyhow!("--perceived-handle: {e}"))?;
-    let perceiver = perceiver_loaded
-        .as_ref()
-        .map(|(targets, net, norm, _)| eval::Perceiver {
-            net,
-            norm,
-            targets: *targets,
-            parts: perceived_parts,
-            handle: perceived_handle,
-        });
+    let perceiver = perceiver_loaded.as_ref().map(|(seen, _)| eval::Perceiver {
+        net: &seen.net,
+        norm: &seen.norm,
+        targets: seen.targets,
+        parts: perceived_parts,
+        handle: perceived_handle,
+    });
     let loaded;
     let (agent, source) = if use_expert {
         (Agent::Expert, "expert".to_string())
@@ -167,7 +159,7 @@ pub(crate) fn cmd_eval(
         "state_noise": state_noise,
         // A diagnostic: the pixel checkpoint whose auxiliary head gave a state policy its
         // scene, or null.
-        "perceived_by": perceiver_loaded.as_ref().map(|p| p.3.display().to_string()),
+        "perceived_by": perceiver_loaded.as_ref().map(|p| p.1.display().to_string()),
         // With perceived_by: the scene parts the perceiver reported (the others true).
         "perceived_parts": perceiver_loaded.as_ref().map(|_| perceived_parts),
         // With perceived_by: where the perceived handle came from (gap, absolute, tool_pose).
@@ -213,7 +205,7 @@ pub(crate) fn cmd_eval(
             perceived = match &perceiver_loaded {
                 Some(p) => format!(
                     "; DIAGNOSTIC: the scene seen by the auxiliary head of {}",
-                    p.3.display()
+                    p.1.display()
                 ),
                 None => String::new(),
             }

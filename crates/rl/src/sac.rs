@@ -392,20 +392,17 @@ impl Replay {
             self.len() * W,
             "a replay buffer holds scene errors for all its transitions or none"
         ); // caller bug
-        let slot = if self.len() < self.capacity {
-            None
-        } else {
-            Some(self.head)
-        };
+        let slot = self.next_slot();
         self.push(s, a, r, s2, terminated);
-        match slot {
-            None => self.scene_errors.extend_from_slice(&error.to_row()),
-            Some(i) => self.scene_errors[i * W..(i + 1) * W].copy_from_slice(&error.to_row()),
-        }
+        put_row(&mut self.scene_errors, slot, &error.to_row());
     }
-}
 
-impl Replay {
+    /// Where the next transition goes: `None` while the buffer grows (appended), else the
+    /// oldest transition's index.
+    fn next_slot(&self) -> Option<usize> {
+        (self.len() >= self.capacity).then_some(self.head)
+    }
+
     /// [`Replay::push`] of a transition whose actor read the states `seen` and `seen2` (a
     /// perceiver's scene; a buffer holds them for all its transitions or for none).
     #[allow(clippy::too_many_arguments)]
@@ -424,22 +421,18 @@ impl Replay {
             self.actor_states.len() == self.len() * D && seen.len() == D && seen2.len() == D,
             "a replay buffer holds the actor's states for all its transitions or none"
         ); // caller bug
-        let slot = if self.len() < self.capacity {
-            None
-        } else {
-            Some(self.head)
-        };
+        let slot = self.next_slot();
         self.push(s, a, r, s2, terminated);
-        match slot {
-            None => {
-                self.actor_states.extend_from_slice(seen);
-                self.actor_next_states.extend_from_slice(seen2);
-            }
-            Some(i) => {
-                self.actor_states[i * D..(i + 1) * D].copy_from_slice(seen);
-                self.actor_next_states[i * D..(i + 1) * D].copy_from_slice(seen2);
-            }
-        }
+        put_row(&mut self.actor_states, slot, seen);
+        put_row(&mut self.actor_next_states, slot, seen2);
+    }
+}
+
+/// Writes `row` as row `slot` of `buf` (rows of `row.len()`), or appends it (`None`).
+fn put_row(buf: &mut Vec<f32>, slot: Option<usize>, row: &[f32]) {
+    match slot {
+        None => buf.extend_from_slice(row),
+        Some(i) => buf[i * row.len()..(i + 1) * row.len()].copy_from_slice(row),
     }
 }
 

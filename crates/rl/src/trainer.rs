@@ -2301,7 +2301,11 @@ impl Trainer {
             // The states as the actor reads them through its perceiver (`actor_perceived_by`).
             let perceived = match self.perceived_carry.take() {
                 Some(carried) => Some(carried),
-                None => self.perceived(&self.pixels, &self.proprio, &self.state),
+                None => {
+                    let px: Vec<&[u8]> = self.pixels.iter().map(|v| v.as_slice()).collect();
+                    let pr: Vec<&[f32]> = self.proprio.iter().map(|v| v.as_slice()).collect();
+                    self.perceived(&px, &pr, &self.state)
+                }
             };
             if self.config.critic_sees_state {
                 let raw: Vec<f32> = self.state.iter().flatten().copied().collect();
@@ -2432,8 +2436,8 @@ impl Trainer {
             // carried to it), and one over the final frames of the episodes that ended.
             let perceived_next = match &perceived {
                 Some(_) => {
-                    let px: Vec<Vec<u8>> = out.iter().map(|o| o.obs.pixels.clone()).collect();
-                    let pr: Vec<Vec<f32>> = out.iter().map(|o| o.obs.proprio.clone()).collect();
+                    let px: Vec<&[u8]> = out.iter().map(|o| o.obs.pixels.as_slice()).collect();
+                    let pr: Vec<&[f32]> = out.iter().map(|o| o.obs.proprio.as_slice()).collect();
                     let st: Vec<[f32; STATE_DIM]> = out.iter().map(|o| o.obs.state).collect();
                     let carried = self.perceived(&px, &pr, &st).expect("a perceiver"); // perceived is Some
                     let ended: Vec<(usize, &corvid_env::frame_stack::Stacked)> = out
@@ -2443,10 +2447,10 @@ impl Trainer {
                         .collect();
                     let mut next = carried.clone();
                     if !ended.is_empty() {
-                        let px: Vec<Vec<u8>> =
-                            ended.iter().map(|(_, f)| f.pixels.clone()).collect();
-                        let pr: Vec<Vec<f32>> =
-                            ended.iter().map(|(_, f)| f.proprio.clone()).collect();
+                        let px: Vec<&[u8]> =
+                            ended.iter().map(|(_, f)| f.pixels.as_slice()).collect();
+                        let pr: Vec<&[f32]> =
+                            ended.iter().map(|(_, f)| f.proprio.as_slice()).collect();
                         let st: Vec<[f32; STATE_DIM]> =
                             ended.iter().map(|(_, f)| f.state).collect();
                         let finals = self.perceived(&px, &pr, &st).expect("a perceiver");
@@ -2571,15 +2575,13 @@ impl Trainer {
     /// frames and proprioception (`actor_perceived_by`; `None` when off).
     fn perceived(
         &self,
-        pixels: &[Vec<u8>],
-        proprio: &[Vec<f32>],
+        pixels: &[&[u8]],
+        proprio: &[&[f32]],
         states: &[[f32; STATE_DIM]],
     ) -> Option<Vec<[f32; STATE_DIM]>> {
-        self.perceiver.as_ref().map(|p| {
-            let px: Vec<&[u8]> = pixels.iter().map(|v| v.as_slice()).collect();
-            let pr: Vec<&[f32]> = proprio.iter().map(|v| v.as_slice()).collect();
-            p.perceive(&px, &pr, states)
-        })
+        self.perceiver
+            .as_ref()
+            .map(|p| p.perceive(pixels, proprio, states))
     }
 
     /// Each worker's scene error for its actor (`actor_state_noise_m`; `None` when off): a
