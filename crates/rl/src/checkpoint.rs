@@ -796,6 +796,43 @@ pub fn load_init(
     Ok((net, norm, state))
 }
 
+/// `sac_init_critics`: the critics, their targets and the temperature of the SAC checkpoint
+/// `path` names (a checkpoint folder or a run folder's latest) into `sac`, made fresh from
+/// this run's config; the message names the path, and a checkpoint without SAC critics of
+/// these shapes is refused. The optimizers and the replay stay fresh.
+pub fn load_init_critics(path: &Path, sac: &mut crate::sac::Sac) -> Result<(), String> {
+    let bad =
+        |e: CheckpointError| format!("init_checkpoint {} (sac_init_critics): {e}", path.display());
+    let dir = resolve(path).map_err(bad)?;
+    let json = read_state_json(&dir).map_err(bad)?;
+    let state_path = dir.join("state.safetensors");
+    let bytes = read(&state_path).map_err(bad)?;
+    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
+        return Err(bad(corrupt(
+            &state_path,
+            "its digest does not match state.json",
+        )));
+    }
+    let r = TensorReader::new(&state_path, &bytes).map_err(bad)?;
+    for (who, k) in [("critic", 0), ("target", 0), ("critic", 1), ("target", 1)] {
+        let c = if who == "critic" {
+            &mut sac.critics[k]
+        } else {
+            &mut sac.targets[k]
+        };
+        let names: Vec<String> = c.params().into_iter().map(|(n, _)| n).collect();
+        for name in names {
+            let p = c.param_mut(&name).expect("a name from params()");
+            r.f32_into(&format!("sac.{who}{k}.{name}"), p)
+                .map_err(bad)?;
+        }
+    }
+    let mut s = [0.0f64; 8];
+    r.f64_into("sac.scalars", &mut s).map_err(bad)?;
+    sac.log_alpha = s[6] as f32;
+    Ok(())
+}
+
 /// Loads a state policy's state normaliser (`actor_sees_state`: it acts on the normalised
 /// state input, [`crate::state_input`]) from a checkpoint folder; `None` for a policy that
 /// reads pixels.
@@ -2112,6 +2149,86 @@ mod tests {
         assert!(load_state_norm(&saved).unwrap().is_some());
         let e = load(&saved).err().unwrap().to_string();
         assert!(e.contains(REPLAY_FILE) && e.contains("missing"), "{e}");
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn sac_init_critics_starts_the_critics_and_the_temperature_as_the_checkpoints() {
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-critics-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let base = TrainConfig {
+            num_steps: 10,
+            workers: vec!["T".into(), "I".into()],
+            learner: crate::trainer::Learner::Sac,
+            critic_sees_state: true,
+            actor_sees_state: true,
+            normalize_rewards: false,
+            sac_hidden: 16,
+            sac_batch: 8,
+            sac_learning_starts: 20,
+            ..Default::default()
+        };
+        let mut t = Trainer::new(base.clone()).unwrap();
+        for _ in 0..4 {
+            t.update().unwrap();
+        }
+        let saved = save(&t, &dir).unwrap();
+        let trained = t.sac.as_ref().unwrap();
+        let critic_weights = |s: &crate::sac::Sac| -> Vec<Vec<f32>> {
+            s.critics
+                .iter()
+                .chain(&s.targets)
+                .flat_map(|c| c.params().into_iter().map(|(_, p)| p.to_vec()))
+                .collect()
+        };
+        // Another seed, so that fresh critics differ from the saved ones.
+        let init = TrainConfig {
+            seed: 99,
+            init_checkpoint: Some(saved.display().to_string()),
+            ..base.clone()
+        };
+        let fresh = Trainer::new(init.clone()).unwrap();
+        assert_ne!(
+            critic_weights(fresh.sac.as_ref().unwrap()),
+            critic_weights(trained)
+        );
+        let warm = Trainer::new(TrainConfig {
+            sac_init_critics: true,
+            ..init.clone()
+        })
+        .unwrap();
+        let w = warm.sac.as_ref().unwrap();
+        assert_eq!(critic_weights(w), critic_weights(trained));
+        assert_eq!(w.log_alpha.to_bits(), trained.log_alpha.to_bits());
+        assert_ne!(
+            trained.log_alpha,
+            fresh.sac.as_ref().unwrap().log_alpha,
+            "the temperature moved in training"
+        );
+        assert_eq!(w.replay.len(), 0, "the replay starts fresh");
+        // Refused: without SAC, without init_checkpoint, and critics of another shape.
+        let e = TrainConfig {
+            sac_init_critics: true,
+            ..base.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            e.contains("sac_init_critics") && e.contains("init_checkpoint"),
+            "{e}"
+        );
+        let e = Trainer::new(TrainConfig {
+            sac_init_critics: true,
+            sac_hidden: 24,
+            ..init.clone()
+        })
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("sac_init_critics") && e.contains(&saved.display().to_string()),
+            "{e}"
+        );
         let _ = fs::remove_dir_all(&dir);
     }
 

@@ -672,4 +672,77 @@ mod tests {
         );
         let _ = std::fs::remove_dir_all(&root);
     }
+
+    #[test]
+    fn a_perception_pretraining_goes_on_from_a_loaded_perceiver_only_when_asked() {
+        let root = std::env::temp_dir().join(format!("corvid-run-prefrom-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let first = TrainConfig {
+            updates: 1,
+            num_steps: 2,
+            workers: vec!["T".into()],
+            learner: crate::trainer::Learner::A2c,
+            aux_state_coef: 1.0,
+            perception_pretrain_steps: 6,
+            perception_pretrain_episodes: 2,
+            perception_pretrain_batch: 4,
+            ..TrainConfig::default()
+        };
+        let a = Run::create(&root.join("a"), first.clone(), Overrides::default(), 1).unwrap();
+        let saved = root.join("a").display().to_string();
+        let from_init = TrainConfig {
+            init_checkpoint: Some(saved.clone()),
+            perception_pretrain_from_init: true,
+            ..first.clone()
+        };
+        // The phase starts from the loaded perceiver: its first held-out error is the one the
+        // first fit ended with, and it fits on from there.
+        let loaded = Trainer::new(from_init.clone()).unwrap();
+        assert_eq!(loaded.net.conv1.weight, a.trainer.net.conv1.weight);
+        let b = Run::create(&root.join("b"), from_init.clone(), Overrides::default(), 1).unwrap();
+        let mse_column = PRETRAIN_COLUMNS
+            .split(',')
+            .position(|c| c == "held_out_mse")
+            .unwrap();
+        let mse = |dir: &str| -> Vec<String> {
+            std::fs::read_to_string(root.join(dir).join(PRETRAIN_CSV))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').nth(mse_column).unwrap().to_string())
+                .collect()
+        };
+        assert_eq!(mse("b").first(), mse("a").last());
+        assert_ne!(b.trainer.net.conv1.weight, a.trainer.net.conv1.weight);
+        // Refused: a loaded network without the option (it would be refitted silently), and
+        // the option without a network to load or without the phase.
+        let e = TrainConfig {
+            perception_pretrain_from_init: false,
+            ..from_init.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("perception_pretrain_from_init"), "{e}");
+        let e = TrainConfig {
+            init_checkpoint: None,
+            ..from_init.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            e.contains("perception_pretrain_from_init") && e.contains("init_checkpoint"),
+            "{e}"
+        );
+        let e = TrainConfig {
+            perception_pretrain_steps: 0,
+            ..from_init.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            e.contains("_from_init") && e.contains("perception_pretrain_steps"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }

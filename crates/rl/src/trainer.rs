@@ -662,6 +662,22 @@ pub struct TrainConfig {
     /// "scene_and_pinch"` only). The run's auxiliary loss after the phase is unweighted.
     #[serde(default = "one_f32")]
     pub perception_pretrain_gap_weight: f32,
+    /// See `perception_pretrain_steps` (off by default): the phase goes on fitting the network
+    /// `init_checkpoint` loads (a perceiver already pretrained) instead of refusing it: a warm
+    /// restart, with a fresh Adam and its own cosine from `perception_pretrain_lr`, on the pool
+    /// this config draws (the same pool as the loaded fit's when its episodes and seed are
+    /// the same). The proprioception normaliser is refitted to the pool. Why: the phase cannot
+    /// resume mid-way, and 120,000 more steps after a 120,000-step fit fit into a session
+    /// where a 240,000-step fit does not (LEARNER_NOTES, session 28).
+    #[serde(default)]
+    pub perception_pretrain_from_init: bool,
+    /// SAC with `init_checkpoint` (off by default: fresh critics): the two critics, their
+    /// targets and the temperature start as in that checkpoint too (a SAC run's whose critics
+    /// read the same inputs); their optimizers and the replay start fresh. Why: a fine-tune of
+    /// a trained teacher under a changed actor input (`actor_perceived_by`) keeps critics that
+    /// already value the true state, instead of a dip while fresh ones learn.
+    #[serde(default)]
+    pub sac_init_critics: bool,
 }
 
 fn perception_default_lr() -> f32 {
@@ -996,6 +1012,8 @@ impl Default for TrainConfig {
             perception_pretrain_new_episode_every: 0,
             perception_pretrain_dense_within_m: 0.0,
             perception_pretrain_gap_weight: 1.0,
+            perception_pretrain_from_init: false,
+            sac_init_critics: false,
         }
     }
 }
@@ -1409,8 +1427,8 @@ impl TrainConfig {
             if aux == 0.0 {
                 return Err("perception_pretrain_steps fits the auxiliary head: set aux_state_coef > 0 (and aux_state_targets)".into());
             }
-            if self.init_checkpoint.is_some() {
-                return Err("perception_pretrain_steps trains the network from its random weights; with init_checkpoint it would refit the loaded trunk and replace its normaliser (choose one)".into());
+            if self.init_checkpoint.is_some() && !self.perception_pretrain_from_init {
+                return Err("perception_pretrain_steps trains the network from its random weights; with init_checkpoint it would refit the loaded trunk and replace its normaliser (choose one, or set perception_pretrain_from_init = true to go on fitting the loaded network)".into());
             }
             if self.perception_pretrain_episodes == 0 {
                 return Err("perception_pretrain_steps needs perception_pretrain_episodes > 0 (the expert episodes whose frames it fits)".into());
@@ -1443,8 +1461,16 @@ impl TrainConfig {
             || self.perception_pretrain_new_episode_every > 0
             || self.perception_pretrain_dense_within_m != 0.0
             || self.perception_pretrain_gap_weight != 1.0
+            || self.perception_pretrain_from_init
         {
-            return Err("perception_pretrain_episodes / _new_episode_every / _dense_within_m / _gap_weight are the pretraining's settings; set perception_pretrain_steps > 0".into());
+            return Err("perception_pretrain_episodes / _new_episode_every / _dense_within_m / _gap_weight / _from_init are the pretraining's settings; set perception_pretrain_steps > 0".into());
+        }
+        if self.perception_pretrain_from_init && self.init_checkpoint.is_none() {
+            return Err("perception_pretrain_from_init goes on fitting the network init_checkpoint loads: name one".into());
+        }
+        if self.sac_init_critics && (self.learner != Learner::Sac || self.init_checkpoint.is_none())
+        {
+            return Err("sac_init_critics loads a SAC run's critics from init_checkpoint: set learner = \"sac\" and init_checkpoint".into());
         }
         if aux > 0.0 && self.learner != Learner::A2c {
             return Err("aux_state_coef: the auxiliary head is trained by RMSprop (K-FAC has no block for it); set learner = \"a2c\"".into());
@@ -1744,6 +1770,7 @@ pub struct Phases {
 
 /// Mixed into the run's seed for the perception pretraining's batch draws.
 const PRETRAIN_BATCH_SALT: u64 = 0x9E2C_BA7C_0000_0000;
+const PRETRAIN_FROM_INIT_BATCH_SALT: u64 = 0x9E2C_BA7C_F0F0_0000;
 
 /// A progress report of [`Trainer::pretrain_perception`].
 #[derive(Debug, Clone)]
@@ -1959,6 +1986,14 @@ impl Trainer {
         let mut sac = (config.learner == Learner::Sac)
             .then(|| Box::new(crate::sac::Sac::new(config.sac_config(), &net, config.seed)));
         if let Some(sac) = &mut sac {
+            if config.sac_init_critics {
+                let path = config
+                    .init_checkpoint
+                    .as_ref()
+                    .expect("validated: sac_init_critics needs init_checkpoint");
+                crate::checkpoint::load_init_critics(std::path::Path::new(path), sac)
+                    .map_err(EnvError::BadSetting)?;
+            }
             if config.sac_demo_episodes > 0 {
                 (sac.demos, sac.demo_targets) = crate::demos::expert_demonstrations(&config)?;
             }
@@ -2050,7 +2085,14 @@ impl Trainer {
             })
         };
         tell(0, &self.net);
-        let mut rng = Rng::new(self.config.seed ^ PRETRAIN_BATCH_SALT);
+        // A fit that goes on from a loaded perceiver draws other batches than the fit that
+        // made it (same seed, same pool), so that the warm restart does not replay its order.
+        let salt = if self.config.perception_pretrain_from_init {
+            PRETRAIN_FROM_INIT_BATCH_SALT
+        } else {
+            PRETRAIN_BATCH_SALT
+        };
+        let mut rng = Rng::new(self.config.seed ^ salt);
         let settings = crate::perception::FitSettings {
             steps,
             lr: self.config.perception_pretrain_lr,
