@@ -736,6 +736,17 @@ pub fn load_policy(
     Ok((cfg, net, norm))
 }
 
+/// A checkpoint folder's `state.safetensors`, its path and bytes, after checking its digest
+/// against `state.json`.
+fn read_state_checked(dir: &Path, json: &StateJson) -> Result<(PathBuf, Vec<u8>), CheckpointError> {
+    let path = dir.join("state.safetensors");
+    let bytes = read(&path)?;
+    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
+        return Err(corrupt(&path, "its digest does not match state.json"));
+    }
+    Ok((path, bytes))
+}
+
 /// Reads the running normaliser saved under `prefix` (`{prefix}.mean`, `.var`, `.count`), of
 /// width `dim`, from a checkpoint folder's `state.safetensors`, after checking its digest.
 fn read_norm(
@@ -744,11 +755,7 @@ fn read_norm(
     prefix: &str,
     dim: usize,
 ) -> Result<crate::normalizer::RunningNorm, CheckpointError> {
-    let path = dir.join("state.safetensors");
-    let bytes = read(&path)?;
-    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
-        return Err(corrupt(&path, "its digest does not match state.json"));
-    }
+    let (path, bytes) = read_state_checked(dir, json)?;
     let r = TensorReader::new(&path, &bytes)?;
     let mut norm = crate::normalizer::RunningNorm::new(dim);
     r.f64_into(&format!("{prefix}.mean"), &mut norm.mean)?;
@@ -805,14 +812,7 @@ pub fn load_init_critics(path: &Path, sac: &mut crate::sac::Sac) -> Result<(), S
         |e: CheckpointError| format!("init_checkpoint {} (sac_init_critics): {e}", path.display());
     let dir = resolve(path).map_err(bad)?;
     let json = read_state_json(&dir).map_err(bad)?;
-    let state_path = dir.join("state.safetensors");
-    let bytes = read(&state_path).map_err(bad)?;
-    if format!("{:016x}", fnv1a64(&bytes)) != json.state_fnv1a64 {
-        return Err(bad(corrupt(
-            &state_path,
-            "its digest does not match state.json",
-        )));
-    }
+    let (state_path, bytes) = read_state_checked(&dir, &json).map_err(bad)?;
     let r = TensorReader::new(&state_path, &bytes).map_err(bad)?;
     for (who, k) in [("critic", 0), ("target", 0), ("critic", 1), ("target", 1)] {
         let c = if who == "critic" {
