@@ -358,6 +358,7 @@ pub fn learn(
         }
         Optimizer::Rmsprop(opt) => {
             let t = std::time::Instant::now();
+            let grads = trained_grads(grads, config.freeze_trunk);
             opt.step(&grads.named, |name, delta| {
                 if let Some(p) = net.param_mut(name) {
                     for (p, d) in p.iter_mut().zip(delta) {
@@ -457,6 +458,15 @@ fn aux_grads(f: &Forward, targets: &[f32], coef: f32) -> Option<(Vec<f32>, f32)>
     Some((d, mse))
 }
 
+/// The gradients RMSprop steps: all of them, or (`freeze_trunk`) all but the pixel trunk's
+/// (`trunk.*`), so the frozen trunk neither moves nor counts in the gradient-norm clip.
+fn trained_grads(mut grads: Grads, freeze_trunk: bool) -> Grads {
+    if freeze_trunk {
+        grads.named.retain(|(name, _)| !name.starts_with("trunk."));
+    }
+    grads
+}
+
 /// The imitation error of a batch: the mean over samples of ‖μ(s) − a*‖² / 4.
 fn label_mse(means: &[f32], labels: &[f32]) -> f32 {
     mean(
@@ -503,6 +513,7 @@ pub fn imitate(
         Some((d_aux, _)) => net.backward_with_aux(&f, &dm, &ds, &dv, &d_aux),
         None => net.backward(&f, &dm, &ds, &dv),
     };
+    let grads = trained_grads(grads, config.freeze_trunk);
     opt.step(&grads.named, |name, delta| {
         if let Some(p) = net.param_mut(name) {
             for (p, d) in p.iter_mut().zip(delta) {

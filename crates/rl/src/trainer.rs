@@ -182,6 +182,13 @@ pub struct TrainConfig {
     /// three updates (LEARNER_NOTES, session 26). For warm-started or pretrained networks.
     #[serde(default)]
     pub a2c_rmsprop_warm_start: bool,
+    /// The pixel trunk (conv1–3 and its FC layer, `trunk.*`) is not trained: RMSprop steps the
+    /// policy and value heads (and the auxiliary head) only, and the gradient-norm clip counts
+    /// only those. For DAgger into a pretrained perceiver, so the imitation cannot wear its
+    /// perception down (LEARNER_NOTES, session 28: 25.8 % → 0 % through the trunk). Only with
+    /// `learner = "a2c"` on a pixel policy. Off by default (off is the same bits).
+    #[serde(default)]
+    pub freeze_trunk: bool,
     /// PPO's RMSprop learning rate (`learner = "ppo"`).
     #[serde(default = "ppo_default_lr")]
     pub ppo_lr: f32,
@@ -532,6 +539,10 @@ pub struct TrainConfig {
     /// `metrics.csv` logs it as `expert_action_prob`.
     #[serde(default)]
     pub dagger_expert_action_decay_updates: u64,
+    /// β holds at its first value for this many updates before it starts to fall (0, the
+    /// default: it falls from the first update).
+    #[serde(default)]
+    pub dagger_expert_action_hold_updates: u64,
     /// Keep the policy-gradient term beside the imitation loss (valid only once β is 0: a step
     /// executed by the expert is not the policy's).
     #[serde(default)]
@@ -937,6 +948,7 @@ impl Default for TrainConfig {
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             a2c_rmsprop_warm_start: false,
+            freeze_trunk: false,
             ppo_lr: ppo_default_lr(),
             ppo_epochs: ppo_default_epochs(),
             ppo_minibatches: ppo_default_minibatches(),
@@ -992,6 +1004,7 @@ impl Default for TrainConfig {
             dagger_imitation_coef: 0.0,
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
+            dagger_expert_action_hold_updates: 0,
             dagger_policy_gradient: false,
             dagger_imitation_loss: ImitationLoss::Likelihood,
             dagger_label_smoothing: dagger_default_label_smoothing(),
@@ -1375,6 +1388,25 @@ impl TrainConfig {
                 return Err("actor_sees_state: a state policy reads no pixels; it has no trunk for the auxiliary head (aux_state_coef)".into());
             }
         }
+        if self.dagger_expert_action_hold_updates > 0
+            && self.dagger_expert_action_decay_updates == 0
+        {
+            return Err(format!(
+                "dagger_expert_action_hold_updates = {}: β holds before it falls; set dagger_expert_action_decay_updates > 0 (with 0 it never falls)",
+                self.dagger_expert_action_hold_updates
+            ));
+        }
+        if self.freeze_trunk {
+            if self.learner != Learner::A2c {
+                return Err(format!(
+                    "freeze_trunk: the frozen trunk is for learner = \"a2c\" (RMSprop), got {:?}",
+                    self.learner
+                ));
+            }
+            if self.actor_sees_state {
+                return Err("freeze_trunk: a state policy has no pixel trunk to freeze (actor_sees_state = true)".into());
+            }
+        }
         if self.dagger() && (self.curriculum || self.expert_start_probability > 0.0) {
             return Err(
                 "dagger_imitation_coef: DAgger's expert follows episodes from the reset; it does not combine with expert starts or the curriculum"
@@ -1556,9 +1588,10 @@ impl TrainConfig {
     /// expert's action.
     pub fn dagger_beta(&self, updates_done: u64) -> f32 {
         let b = self.dagger_expert_action_prob;
+        let falling = updates_done.saturating_sub(self.dagger_expert_action_hold_updates);
         match self.dagger_expert_action_decay_updates {
             0 => b,
-            d => b * (1.0 - updates_done as f32 / d as f32).max(0.0),
+            d => b * (1.0 - falling as f32 / d as f32).max(0.0),
         }
     }
 
@@ -2793,6 +2826,33 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dagger_beta_holds_then_falls_linearly_to_zero() {
+        let config = TrainConfig {
+            dagger_imitation_coef: 1.0,
+            dagger_expert_action_prob: 0.5,
+            dagger_expert_action_hold_updates: 100,
+            dagger_expert_action_decay_updates: 50,
+            ..TrainConfig::default()
+        };
+        config.validate().unwrap();
+        let at = |u| config.dagger_beta(u);
+        assert_eq!((at(0), at(100)), (0.5, 0.5));
+        assert_eq!((at(125), at(150), at(400)), (0.25, 0.0, 0.0));
+        let unheld = TrainConfig {
+            dagger_expert_action_hold_updates: 0,
+            ..config.clone()
+        };
+        assert_eq!(unheld.dagger_beta(25), 0.25);
+        let err = TrainConfig {
+            dagger_expert_action_decay_updates: 0,
+            ..config
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.contains("dagger_expert_action_hold_updates"), "{err}");
+    }
 
     #[test]
     fn ppo_is_a_state_policys_learner_and_its_settings_are_checked() {

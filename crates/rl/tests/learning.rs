@@ -449,7 +449,16 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
 /// step of [`imitate`] (the trainer's own replay step); the error is measured on fresh images
 /// the dataset does not hold. Returns that error after every step.
 fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
-    let mut net = Network::new(net_config(config), config.seed);
+    let net = Network::new(net_config(config), config.seed);
+    imitate_bar_from_a_dataset_into(config, steps, net).0
+}
+
+/// [`imitate_bar_from_a_dataset`] into a given network; returns the errors and the network.
+fn imitate_bar_from_a_dataset_into(
+    config: &TrainConfig,
+    steps: usize,
+    mut net: Network,
+) -> (Vec<f32>, Network) {
     let Optimizer::Rmsprop(mut opt) = Optimizer::new(config, &net) else {
         panic!("the dataset's steps are RMSprop's")
     };
@@ -475,7 +484,7 @@ fn imitate_bar_from_a_dataset(config: &TrainConfig, steps: usize) -> Vec<f32> {
         let f = net.forward(&px, &pr, BAR_BATCH);
         errors.push(bar_error(&f.mean, ACTION_DIM, &target));
     }
-    errors
+    (errors, net)
 }
 
 /// Samples in the bar task's fixed dataset.
@@ -644,6 +653,128 @@ fn dagger_replay_learns_the_bar_with_the_squared_error_loss_too() {
         400,
         imitate_bar_from_a_dataset,
     );
+}
+
+/// The pixel trunk's parameters (`trunk.*`), by name.
+fn trunk_params(net: &Network) -> Vec<(String, Vec<f32>)> {
+    net.params()
+        .into_iter()
+        .filter(|(name, _)| name.starts_with("trunk."))
+        .map(|(name, p)| (name, p.clone()))
+        .collect()
+}
+
+/// `freeze_trunk`: DAgger's dataset steps (and the online step through `learn`) train the
+/// heads on a frozen trunk. The trunk first learns where the bar is through the auxiliary head
+/// (as a perception pretraining would), then the policy head learns the bar by imitation
+/// through it, and every trunk parameter stays bit for bit what it was; without the option
+/// the same imitation moves the trunk (so the check can fail), and a freeze that stopped the
+/// heads too would leave the error at the blind ≈ 0.33.
+#[test]
+fn a_frozen_trunk_is_left_alone_while_the_heads_learn_the_bar_through_it() {
+    let pretrain = TrainConfig {
+        aux_state_coef: 1.0,
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::A2c)
+    };
+    let outputs = AUX_STATE_ENTRIES.len();
+    let mut net = Network::new(net_config(&pretrain), pretrain.seed);
+    let Optimizer::Rmsprop(mut opt) = Optimizer::new(&pretrain, &net) else {
+        panic!("the auxiliary head is trained by RMSprop")
+    };
+    let mut task_rng = Rng::new(7);
+    let dataset = bar_dataset(&mut task_rng, |x| {
+        let mut aux = vec![0.0; outputs];
+        aux[0] = x;
+        ([0.0; 4], aux)
+    });
+    let mut draw = Rng::new(8);
+    for _ in 0..300 {
+        let b = dataset.sample(&mut draw, BAR_BATCH);
+        imitate(
+            &mut net, &mut opt, &pretrain, &b.pixels, &b.proprio, &b.states, &b.labels, &b.aux,
+            0.0, BAR_BATCH,
+        );
+    }
+    let before = trunk_params(&net);
+    let frozen = TrainConfig {
+        freeze_trunk: true,
+        dagger_imitation_coef: 1.0,
+        ..bar_config(Learner::A2c)
+    };
+    frozen.validate().unwrap();
+    let (errors, after) = imitate_bar_from_a_dataset_into(&frozen, 400, net.clone());
+    let last = tail_mean(&errors);
+    eprintln!(
+        "frozen trunk: squared error {:.3} (first {BAR_TAIL}) -> {last:.3} (last {BAR_TAIL})",
+        errors[..BAR_TAIL].iter().sum::<f32>() / BAR_TAIL as f32
+    );
+    assert!(
+        last < IMITATION_PASS,
+        "frozen trunk: the heads did not learn the bar ({last:.3} ≥ {IMITATION_PASS})"
+    );
+    assert!(
+        trunk_params(&after) == before,
+        "frozen trunk: a trunk parameter moved in the dataset's steps"
+    );
+    assert!(
+        after.pi[0].weight != net.pi[0].weight,
+        "the policy head did not move"
+    );
+    // The online step (`learn`, as the trainer runs it before the dataset's steps).
+    let mut online = after.clone();
+    let mut opt = Optimizer::new(&frozen, &online);
+    let (px, pr, target) = bar_batch(&mut task_rng);
+    let f = online.forward(&px, &pr, BAR_BATCH);
+    let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
+    let batch = Batch {
+        critic_state: Vec::new(),
+        proprio: pr,
+        returns: f.value.clone(),
+        forward: f,
+        actions,
+        advantages: vec![0.0; BAR_BATCH],
+        expert_actions: target.iter().flat_map(|x| [*x, 0.0, 0.0, 0.0]).collect(),
+        aux_targets: Vec::new(),
+        noise_prev: Vec::new(),
+        noise_links: Vec::new(),
+        frame_stride: None,
+    };
+    learn(
+        &mut online,
+        &mut opt,
+        &mut Rng::new(9),
+        &frozen,
+        0,
+        batch,
+        &mut Vec::new(),
+    );
+    assert!(
+        trunk_params(&online) == before,
+        "frozen trunk: a trunk parameter moved in the online step"
+    );
+    assert!(
+        online.pi[2].weight != after.pi[2].weight,
+        "the online step did not move the head"
+    );
+    // Without the option the same imitation trains the trunk.
+    let unfrozen = TrainConfig {
+        freeze_trunk: false,
+        ..frozen.clone()
+    };
+    let (_, moved) = imitate_bar_from_a_dataset_into(&unfrozen, 5, net);
+    assert!(
+        trunk_params(&moved) != before,
+        "without freeze_trunk the trunk did not move"
+    );
+    // Refused where it has no meaning.
+    let err = TrainConfig {
+        freeze_trunk: true,
+        ..bar_config(Learner::Acktr)
+    }
+    .validate()
+    .unwrap_err();
+    assert!(err.contains("freeze_trunk"), "{err}");
 }
 
 /// DAgger's dataset teaching a state policy (`actor_sees_state`; the scripted expert's
