@@ -81,6 +81,13 @@ pub struct SacConfig {
     /// DAgger's relabelling inside SAC: the labels are on the states the policy reaches, not
     /// only on the demonstrations' (whose states a learned policy drifts away from).
     pub relabel_coef: f32,
+    /// The relabelled cloning reads the true state rows, not the actor's (perceived or noised)
+    /// ones: a second actor pass on the replay batch's true rows carries that term alone,
+    /// while the Q step and the α step still read what the actor saw. Off (the default), the
+    /// cloning fits the teacher's labels from the actor's rows — a regression with errors in
+    /// its inputs, whose fitted response is attenuated. Without an actor that reads other
+    /// rows than the critics it changes nothing.
+    pub relabel_reads_truth: bool,
 }
 
 impl Default for SacConfig {
@@ -100,6 +107,7 @@ impl Default for SacConfig {
             bc_coef: 0.0,
             bc_q_filter: true,
             relabel_coef: 0.0,
+            relabel_reads_truth: false,
         }
     }
 }
@@ -771,7 +779,10 @@ impl Sac {
             demo_filter_share = passed as f32 / nd as f32;
         }
         // Cloning towards the teacher on the replay's own states (not the demonstrations').
+        // With `relabel_reads_truth` (and an actor that reads other rows) on its own pass of
+        // the true rows, whose gradient joins the step's.
         let (mut relabel_mse, mut relabel_share) = (f32::NAN, f32::NAN);
+        let mut true_pass: Option<(crate::network::Forward, Vec<f32>)> = None;
         if let (Some(teach), true) = (teacher, c.relabel_coef > 0.0) {
             let labels: Vec<(usize, [f32; ACTION_DIM])> = (0..nb)
                 .filter_map(|i| {
@@ -783,21 +794,39 @@ impl Sac {
                 .collect();
             relabel_share = labels.len() as f32 / nb as f32;
             if !labels.is_empty() {
+                if c.relabel_reads_truth && seen_s.is_some() {
+                    let mut ft = net.forward(&[], &vec![0.0; nb * PROPRIO_IN], nb);
+                    net.critic_from_state(&mut ft, &s[..nb * ds]);
+                    true_pass = Some((ft, vec![0.0; nb * ACTION_DIM]));
+                }
                 let w = c.relabel_coef / labels.len() as f32;
                 let mut sq = 0.0f32;
                 for (i, label) in &labels {
                     for (j, target) in label.iter().enumerate() {
                         let m = i * ACTION_DIM + j;
-                        let diff = f.mean[m] - target;
+                        let (mean, d) = match &mut true_pass {
+                            Some((ft, dt)) => (ft.mean[m], &mut dt[m]),
+                            None => (f.mean[m], &mut d_mean[m]),
+                        };
+                        let diff = mean - target;
                         sq += diff * diff;
-                        d_mean[m] += w * 2.0 * diff;
+                        *d += w * 2.0 * diff;
                     }
                 }
                 actor_loss += w * sq;
                 relabel_mse = sq / (labels.len() * ACTION_DIM) as f32;
             }
         }
-        let grads = net.backward(&f, &d_mean, &d_std, &vec![0.0; b]);
+        let mut grads = net.backward(&f, &d_mean, &d_std, &vec![0.0; b]);
+        if let Some((ft, dt)) = &true_pass {
+            let extra = net.backward(ft, dt, &vec![0.0; nb * ACTION_DIM], &vec![0.0; nb]);
+            for ((name, g), (extra_name, e)) in grads.named.iter_mut().zip(&extra.named) {
+                debug_assert_eq!(name, extra_name); // the same network's order
+                for (g, e) in g.iter_mut().zip(e) {
+                    *g += e;
+                }
+            }
+        }
         self.actor_adam.step(&grads.named, |name, delta| {
             if let Some(p) = net.param_mut(name) {
                 for (p, d) in p.iter_mut().zip(delta) {

@@ -282,6 +282,14 @@ pub struct TrainConfig {
     /// 5 cm per radian of heading error).
     #[serde(default = "sac_default_relabel_max_distance_m")]
     pub sac_bc_relabel_max_distance_m: f32,
+    /// SAC: the relabelled cloning reads the true state rows where the actor reads perceived or
+    /// noised ones (`actor_perceived_by`, `actor_state_noise_m`): a second actor pass on the
+    /// true rows ([`crate::sac::SacConfig::relabel_reads_truth`]). Off, the default: it reads
+    /// the actor's rows. The separating test of session 28's fine-tune, where the cloning on
+    /// the perceived rows unlearnt the teacher: does the cloning's attenuation do it, or the
+    /// Q step on those rows?
+    #[serde(default)]
+    pub sac_bc_relabel_true_state: bool,
     /// SAC: the relabelled cloning labels the approach too (off = the insertion's domain
     /// only): outside `sac_bc_relabel_max_distance_m`, the label is the expert's approach
     /// planned afresh from the stored state ([`Expert::approach_label`]: the first of the
@@ -973,6 +981,7 @@ impl Default for TrainConfig {
             sac_bc_relabel_coef: 0.0,
             sac_bc_relabel_max_distance_m: sac_default_relabel_max_distance_m(),
             sac_bc_relabel_approach: false,
+            sac_bc_relabel_true_state: false,
             actor_state_noise_m: 0.0,
             actor_perceived_by: None,
             sac_demo_action_noise: 0.0,
@@ -1396,6 +1405,14 @@ impl TrainConfig {
                 self.dagger_expert_action_hold_updates
             ));
         }
+        if self.sac_bc_relabel_true_state {
+            if self.learner != Learner::Sac || self.sac_bc_relabel_coef <= 0.0 {
+                return Err("sac_bc_relabel_true_state: it is the relabelled cloning's (set learner = \"sac\" and sac_bc_relabel_coef > 0)".into());
+            }
+            if self.actor_perceived_by.is_none() && self.actor_state_noise_m == 0.0 {
+                return Err("sac_bc_relabel_true_state: the actor reads the true state already (set actor_perceived_by or actor_state_noise_m)".into());
+            }
+        }
         if self.freeze_trunk {
             if self.learner != Learner::A2c {
                 return Err(format!(
@@ -1668,6 +1685,7 @@ impl TrainConfig {
             bc_coef: self.sac_bc_coef,
             bc_q_filter: self.sac_bc_q_filter,
             relabel_coef: self.sac_bc_relabel_coef,
+            relabel_reads_truth: self.sac_bc_relabel_true_state,
         }
     }
 

@@ -513,3 +513,91 @@ fn the_relabelling_teacher_reads_the_replay_batchs_raw_states() {
     assert_eq!(report.relabel_share, labelled as f32 / 16.0);
     assert!(report.relabel_mse.is_finite());
 }
+
+/// The relabelled cloning through a perception's error (`sac_bc_relabel_true_state`): the
+/// replay holds true states and, beside them, the rows the actor read, whose entry
+/// [`BAR_ENTRY`] carries an error N(0, 0.6²); the teacher's label is that entry of the true
+/// state. Rewards are 0, so the Q step has nothing to teach. Cloning from the actor's rows is
+/// a regression with errors in its input: its fitted response to the entry is attenuated to
+/// Var(x) / (Var(x) + 0.36) ≈ 0.48 (x uniform in ±1). Reading the true rows for the cloning
+/// alone, the actor's response is the label's own slope, 1. Returns the slope of μ₀ against
+/// the entry, the policy read on true states.
+fn cloning_slope_through_noise(reads_truth: bool, steps: usize) -> f32 {
+    let cfg = TrainConfig {
+        sac_bc_relabel_coef: 1.0,
+        ..config(0.99)
+    };
+    let net_config = cfg.net_config();
+    let mut net = Network::new(net_config, cfg.seed);
+    let sac_config = corvid_rl::sac::SacConfig {
+        relabel_reads_truth: reads_truth,
+        ..cfg.sac_config()
+    };
+    let mut sac = Sac::new(sac_config, &net, cfg.seed);
+    let norm = StateNorm::new(false);
+    let mut task = Rng::new(cfg.seed.wrapping_mul(31) + 5);
+    let state =
+        |task: &mut Rng| -> Vec<f32> { (0..STATE_DIM).map(|_| task.uniform(-1.0, 1.0)).collect() };
+    for _ in 0..4_000 {
+        let s = state(&mut task);
+        let mut seen = s.clone();
+        seen[BAR_ENTRY] += 0.6 * policy::standard_normal(&mut task);
+        sac.replay
+            .push_perceived(&s, &[0.0; ACTION_DIM], 0.0, &s, true, &seen, &seen);
+    }
+    let teacher = |s: &[f32; STATE_DIM]| Some([s[BAR_ENTRY], 0.0, 0.0, 0.0]);
+    let mut rng = Rng::new(cfg.seed ^ 0xC0FFEE);
+    for _ in 0..steps {
+        sac.step_with_teacher(&mut net, &norm, &mut rng, Some(&teacher));
+    }
+    let probe: Vec<Vec<f32>> = (0..512).map(|_| state(&mut task)).collect();
+    let (mean, _) = policy_at(&net, &probe.concat());
+    let x: Vec<f32> = probe.iter().map(|s| s[BAR_ENTRY]).collect();
+    let mu: Vec<f32> = (0..512).map(|b| mean[b * ACTION_DIM]).collect();
+    let avg = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let (mx, mm) = (avg(&x), avg(&mu));
+    let cov: f32 = x.iter().zip(&mu).map(|(a, b)| (a - mx) * (b - mm)).sum();
+    let var: f32 = x.iter().map(|a| (a - mx).powi(2)).sum();
+    cov / var
+}
+
+/// Cloning on the actor's noisy rows attenuates the response (≈ 0.48); the same cloning on
+/// the true rows does not (≈ 1). The option is refused where it has nothing to do.
+#[test]
+fn the_relabelled_cloning_on_the_true_rows_is_not_attenuated_by_the_actors_noise() {
+    let steps = 600;
+    let truth = cloning_slope_through_noise(true, steps);
+    let seen = cloning_slope_through_noise(false, steps);
+    eprintln!("cloning's slope against the entry: true rows {truth:.3}, the actor's rows {seen:.3} (attenuation predicts 0.48)");
+    assert!(
+        truth > 0.85 && truth < 1.15,
+        "the cloning on the true rows fitted a slope of {truth:.3}, not ≈ 1"
+    );
+    assert!(
+        seen < 0.7 && seen > 0.3,
+        "the cloning on the actor's rows fitted {seen:.3}, not the attenuated ≈ 0.48: the test cannot tell the options apart"
+    );
+    for (cfg, what) in [
+        (
+            TrainConfig {
+                sac_bc_relabel_true_state: true,
+                sac_bc_relabel_coef: 1.0,
+                ..config(0.99)
+            },
+            "the true state already",
+        ),
+        (
+            TrainConfig {
+                sac_bc_relabel_true_state: true,
+                ..config(0.99)
+            },
+            "sac_bc_relabel_coef > 0",
+        ),
+    ] {
+        let err = cfg.validate().unwrap_err();
+        assert!(
+            err.contains("sac_bc_relabel_true_state") && err.contains(what),
+            "{err}"
+        );
+    }
+}
