@@ -417,6 +417,52 @@ enum ProbeWhat {
         #[arg(long)]
         json: bool,
     },
+    /// Whether a fresh policy head can copy a trained state teacher from a pixel checkpoint's
+    /// frozen trunk: the trunk's head input computed once per state, the head (the paper's
+    /// shape) fitted by Adam to the teacher's labels on the teacher's states (round 0) and then
+    /// on its own (each further round, aggregated), scored on held-out teacher episodes and in
+    /// closed loop from the reset.
+    HeadFit {
+        /// The pixel checkpoint whose trunk gives the features (a checkpoint or run folder).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// The state teacher (a state policy's checkpoint or run folder).
+        #[arg(long)]
+        teacher: PathBuf,
+        /// Labelled training episodes per round (the checkpoint's workers' tools in turn).
+        #[arg(long, default_value_t = 48)]
+        episodes: usize,
+        /// Teacher-steered episodes held out of the fit.
+        #[arg(long, default_value_t = 16)]
+        held_out: usize,
+        /// Episodes the fitted head steers alone from the reset, each round.
+        #[arg(long, default_value_t = 48)]
+        closed_loop: usize,
+        /// Rounds: 0 on the teacher's states, each further one adds the head's own.
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
+        /// Adam steps per round.
+        #[arg(long, default_value_t = 6000)]
+        steps: usize,
+        /// Minibatch size.
+        #[arg(long, default_value_t = 256)]
+        batch: usize,
+        /// Adam's learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f32,
+        /// The head's hidden width (the paper's: 64).
+        #[arg(long, default_value_t = 64)]
+        width: usize,
+        /// Torque noise of every other teacher episode.
+        #[arg(long, default_value_t = 0.5)]
+        torque_sd: f32,
+        /// Seed of the episodes (the closed loop's k-th uses seed + k) and the minibatches.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Where a cloned or DAgger student's imitation error sits: the checkpoint's policy beside
     /// the teacher its run was trained on (the run's dagger_teacher_* and label smoothing), on
     /// the teacher's states and on the student's own, per action dimension and teacher phase,
@@ -692,6 +738,40 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             checkpoint.as_deref(),
             &start.settings()?,
+            json,
+        ),
+        Command::Probe {
+            what:
+                ProbeWhat::HeadFit {
+                    checkpoint,
+                    teacher,
+                    episodes,
+                    held_out,
+                    closed_loop,
+                    rounds,
+                    steps,
+                    batch,
+                    lr,
+                    width,
+                    torque_sd,
+                    seed,
+                    json,
+                },
+        } => cmd_probe_head_fit(
+            &checkpoint,
+            &teacher,
+            corvid_rl::head_fit::HeadFitSettings {
+                episodes,
+                held_out,
+                closed_loop,
+                rounds,
+                steps,
+                batch,
+                lr,
+                width,
+                torque_sd,
+                seed,
+            },
             json,
         ),
         Command::Probe {

@@ -1,6 +1,7 @@
 //! `corvid probe grasp`: how often simple exploration policies reach and grasp the handle.
 //! `corvid probe imitation`: where a student's imitation error sits.
 //! `corvid probe fit-labels`: whether the network can fit the teacher's labels at all.
+//! `corvid probe head-fit`: whether a head on a frozen trunk can copy a state teacher.
 
 use super::*;
 
@@ -269,6 +270,67 @@ pub(crate) fn cmd_probe_fit_labels(checkpoint: &Path, a: FitArgs, as_json: bool)
         );
     } else {
         say!("{}", fit_text(&report));
+    }
+    Ok(())
+}
+
+pub(crate) fn cmd_probe_head_fit(
+    checkpoint: &Path,
+    teacher: &Path,
+    settings: corvid_rl::head_fit::HeadFitSettings,
+    as_json: bool,
+) -> Result<()> {
+    use corvid_rl::head_fit::head_fit;
+    settings.validate().map_err(anyhow::Error::msg)?;
+    let dir = resolve_checkpoint(checkpoint)?;
+    let (cfg, net, norm) = corvid_rl::checkpoint::load_policy(&dir)?;
+    if cfg.actor_sees_state {
+        bail!(
+            "{}: a state policy (actor_sees_state) has no pixel trunk",
+            dir.display()
+        );
+    }
+    let teacher = corvid_rl::dagger::StatePolicyTeacher::load(teacher)
+        .map_err(|e| anyhow::anyhow!("--teacher: {e}"))?;
+    let say = |s: String| {
+        if !as_json {
+            println!("{s}");
+        }
+    };
+    say(format!(
+        "head-fit: trunk of {}, width {}, {} rounds of {} episodes, {} Adam steps each (batch {}, lr {})",
+        dir.display(),
+        settings.width,
+        settings.rounds,
+        settings.episodes,
+        settings.steps,
+        settings.batch,
+        settings.lr
+    ));
+    let reports = head_fit(&net, &norm, &teacher, &cfg, settings, |r| {
+        say(format!(
+            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}",
+            r.round,
+            r.samples,
+            r.train_mse,
+            r.held_out_mse,
+            r.held_out_label_variance,
+            100.0 * r.closed_loop_success,
+            100.0 * r.closed_loop_grasp,
+            100.0 * r.closed_loop_closest_median_m,
+            r.closed_loop_mse
+        ))
+    })
+    .map_err(anyhow::Error::msg)?;
+    if as_json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "checkpoint": dir,
+                "settings": settings,
+                "rounds": reports,
+            }))?
+        );
     }
     Ok(())
 }

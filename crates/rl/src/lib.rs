@@ -11,6 +11,7 @@ pub mod dagger;
 pub mod demos;
 pub mod gae;
 pub mod gemm_bench;
+pub mod head_fit;
 pub mod kfac;
 pub mod layers;
 pub mod learn;
