@@ -582,6 +582,58 @@ mod tests {
         }
     }
 
+    /// The probe end to end on an untrained student and teacher: the rounds aggregate, every
+    /// figure is a number, the same seed gives the same report, and a state policy is refused
+    /// as the student.
+    #[test]
+    fn the_probe_runs_end_to_end_and_repeats_itself() {
+        use crate::state_input::StateNorm;
+        use crate::trainer::Learner;
+        let config = TrainConfig {
+            workers: vec!["T".into(), "I".into()],
+            ..TrainConfig::default()
+        };
+        let student = Network::new(config.net_config(), 1);
+        let norm = RunningNorm::new(crate::network::PROPRIO_IN);
+        let state_config = TrainConfig {
+            learner: Learner::Sac,
+            actor_sees_state: true,
+            critic_sees_state: true,
+            ..TrainConfig::default()
+        };
+        let teacher = StatePolicyTeacher {
+            net: Network::new(state_config.net_config(), 2),
+            norm: StateNorm::new(false),
+            perceiver: None,
+        };
+        let settings = HeadFitSettings {
+            episodes: 2,
+            held_out: 1,
+            closed_loop: 2,
+            rounds: 2,
+            steps: 20,
+            batch: 16,
+            lr: 1e-3,
+            width: 8,
+            torque_sd: 0.5,
+            seed: 7,
+        };
+        let run = || head_fit(&student, &norm, &teacher, &config, settings, |_| {}).unwrap();
+        let (a, b) = (run(), run());
+        assert_eq!(a, b, "the same seed gave another report");
+        assert_eq!(a.len(), 2);
+        assert!(a[1].samples > a[0].samples, "round 1 added no samples");
+        for r in &a {
+            assert!(
+                r.train_mse.is_finite()
+                    && r.held_out_mse.is_finite()
+                    && r.closed_loop_mse.is_finite()
+            );
+        }
+        let err = head_fit(&teacher.net, &norm, &teacher, &config, settings, |_| {}).unwrap_err();
+        assert!(err.contains("pixel network"), "{err}");
+    }
+
     /// The head's gradient is the loss's (finite differences on a few weights).
     #[test]
     fn the_heads_gradient_matches_finite_differences() {
