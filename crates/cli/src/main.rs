@@ -456,6 +456,10 @@ enum ProbeWhat {
         /// Torque noise of every other teacher episode.
         #[arg(long, default_value_t = 0.5)]
         torque_sd: f32,
+        /// What the head reads: trunk (the policy head's own input) or aux (the auxiliary
+        /// head's scene outputs and the proprioception).
+        #[arg(long, default_value = "trunk")]
+        input: String,
         /// Seed of the episodes (the closed loop's k-th uses seed + k) and the minibatches.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -754,6 +758,7 @@ fn run(cli: Cli) -> Result<()> {
                     lr,
                     width,
                     torque_sd,
+                    input,
                     seed,
                     json,
                 },
@@ -771,6 +776,8 @@ fn run(cli: Cli) -> Result<()> {
                 width,
                 torque_sd,
                 seed,
+                input: corvid_rl::head_fit::HeadInput::parse(&input)
+                    .map_err(|e| anyhow::anyhow!("--input: {e}"))?,
             },
             json,
         ),

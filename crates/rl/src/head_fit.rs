@@ -55,6 +55,32 @@ pub struct HeadFitSettings {
     pub torque_sd: f32,
     /// Seed of the episodes and the minibatches.
     pub seed: u64,
+    /// What the head reads of the frozen trunk.
+    pub input: HeadInput,
+}
+
+/// What the fitted head reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadInput {
+    /// The policy head's own input: the standardised trunk features ⊕ the normalised
+    /// proprioception (`Forward::head_in`, 544 wide).
+    Trunk,
+    /// The auxiliary head's scene outputs ⊕ the normalised proprioception: the head reads the
+    /// scene only as the perceiver reports it (a bottleneck of its 14 numbers, as the teacher
+    /// reads a low-dimensional state).
+    Aux,
+}
+
+impl HeadInput {
+    /// `trunk` or `aux`.
+    pub fn parse(s: &str) -> Result<HeadInput, String> {
+        match s {
+            "trunk" => Ok(HeadInput::Trunk),
+            "aux" => Ok(HeadInput::Aux),
+            other => Err(format!("expected trunk or aux, got {other:?}")),
+        }
+    }
 }
 
 impl HeadFitSettings {
@@ -311,6 +337,7 @@ pub fn episode(
     teacher: &StatePolicyTeacher,
     steer: Steer,
     config: &TrainConfig,
+    input: HeadInput,
     tool: ToolChoice,
     seed: u64,
     noise_seed: u64,
@@ -338,7 +365,12 @@ pub fn episode(
             let gap = (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]]);
             out.closest_m = out.closest_m.min(gap);
         }
-        let f = student.forward(&stacked.pixels, &norm.normalize(&stacked.proprio), 1);
+        let proprio = norm.normalize(&stacked.proprio);
+        let f = student.forward(&stacked.pixels, &proprio, 1);
+        let features = match input {
+            HeadInput::Trunk => f.head_in,
+            HeadInput::Aux => [f.aux, proprio].concat(),
+        };
         let label: [f32; ACTION_DIM] = teacher
             .labels(&[v])
             .try_into()
@@ -354,10 +386,10 @@ pub fn episode(
                 }
                 a
             }
-            Steer::Head(head) => head.actions(&f.head_in, 1),
+            Steer::Head(head) => head.actions(&features, 1),
         };
         out.samples.push(Sample {
-            input: f.head_in,
+            input: features,
             label,
         });
         let step = env.step(&action)?;
@@ -379,6 +411,7 @@ fn episodes<'a>(
     norm: &RunningNorm,
     teacher: &StatePolicyTeacher,
     config: &TrainConfig,
+    input: HeadInput,
     n: usize,
     seed_base: u64,
     steer_of: impl Fn(usize) -> Steer<'a> + Sync,
@@ -398,6 +431,7 @@ fn episodes<'a>(
                 teacher,
                 steer_of(k),
                 config,
+                input,
                 tools[k % tools.len()].clone(),
                 seed,
                 seed ^ 0x4EAD_F17,
@@ -447,11 +481,15 @@ pub fn head_fit(
     let teacher_steer = |k: usize| Steer::Teacher {
         torque_sd: if k % 2 == 1 { s.torque_sd } else { 0.0 },
     };
+    if s.input == HeadInput::Aux && student.aux.is_none() {
+        return Err("head-fit: --input aux needs a student with an auxiliary head".into());
+    }
     let held: Vec<Sample> = episodes(
         student,
         norm,
         teacher,
         config,
+        s.input,
         s.held_out,
         s.seed.wrapping_add(HELD_OUT_SEEDS),
         teacher_steer,
@@ -472,15 +510,23 @@ pub fn head_fit(
                 norm,
                 teacher,
                 config,
+                s.input,
                 s.episodes,
                 base,
                 teacher_steer,
             )
         } else {
             let head = fit.head.clone();
-            episodes(student, norm, teacher, config, s.episodes, base, |_| {
-                Steer::Head(&head)
-            })
+            episodes(
+                student,
+                norm,
+                teacher,
+                config,
+                s.input,
+                s.episodes,
+                base,
+                |_| Steer::Head(&head),
+            )
         }
         .map_err(env_err)?;
         data.extend(new.into_iter().flat_map(|e| e.samples));
@@ -491,6 +537,7 @@ pub fn head_fit(
             norm,
             teacher,
             config,
+            s.input,
             s.closed_loop,
             s.seed,
             |_| Steer::Head(&head),
@@ -617,6 +664,7 @@ mod tests {
             width: 8,
             torque_sd: 0.5,
             seed: 7,
+            input: HeadInput::Trunk,
         };
         let run = || head_fit(&student, &norm, &teacher, &config, settings, |_| {}).unwrap();
         let (a, b) = (run(), run());
@@ -632,6 +680,12 @@ mod tests {
         }
         let err = head_fit(&teacher.net, &norm, &teacher, &config, settings, |_| {}).unwrap_err();
         assert!(err.contains("pixel network"), "{err}");
+        let aux = HeadFitSettings {
+            input: HeadInput::Aux,
+            ..settings
+        };
+        let err = head_fit(&student, &norm, &teacher, &config, aux, |_| {}).unwrap_err();
+        assert!(err.contains("auxiliary head"), "{err}");
     }
 
     /// The head's gradient is the loss's (finite differences on a few weights).
