@@ -434,7 +434,7 @@ fn episodes<'a>(
                 input,
                 tools[k % tools.len()].clone(),
                 seed,
-                seed ^ 0x4EAD_F17,
+                seed ^ 0x04EA_DF17,
             )
         })
         .collect()
