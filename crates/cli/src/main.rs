@@ -456,8 +456,9 @@ enum ProbeWhat {
         /// Torque noise of every other teacher episode.
         #[arg(long, default_value_t = 0.5)]
         torque_sd: f32,
-        /// What the head reads: trunk (the policy head's own input) or aux (the auxiliary
-        /// head's scene outputs and the proprioception).
+        /// What the head reads: trunk (the policy head's own input), aux (the auxiliary
+        /// head's scene outputs and the proprioception) or state (the true state as the
+        /// teacher reads it: the control).
         #[arg(long, default_value = "trunk")]
         input: String,
         /// Seed of the episodes (the closed loop's k-th uses seed + k) and the minibatches.

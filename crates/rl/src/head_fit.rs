@@ -70,6 +70,10 @@ pub enum HeadInput {
     /// scene only as the perceiver reports it (a bottleneck of its 14 numbers, as the teacher
     /// reads a low-dimensional state).
     Aux,
+    /// The true state as the teacher reads it (normalised by the teacher's statistics): the
+    /// control, which needs no pixels — how well a head of this shape copies the teacher from
+    /// the teacher's own input.
+    State,
 }
 
 impl HeadInput {
@@ -78,7 +82,8 @@ impl HeadInput {
         match s {
             "trunk" => Ok(HeadInput::Trunk),
             "aux" => Ok(HeadInput::Aux),
-            other => Err(format!("expected trunk or aux, got {other:?}")),
+            "state" => Ok(HeadInput::State),
+            other => Err(format!("expected trunk, aux or state, got {other:?}")),
         }
     }
 }
@@ -370,6 +375,7 @@ pub fn episode(
         let features = match input {
             HeadInput::Trunk => f.head_in,
             HeadInput::Aux => [f.aux, proprio].concat(),
+            HeadInput::State => teacher.norm.normalize(&v),
         };
         let label: [f32; ACTION_DIM] = teacher
             .labels(&[v])
