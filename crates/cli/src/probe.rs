@@ -309,7 +309,7 @@ pub(crate) fn cmd_probe_head_fit(
     ));
     let reports = head_fit(&net, &norm, &teacher, &cfg, settings, |r| {
         say(format!(
-            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}",
+            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}; perception's error on the teacher's states {:.4}, on its own {:.4}",
             r.round,
             r.samples,
             r.train_mse,
@@ -318,7 +318,9 @@ pub(crate) fn cmd_probe_head_fit(
             100.0 * r.closed_loop_success,
             100.0 * r.closed_loop_grasp,
             100.0 * r.closed_loop_closest_median_m,
-            r.closed_loop_mse
+            r.closed_loop_mse,
+            r.held_out_aux_mse,
+            r.closed_loop_aux_mse
         ))
     })
     .map_err(anyhow::Error::msg)?;

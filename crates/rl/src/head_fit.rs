@@ -323,6 +323,10 @@ pub struct Episode {
     pub grasped: bool,
     /// The pinch's closest approach to the handle before any grasp (m).
     pub closest_m: f32,
+    /// The student's auxiliary head's mean squared error against its targets over the
+    /// episode's states (NaN without an auxiliary head): the perception's error where the
+    /// episode went.
+    pub aux_mse: f32,
 }
 
 fn state_index(name: &str) -> usize {
@@ -362,7 +366,13 @@ pub fn episode(
         success: false,
         grasped: false,
         closest_m: f32::INFINITY,
+        aux_mse: f32::NAN,
     };
+    let targets = student
+        .aux
+        .as_ref()
+        .map(|_| crate::aux_state::AuxTargets::new(config.aux_state_targets));
+    let (mut aux_sq, mut aux_n) = (0.0f64, 0usize);
     loop {
         let v: [f32; STATE_DIM] = state_vector(&info);
         out.grasped |= info.grasping;
@@ -372,6 +382,12 @@ pub fn episode(
         }
         let proprio = norm.normalize(&stacked.proprio);
         let f = student.forward(&stacked.pixels, &proprio, 1);
+        if let Some(t) = &targets {
+            for (p, y) in f.aux.iter().zip(t.targets(&v)) {
+                aux_sq += ((p - y) as f64).powi(2);
+                aux_n += 1;
+            }
+        }
         let features = match input {
             HeadInput::Trunk => f.head_in,
             HeadInput::Aux => [f.aux, proprio].concat(),
@@ -404,6 +420,9 @@ pub fn episode(
         if step.terminated || step.truncated {
             out.success = info.success;
             out.grasped |= info.grasping;
+            if aux_n > 0 {
+                out.aux_mse = (aux_sq / aux_n as f64) as f32;
+            }
             return Ok(out);
         }
     }
@@ -467,6 +486,11 @@ pub struct RoundReport {
     pub closed_loop_closest_median_m: f32,
     /// ... its error against the teacher's labels on its own states.
     pub closed_loop_mse: f32,
+    /// The perception's error (the student's auxiliary head against its targets, mean over
+    /// episodes) on the held-out teacher episodes ...
+    pub held_out_aux_mse: f32,
+    /// ... and on the head's own closed-loop episodes (NaN without an auxiliary head).
+    pub closed_loop_aux_mse: f32,
 }
 
 /// The whole probe: round 0 on teacher episodes, then `rounds − 1` rounds each adding episodes
@@ -490,7 +514,7 @@ pub fn head_fit(
     if s.input == HeadInput::Aux && student.aux.is_none() {
         return Err("head-fit: --input aux needs a student with an auxiliary head".into());
     }
-    let held: Vec<Sample> = episodes(
+    let held_episodes = episodes(
         student,
         norm,
         teacher,
@@ -500,10 +524,9 @@ pub fn head_fit(
         s.seed.wrapping_add(HELD_OUT_SEEDS),
         teacher_steer,
     )
-    .map_err(env_err)?
-    .into_iter()
-    .flat_map(|e| e.samples)
-    .collect();
+    .map_err(env_err)?;
+    let held_out_aux_mse = mean_aux(&held_episodes);
+    let held: Vec<Sample> = held_episodes.into_iter().flat_map(|e| e.samples).collect();
     let mut data: Vec<Sample> = Vec::new();
     let input = held.first().map_or(0, |d| d.input.len());
     let mut fit = HeadFit::new(input, s.width, s.lr, s.seed ^ 0x4EAD);
@@ -566,11 +589,27 @@ pub fn head_fit(
                 .copied()
                 .unwrap_or(f32::NAN),
             closed_loop_mse: mse(&fit.head, &own),
+            held_out_aux_mse,
+            closed_loop_aux_mse: mean_aux(&alone),
         };
         progress(&report);
         reports.push(report);
     }
     Ok(reports)
+}
+
+/// The episodes' mean auxiliary error (NaN when none has one).
+fn mean_aux(episodes: &[Episode]) -> f32 {
+    let v: Vec<f32> = episodes
+        .iter()
+        .map(|e| e.aux_mse)
+        .filter(|x| x.is_finite())
+        .collect();
+    if v.is_empty() {
+        f32::NAN
+    } else {
+        v.iter().sum::<f32>() / v.len() as f32
+    }
 }
 
 /// Seed offsets of the held-out episodes and of each round's training episodes (the closed
@@ -644,9 +683,11 @@ mod tests {
         use crate::trainer::Learner;
         let config = TrainConfig {
             workers: vec!["T".into(), "I".into()],
+            aux_state_coef: 1.0,
             ..TrainConfig::default()
         };
         let student = Network::new(config.net_config(), 1);
+        assert!(student.aux.is_some());
         let norm = RunningNorm::new(crate::network::PROPRIO_IN);
         let state_config = TrainConfig {
             learner: Learner::Sac,
@@ -678,11 +719,14 @@ mod tests {
         assert_eq!(a.len(), 2);
         assert!(a[1].samples > a[0].samples, "round 1 added no samples");
         for r in &a {
-            assert!(
-                r.train_mse.is_finite()
-                    && r.held_out_mse.is_finite()
-                    && r.closed_loop_mse.is_finite()
-            );
+            let figures = [
+                r.train_mse,
+                r.held_out_mse,
+                r.closed_loop_mse,
+                r.held_out_aux_mse,
+                r.closed_loop_aux_mse,
+            ];
+            assert!(figures.iter().all(|x| x.is_finite()), "{r:?}");
         }
         let err = head_fit(&teacher.net, &norm, &teacher, &config, settings, |_| {}).unwrap_err();
         assert!(err.contains("pixel network"), "{err}");
@@ -690,7 +734,8 @@ mod tests {
             input: HeadInput::Aux,
             ..settings
         };
-        let err = head_fit(&student, &norm, &teacher, &config, aux, |_| {}).unwrap_err();
+        let blind = Network::new(TrainConfig::default().net_config(), 1);
+        let err = head_fit(&blind, &norm, &teacher, &config, aux, |_| {}).unwrap_err();
         assert!(err.contains("auxiliary head"), "{err}");
     }
 
