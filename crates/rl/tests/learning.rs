@@ -398,6 +398,26 @@ fn a2c_learns_where_the_bar_is() {
 /// Mean squared error of μ₀ against x over the last [`BAR_TAIL`] updates that passes.
 const IMITATION_PASS: f32 = 0.05;
 
+/// The learner's batch for an imitation step on the bar task: the forward pass `f` of the
+/// images, actions sampled from it, the labels a* = (x, 0, 0, 0) of the bars' centres, no
+/// advantages.
+fn imitation_batch(f: Forward, proprio: Vec<f32>, target: &[f32], rng: &mut Rng) -> Batch {
+    let actions = policy::sample(&f.mean, &f.std, rng);
+    Batch {
+        critic_state: Vec::new(),
+        proprio,
+        returns: f.value.clone(),
+        forward: f,
+        actions,
+        advantages: vec![0.0; BAR_BATCH],
+        expert_actions: target.iter().flat_map(|x| [*x, 0.0, 0.0, 0.0]).collect(),
+        aux_targets: Vec::new(),
+        noise_prev: Vec::new(),
+        noise_links: Vec::new(),
+        frame_stride: None,
+    }
+}
+
 /// Trains the bar task by imitation for `updates` updates; returns each update's mean squared
 /// error of the first action's mean against the label, before the step.
 fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
@@ -416,21 +436,7 @@ fn imitate_bar(config: &TrainConfig, updates: usize) -> Vec<f32> {
                 .sum::<f32>()
                 / BAR_BATCH as f32,
         );
-        let labels: Vec<f32> = target.iter().flat_map(|x| [*x, 0.0, 0.0, 0.0]).collect();
-        let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
-        let batch = Batch {
-            critic_state: Vec::new(),
-            proprio: pr,
-            returns: f.value.clone(),
-            forward: f,
-            actions,
-            advantages: vec![0.0; BAR_BATCH],
-            expert_actions: labels,
-            aux_targets: Vec::new(),
-            noise_prev: Vec::new(),
-            noise_links: Vec::new(),
-            frame_stride: None,
-        };
+        let batch = imitation_batch(f, pr, &target, &mut task_rng);
         learn(
             &mut net,
             &mut opt,
@@ -726,20 +732,7 @@ fn a_frozen_trunk_is_left_alone_while_the_heads_learn_the_bar_through_it() {
     let mut opt = Optimizer::new(&frozen, &online);
     let (px, pr, target) = bar_batch(&mut task_rng);
     let f = online.forward(&px, &pr, BAR_BATCH);
-    let actions = policy::sample(&f.mean, &f.std, &mut task_rng);
-    let batch = Batch {
-        critic_state: Vec::new(),
-        proprio: pr,
-        returns: f.value.clone(),
-        forward: f,
-        actions,
-        advantages: vec![0.0; BAR_BATCH],
-        expert_actions: target.iter().flat_map(|x| [*x, 0.0, 0.0, 0.0]).collect(),
-        aux_targets: Vec::new(),
-        noise_prev: Vec::new(),
-        noise_links: Vec::new(),
-        frame_stride: None,
-    };
+    let batch = imitation_batch(f, pr, &target, &mut task_rng);
     learn(
         &mut online,
         &mut opt,
