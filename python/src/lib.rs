@@ -177,8 +177,8 @@ impl RustEnv {
     /// angle), the handle's distance from the base [min, max] (m), and the distance behind the
     /// handle at which the open gripper starts aligned with it (m; `None` = v0's upright arm),
     /// the claws' length and largest opening and the built-in tools' bar width (m; `None` =
-    /// v0's).
-    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None))]
+    /// v0's), and the arena's scale (m per observation pixel; `None` = v0's 0.025).
+    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None, arena_metres_per_pixel=None))]
     fn set_start_settings(
         &mut self,
         tool_angle_spread_rad: f32,
@@ -187,6 +187,7 @@ impl RustEnv {
         claw_length_m: Option<f32>,
         claw_max_opening_m: Option<f32>,
         handle_width_m: Option<f32>,
+        arena_metres_per_pixel: Option<f32>,
     ) -> PyResult<()> {
         let start = corvid_env::start::StartSettings {
             tool_angle_spread_rad,
@@ -195,6 +196,7 @@ impl RustEnv {
             claw_length_m,
             claw_max_opening_m,
             handle_width_m,
+            arena_metres_per_pixel,
         };
         self.env.set_start_settings(start).map_err(err)?;
         self.replay.start = (!start.is_v0()).then_some(start);

@@ -170,6 +170,26 @@ def test_a_narrower_handle_is_drawn_narrower_and_survives_pickling():
         corvid.ReachDragEnv(start={"handle_width_m": 0.01})
 
 
+def test_a_finer_arena_is_drawn_larger_keeps_its_size_and_survives_pickling():
+    finer = {"arena_metres_per_pixel": 0.02}
+    v0 = corvid.ReachDragEnv(tool="T", render_mode="rgb_array")
+    var = corvid.ReachDragEnv(tool="T", render_mode="rgb_array", start=finer)
+    o0, _ = v0.reset(seed=3)
+    o1, _ = var.reset(seed=3)
+    assert o0["pixels"].shape == o1["pixels"].shape
+    assert not np.array_equal(o0["pixels"], o1["pixels"])
+    for a in actions(20, seed=2):
+        var.step(a)
+    import pickle
+
+    twin = pickle.loads(pickle.dumps(var))
+    for a in actions(20, seed=5):
+        assert np.array_equal(var.step(a)[0]["pixels"], twin.step(a)[0]["pixels"])
+    for bad in (0.01, 0.03):
+        with pytest.raises(ValueError, match="arena_metres_per_pixel"):
+            corvid.ReachDragEnv(start={"arena_metres_per_pixel": bad})
+
+
 def rollout(env, seed, n=120):
     obs, _ = env.reset(seed=seed)
     out = [obs["pixels"].copy()]

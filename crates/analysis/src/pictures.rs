@@ -16,6 +16,7 @@ fn trace_renderer(trace: &Trace, scale: u32) -> Renderer {
     let mut r = Renderer::new(scale);
     if let Some(start) = &trace.start {
         r.set_gripper(start.gripper());
+        r.set_arena(start.arena());
     }
     r
 }

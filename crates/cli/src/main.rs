@@ -320,6 +320,12 @@ struct StartArgs {
     /// to 0.025); v0's 0.025 by default.
     #[arg(long)]
     handle_width: Option<f32>,
+    /// Arena variant: metres per observation pixel (0.016 to 0.025); v0's 0.025 by default.
+    /// The arm, tools and object keep their sizes: a finer scale shrinks the arena around the
+    /// arm and draws it larger. The paper's k_w (the reward's shaping scale) is the arena's
+    /// width and follows it.
+    #[arg(long)]
+    metres_per_pixel: Option<f32>,
 }
 
 impl StartArgs {
@@ -336,8 +342,9 @@ impl StartArgs {
         s.claw_length_m = self.claw_length;
         s.claw_max_opening_m = self.claw_opening;
         s.handle_width_m = self.handle_width;
+        s.arena_metres_per_pixel = self.metres_per_pixel;
         s.validate().context(
-            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening / --handle-width",
+            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening / --handle-width / --metres-per-pixel",
         )?;
         Ok(s)
     }
@@ -457,10 +464,16 @@ enum ProbeWhat {
         #[arg(long, default_value_t = 0.5)]
         torque_sd: f32,
         /// What the head reads: trunk (the policy head's own input), aux (the auxiliary
-        /// head's scene outputs and the proprioception) or state (the true state as the
-        /// teacher reads it: the control).
+        /// head's scene outputs and the proprioception), state (the true state as the
+        /// teacher reads it: the control) or perceived-state (the teacher's state with the
+        /// scene as the auxiliary head reports it, as the teacher steered through the
+        /// perceiver reads it).
         #[arg(long, default_value = "trunk")]
         input: String,
+        /// The teacher labels the state with the scene as the student's auxiliary head
+        /// perceives it (the teacher steered through the perceiver), not the true scene.
+        #[arg(long)]
+        perceived_labels: bool,
         /// Seed of the episodes (the closed loop's k-th uses seed + k) and the minibatches.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -760,6 +773,7 @@ fn run(cli: Cli) -> Result<()> {
                     width,
                     torque_sd,
                     input,
+                    perceived_labels,
                     seed,
                     json,
                 },
@@ -779,6 +793,7 @@ fn run(cli: Cli) -> Result<()> {
                 seed,
                 input: corvid_rl::head_fit::HeadInput::parse(&input)
                     .map_err(|e| anyhow::anyhow!("--input: {e}"))?,
+                perceived_labels,
             },
             json,
         ),

@@ -57,15 +57,22 @@ pub(crate) fn cmd_probe_grasp(
             if start.is_v0() {
                 String::new()
             } else {
+                let g = start.gripper();
                 format!(
-                    "; tool angle ±{:.2} rad of radial, handle {:.3}–{:.3} m from the base{}",
+                    "; tool angle ±{:.2} rad of radial, handle {:.3}–{:.3} m from the base{}; claws {:.3} m long, open {:.3} m; handle {:.3} m wide; arena {:.4} m per pixel ({:.3} × {:.3} m)",
                     start.tool_angle_spread_rad,
                     start.handle_radius_m[0],
                     start.handle_radius_m[1],
                     match start.arm_behind_handle_m {
                         Some(d) => format!(", gripper {d:.2} m behind the handle"),
                         None => String::new(),
-                    }
+                    },
+                    g.claw_length_m,
+                    g.claw_max_opening_m,
+                    start.handle_width_m.unwrap_or(corvid_env::params::TOOL_BAR_WIDTH_M),
+                    start.arena().metres_per_pixel,
+                    start.arena().width_m(),
+                    start.arena().height_m(),
                 )
             },
             100.0 * report.reach_rate,
@@ -307,9 +314,10 @@ pub(crate) fn cmd_probe_head_fit(
         settings.batch,
         settings.lr
     ));
+    let bins = |v: &[f32; 4]| v.map(|x| format!("{x:.2}")).join(" / ");
     let reports = head_fit(&net, &norm, &teacher, &cfg, settings, |r| {
         say(format!(
-            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}; perception's error on the teacher's states {:.4}, on its own {:.4}",
+            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}; perception's error on the teacher's states {:.4}, on its own {:.4}; its gap error (cm, pinch < 3 / 3-10 / > 10 cm from the handle / held) on the teacher's states {}, on its own {} ({} steps)",
             r.round,
             r.samples,
             r.train_mse,
@@ -320,7 +328,10 @@ pub(crate) fn cmd_probe_head_fit(
             100.0 * r.closed_loop_closest_median_m,
             r.closed_loop_mse,
             r.held_out_aux_mse,
-            r.closed_loop_aux_mse
+            r.closed_loop_aux_mse,
+            bins(&r.held_out_gap_error_cm),
+            bins(&r.closed_loop_gap_error_cm),
+            r.closed_loop_gap_steps.map(|n| n.to_string()).join(" / ")
         ))
     })
     .map_err(anyhow::Error::msg)?;

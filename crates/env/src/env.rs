@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::params::*;
 use crate::render::Renderer;
 use crate::rng::Rng;
-use crate::start::StartSettings;
+use crate::start::{Arena, StartSettings};
 use crate::state_obs::{state_vector, ObsMode, STATE_DIM};
 use crate::task::{self, Requirements, RewardTerms, TaskPoints};
 use crate::tool::{ToolKind, ToolShape};
@@ -126,6 +126,11 @@ pub struct Info {
     pub state: BodyState,
     /// req4 was reached (the episode terminated with success).
     pub success: bool,
+    /// The arena the episode runs in (v0's unless a variant sets it; absent from v0's
+    /// serialised infos, so their traces are unchanged): the walls a scripted controller
+    /// must keep the tool off.
+    #[serde(default, skip_serializing_if = "Arena::is_v0")]
+    pub arena: Arena,
 }
 
 /// The result of [`Env::step`].
@@ -192,8 +197,9 @@ pub struct Env {
     episode: Option<Episode>,
     record: bool,
     seed: Option<u64>,
-    /// k_w of the reward's shaping terms (m); the paper's [`task::K_W_M`] unless set.
-    shaping_scale_m: f32,
+    /// k_w of the reward's shaping terms (m); `None` is the paper's, the arena's width
+    /// ([`task::K_W_M`] in v0's arena).
+    shaping_scale_m: Option<f32>,
     /// Whether observations carry the image.
     obs_mode: ObsMode,
     /// How the tool lies at reset; v0's unless set.
@@ -210,7 +216,7 @@ impl Env {
             episode: None,
             record: false,
             seed: None,
-            shaping_scale_m: task::K_W_M,
+            shaping_scale_m: None,
             obs_mode: ObsMode::Pixels,
             start: StartSettings::V0,
         }
@@ -222,6 +228,7 @@ impl Env {
         start.validate()?;
         self.start = start;
         self.renderer.set_gripper(start.gripper());
+        self.renderer.set_arena(start.arena());
         Ok(())
     }
 
@@ -242,7 +249,9 @@ impl Env {
     }
 
     /// Sets k_w, the distance scale of the reward's shaping terms (m); the default is the
-    /// paper's, the arena width [`task::K_W_M`]. Only the reward changes, never the dynamics.
+    /// paper's, the arena's width ([`task::K_W_M`] in v0's arena; a variant's arena
+    /// ([`StartSettings::arena_metres_per_pixel`]) brings its own). Only the reward changes,
+    /// never the dynamics.
     /// Not finite or not positive is an error.
     pub fn set_shaping_scale(&mut self, metres: f32) -> Result<(), EnvError> {
         if !metres.is_finite() || metres <= 0.0 {
@@ -250,13 +259,14 @@ impl Env {
                 "reward shaping scale must be a positive number of metres, got {metres}"
             )));
         }
-        self.shaping_scale_m = metres;
+        self.shaping_scale_m = Some(metres);
         Ok(())
     }
 
     /// k_w of the reward's shaping terms (m).
     pub fn shaping_scale(&self) -> f32 {
         self.shaping_scale_m
+            .unwrap_or_else(|| self.start.arena().width_m())
     }
 
     /// Record every step of each episode in a [`Trace`] (see [`Env::trace`]).
@@ -318,19 +328,20 @@ impl Env {
         };
         let placement = sampler::sample_with(&mut self.rng, &shape, &self.start)
             .ok_or_else(|| EnvError::NoPlacement(shape.name.clone()))?;
-        let start_half = if placement.object_position[1] > ARENA_MID_Y_M {
+        let arena = self.start.arena();
+        let start_half = if placement.object_position[1] > arena.mid_y_m() {
             Half::Upper
         } else {
             Half::Lower
         };
-        let world = World::with_gripper(&shape, &placement, self.start.gripper());
+        let world = World::with_variant(&shape, &placement, self.start.gripper(), arena);
         let mut episode = Episode {
             world,
             tool: kind,
             start_half,
             steps: 0,
             done: false,
-            last_info: placeholder_info(start_half, kind),
+            last_info: placeholder_info(start_half, kind, arena),
             trace: None,
         };
         let info = make_info(&episode, RewardTerms::default(), false, false);
@@ -348,18 +359,18 @@ impl Env {
     pub fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         let command = command_from_action(action)?;
         let episode = self.episode.as_mut().ok_or(EnvError::NotReset)?;
+        // The episode's own arena: new start settings apply from the next reset.
+        let shaping_scale_m = self
+            .shaping_scale_m
+            .unwrap_or_else(|| episode.world.arena().width_m());
         if episode.done {
             return Err(EnvError::EpisodeOver);
         }
         episode.world.step(command.torques, command.close);
         episode.steps += 1;
         let probe = make_info(episode, RewardTerms::default(), command.close, false);
-        let terms = task::reward_with_scale(
-            &probe.points,
-            &probe.req,
-            episode.steps,
-            self.shaping_scale_m,
-        );
+        let terms =
+            task::reward_with_scale(&probe.points, &probe.req, episode.steps, shaping_scale_m);
         let terminated = probe.req.object_reach_target;
         let truncated = !terminated && episode.steps >= MAX_EPISODE_STEPS;
         episode.done = terminated || truncated;
@@ -425,6 +436,7 @@ impl Env {
         let e = self.episode.as_ref()?;
         let mut r = Renderer::new(scale);
         r.set_gripper(e.world.gripper());
+        r.set_arena(e.world.arena());
         Some(r.render(e.world.tool_shape(), &e.last_info.state))
     }
 }
@@ -443,7 +455,7 @@ pub fn proprio(s: &BodyState) -> [f32; PROPRIO_DIM] {
     ]
 }
 
-fn placeholder_info(start_half: Half, tool: Option<ToolKind>) -> Info {
+fn placeholder_info(start_half: Half, tool: Option<ToolKind>, arena: Arena) -> Info {
     let z = [0.0; 2];
     Info {
         step: 0,
@@ -474,6 +486,7 @@ fn placeholder_info(start_half: Half, tool: Option<ToolKind>) -> Info {
             object_velocity: z,
         },
         success: false,
+        arena,
     }
 }
 
@@ -508,5 +521,6 @@ fn make_info(e: &Episode, terms: RewardTerms, closing: bool, success: bool) -> I
         gripper_closing: closing,
         state: w.body_state(),
         success,
+        arena: w.arena(),
     }
 }

@@ -22,6 +22,7 @@
 use crate::env::Info;
 use crate::kinematics;
 use crate::params::*;
+use crate::start::Arena;
 use crate::tool::ToolShape;
 use crate::world::P2;
 
@@ -90,29 +91,29 @@ const BAR_WALL_MARGIN_M: f32 = 0.01;
 const BAR_WALL_GUARD_M: f32 = 0.005;
 
 /// Smallest distance from any corner of the tool to a wall (m).
-fn tool_wall_clearance(shape: &ToolShape, pose: [f32; 3]) -> f32 {
+fn tool_wall_clearance(shape: &ToolShape, pose: [f32; 3], arena: &Arena) -> f32 {
     shape
         .corners()
         .map(|c| crate::sampler::tool_to_world([pose[0], pose[1]], pose[2], c))
         .map(|p| {
-            (ARENA_WIDTH_M / 2.0 - p[0].abs())
+            (arena.width_m() / 2.0 - p[0].abs())
                 .min(p[1])
-                .min(ARENA_HEIGHT_M - p[1])
+                .min(arena.height_m() - p[1])
         })
         .fold(f32::MAX, f32::min)
 }
 
 /// Distance from the base to the arena's walls along `bearing` (m).
-fn distance_to_walls(bearing: f32) -> f32 {
+fn distance_to_walls(bearing: f32, arena: &Arena) -> f32 {
     let (c, s) = (bearing.cos(), bearing.sin());
     let mut t = f32::MAX;
     if c.abs() > 1e-6 {
-        t = t.min((ARENA_WIDTH_M / 2.0 - BASE_X_M * c.signum()) / c.abs());
+        t = t.min((arena.width_m() / 2.0 - BASE_X_M * c.signum()) / c.abs());
     }
     if s < -1e-6 {
         t = t.min(BASE_Y_M / -s);
     } else if s > 1e-6 {
-        t = t.min((ARENA_HEIGHT_M - BASE_Y_M) / s);
+        t = t.min((arena.height_m() - BASE_Y_M) / s);
     }
     t
 }
@@ -534,7 +535,7 @@ fn plan_long_turn(
     from: [f32; 3],
     start: f32,
     q: [f32; 3],
-    (shape, object): (&ToolShape, P2),
+    (shape, object, arena): (&ToolShape, P2, &Arena),
 ) -> Vec<[f32; 3]> {
     use std::f32::consts::{PI, TAU};
     let short = turn(from[1], start);
@@ -557,9 +558,9 @@ fn plan_long_turn(
                 let origin = crate::sampler::tool_origin(shape, pinch, theta);
                 let corners_inside = shape.corners().all(|c| {
                     let p = crate::sampler::tool_to_world(origin, theta, c);
-                    p[0].abs() < ARENA_WIDTH_M / 2.0 - LONG_TURN_MARGIN_M
+                    p[0].abs() < arena.width_m() / 2.0 - LONG_TURN_MARGIN_M
                         && p[1] > LONG_TURN_MARGIN_M
-                        && p[1] < ARENA_HEIGHT_M - LONG_TURN_MARGIN_M
+                        && p[1] < arena.height_m() - LONG_TURN_MARGIN_M
                 });
                 let off_object = crate::sampler::distance_to_tool(shape, origin, theta, object)
                     > OBJECT_RADIUS_M + LONG_TURN_MARGIN_M;
@@ -842,7 +843,7 @@ impl Expert {
             let bar = rho_obj - BAR_OBJECT_FRACTION * reach;
             let hook = rho_obj + OBJECT_RADIUS_M + 0.012 - hook_inner;
             // Keep the tool's far end off the walls along this bearing.
-            let max = distance_to_walls(bearing) - reach - wall_margin;
+            let max = distance_to_walls(bearing, &info.arena) - reach - wall_margin;
             let r = if hooked && hook <= max {
                 hook
             } else {
@@ -1042,7 +1043,7 @@ impl Expert {
                 let start = phi_o - self.sweep_sign * start_gap;
                 if self.long_turn_wanted && self.phase_steps == 1 {
                     let from = self.setpoint.unwrap_or(current);
-                    let obstacles = (shape, pts.object);
+                    let obstacles = (shape, pts.object, &info.arena);
                     self.long_turn =
                         plan_long_turn(self.elbow.unwrap_or(1.0), from, start, q, obstacles);
                 }
@@ -1115,7 +1116,7 @@ impl Expert {
                 };
                 // Feedback from the real tool: if any part of it nears a wall (the stem need not
                 // be radial: the wrist lags under load), draw in by the shortfall.
-                let clearance = tool_wall_clearance(shape, s.tool_pose);
+                let clearance = tool_wall_clearance(shape, s.tool_pose, &info.arena);
                 let r = if clearance < wall_guard {
                     r.min(current[0] - (wall_guard - clearance) - 0.005)
                 } else {
@@ -1752,7 +1753,7 @@ mod tests {
         )
         .expect("the grasp side reaches the pull-in pose");
         let object = [0.42, 0.48];
-        let turn_plan = plan_long_turn(1.0, from, 0.5, q, (&shape, object));
+        let turn_plan = plan_long_turn(1.0, from, 0.5, q, (&shape, object, &Arena::V0));
         assert!(turn_plan.len() > 3, "{turn_plan:?}");
         let last = turn_plan.last().unwrap();
         // Clockwise the long way: from −1.33 down to 0.5 − 2π.

@@ -6,7 +6,7 @@ use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect as SkRect, Tra
 
 use crate::kinematics;
 use crate::params::*;
-use crate::start::Gripper;
+use crate::start::{Arena, Gripper};
 use crate::tool::ToolShape;
 use crate::world::{BodyState, P2};
 
@@ -29,18 +29,19 @@ pub mod colours {
     pub const OBJECT: [u8; 3] = [220, 25, 45];
 }
 
-/// World x of the image's left edge, and y of its top edge (m).
-const VIEW_LEFT_M: f32 = -ARENA_WIDTH_M / 2.0 - WALL_THICKNESS_M;
-const VIEW_TOP_M: f32 = ARENA_HEIGHT_M + WALL_THICKNESS_M;
-
 /// Draws scenes into an RGB image of `OBS_WIDTH·scale × OBS_HEIGHT·scale` pixels.
 pub struct Renderer {
     width: u32,
     height: u32,
+    scale: u32,
     px_per_m: f32,
+    /// World x of the image's left edge, and y of its top edge (m).
+    view_left_m: f32,
+    view_top_m: f32,
     background: Pixmap,
     canvas: Pixmap,
     gripper: Gripper,
+    arena: Arena,
 }
 
 fn paint(rgb: [u8; 3], alpha: f32) -> Paint<'static> {
@@ -68,22 +69,39 @@ impl Renderer {
     pub fn new(scale: u32) -> Renderer {
         let scale = scale.max(1);
         let (width, height) = (OBS_WIDTH as u32 * scale, OBS_HEIGHT as u32 * scale);
-        let px_per_m = scale as f32 / OBS_METRES_PER_PIXEL;
         let mut r = Renderer {
             width,
             height,
-            px_per_m,
+            scale,
+            px_per_m: 0.0,
+            view_left_m: 0.0,
+            view_top_m: 0.0,
             background: Pixmap::new(width, height).expect("non-zero size"), // scale >= 1
             canvas: Pixmap::new(width, height).expect("non-zero size"),     // scale >= 1
             gripper: Gripper::V0,
+            arena: Arena::V0,
         };
-        r.draw_background();
+        r.set_arena(Arena::V0);
         r
+    }
+
+    /// Draws a variant's arena (v0's by default): its walls, at its scale.
+    pub fn set_arena(&mut self, arena: Arena) {
+        self.arena = arena;
+        self.px_per_m = self.scale as f32 / arena.metres_per_pixel;
+        self.view_left_m = -arena.width_m() / 2.0 - arena.wall_m();
+        self.view_top_m = arena.height_m() + arena.wall_m();
+        self.draw_background();
     }
 
     /// Draws the gripper of a variant (v0's by default).
     pub fn set_gripper(&mut self, gripper: Gripper) {
         self.gripper = gripper;
+    }
+
+    /// The arena drawn.
+    pub fn arena(&self) -> Arena {
+        self.arena
     }
 
     /// Image width (pixels).
@@ -104,8 +122,8 @@ impl Renderer {
             -k * s,
             -k * s,
             -k * c,
-            k * (centre[0] - VIEW_LEFT_M),
-            k * (VIEW_TOP_M - centre[1]),
+            k * (centre[0] - self.view_left_m),
+            k * (self.view_top_m - centre[1]),
         )
     }
 
@@ -123,16 +141,17 @@ impl Renderer {
             colours::WALL[2],
             255,
         ));
+        let (w, h) = (self.arena.width_m(), self.arena.height_m());
         let floor = Placed {
-            centre: [0.0, ARENA_HEIGHT_M / 2.0],
+            centre: [0.0, h / 2.0],
             angle: 0.0,
-            hx: ARENA_WIDTH_M / 2.0,
-            hy: ARENA_HEIGHT_M / 2.0,
+            hx: w / 2.0,
+            hy: h / 2.0,
         };
         let strip = Placed {
             centre: [0.0, TARGET_STRIP_THICKNESS_M / 2.0],
             angle: 0.0,
-            hx: ARENA_WIDTH_M / 2.0,
+            hx: w / 2.0,
             hy: TARGET_STRIP_THICKNESS_M / 2.0,
         };
         for (r, col) in [(floor, colours::FLOOR), (strip, colours::TARGET)] {
@@ -160,8 +179,8 @@ impl Renderer {
         let o = state.object_position;
         let mut pb = PathBuilder::new();
         pb.push_circle(
-            self.px_per_m * (o[0] - VIEW_LEFT_M),
-            self.px_per_m * (VIEW_TOP_M - o[1]),
+            self.px_per_m * (o[0] - self.view_left_m),
+            self.px_per_m * (self.view_top_m - o[1]),
             self.px_per_m * OBJECT_RADIUS_M,
         );
         if let Some(path) = pb.finish() {
@@ -231,8 +250,8 @@ impl Renderer {
 
     /// The pixel (column, row) that covers world point `p`.
     pub fn pixel_of(&self, p: P2) -> (u32, u32) {
-        let x = (self.px_per_m * (p[0] - VIEW_LEFT_M)).floor().max(0.0) as u32;
-        let y = (self.px_per_m * (VIEW_TOP_M - p[1])).floor().max(0.0) as u32;
+        let x = (self.px_per_m * (p[0] - self.view_left_m)).floor().max(0.0) as u32;
+        let y = (self.px_per_m * (self.view_top_m - p[1])).floor().max(0.0) as u32;
         (x.min(self.width - 1), y.min(self.height - 1))
     }
 }

@@ -6,7 +6,7 @@
 use crate::kinematics;
 use crate::params::*;
 use crate::rng::Rng;
-use crate::start::StartSettings;
+use crate::start::{Arena, StartSettings};
 use crate::tool::ToolShape;
 use crate::world::{Placement, P2};
 
@@ -65,13 +65,15 @@ pub fn distance_to_tool(shape: &ToolShape, origin: P2, angle: f32, p: P2) -> f32
         .fold(f32::MAX, f32::min)
 }
 
-fn inside_arena(p: P2, margin: f32) -> bool {
-    p[0].abs() <= ARENA_WIDTH_M / 2.0 - margin && p[1] >= margin && p[1] <= ARENA_HEIGHT_M - margin
-}
-
 /// Whether the arm's links at joint angles `q` keep clear of the tool and inside the arena
 /// (points along each link's centre line, with half the link's width and the reset clearance).
-fn arm_clear_of_tool(q: [f32; 3], shape: &ToolShape, origin: P2, angle: f32) -> bool {
+fn arm_clear_of_tool(
+    q: [f32; 3],
+    shape: &ToolShape,
+    origin: P2,
+    angle: f32,
+    arena: &Arena,
+) -> bool {
     let (a1, a2, a3) = (q[0], q[0] + q[1], q[0] + q[1] + q[2]);
     let j2 = [
         BASE_X_M + LINK1_LENGTH_M * a1.cos(),
@@ -92,7 +94,7 @@ fn arm_clear_of_tool(q: [f32; 3], shape: &ToolShape, origin: P2, angle: f32) -> 
             (0..=8).all(|k| {
                 let t = k as f32 / 8.0;
                 let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
-                inside_arena(p, LINK_WIDTH_M / 2.0)
+                arena.holds(p, LINK_WIDTH_M / 2.0)
                     && distance_to_tool(shape, origin, angle, p) > margin
             })
         })
@@ -113,10 +115,12 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
     let cover_radius = GRIPPER_COVER_RADIUS_M + start.gripper().cover_radius_growth_m();
     // ... and the object starts further out, so that the claws alone still cannot touch it.
     let object_growth = start.gripper().object_margin_growth_m();
+    let arena = start.arena();
+    let half_width = arena.width_m() / 2.0;
     for _ in 0..MAX_TRIES {
         // The handle: uniform over the part of the annulus inside the arena.
         let handle = [
-            rng.uniform(-ARENA_WIDTH_M / 2.0, ARENA_WIDTH_M / 2.0),
+            rng.uniform(-half_width, half_width),
             rng.uniform(0.0, BASE_Y_M + HANDLE_MAX_RADIUS_M),
         ];
         let angle = if start.uniform_angle() {
@@ -134,7 +138,7 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
         let origin = tool_origin(shape, handle, angle);
         if !shape
             .corners()
-            .all(|c| inside_arena(tool_to_world(origin, angle, c), RESET_CLEARANCE_M))
+            .all(|c| arena.holds(tool_to_world(origin, angle, c), RESET_CLEARANCE_M))
         {
             continue;
         }
@@ -144,7 +148,7 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
             handle[0] - PREGRASP_DISTANCE_M * angle.cos(),
             handle[1] - PREGRASP_DISTANCE_M * angle.sin(),
         ];
-        if !inside_arena(behind, cover_radius)
+        if !arena.holds(behind, cover_radius)
             || kinematics::inverse_with_margin(handle, angle, upright, GRASP_JOINT_MARGIN_RAD)
                 .is_none()
             || kinematics::inverse_with_margin(behind, angle, upright, GRASP_JOINT_MARGIN_RAD)
@@ -158,7 +162,7 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
                 let pinch = [handle[0] - d * angle.cos(), handle[1] - d * angle.sin()];
                 match kinematics::inverse_with_margin(pinch, angle, upright, GRASP_JOINT_MARGIN_RAD)
                 {
-                    Some(q) if arm_clear_of_tool(q, shape, origin, angle) => q,
+                    Some(q) if arm_clear_of_tool(q, shape, origin, angle, &arena) => q,
                     _ => continue,
                 }
             }
@@ -174,7 +178,7 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
         let y_min = TARGET_STRIP_THICKNESS_M + OBJECT_MIN_HEIGHT_ABOVE_STRIP_M;
         for _ in 0..64 {
             let object = [
-                rng.uniform(-ARENA_WIDTH_M / 2.0, ARENA_WIDTH_M / 2.0),
+                rng.uniform(-half_width, half_width),
                 rng.uniform(y_min, BASE_Y_M + reach_max),
             ];
             let r = radius_from_base(object);
@@ -183,8 +187,8 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
             if (reach_min..=reach_max).contains(&r)
                 && object[1] >= y_min
                 && to_tool <= OBJECT_MAX_DISTANCE_TO_TOOL_M
-                && inside_arena(object, OBJECT_RADIUS_M + RESET_CLEARANCE_M)
-                && object[0].abs() <= ARENA_WIDTH_M / 2.0 - OBJECT_SIDE_WALL_CLEARANCE_M
+                && arena.holds(object, OBJECT_RADIUS_M + RESET_CLEARANCE_M)
+                && object[0].abs() <= half_width - OBJECT_SIDE_WALL_CLEARANCE_M
                 && distance_to_tool(shape, origin, angle, object)
                     > OBJECT_RADIUS_M + RESET_CLEARANCE_M
             {

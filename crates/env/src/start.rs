@@ -1,5 +1,6 @@
-//! Opt-in settings that the paper leaves open: how the tool lies at reset, and the gripper's
-//! geometry (claw length and opening; see [`Gripper`]).
+//! Opt-in settings that the paper leaves open: how the tool lies at reset, the gripper's
+//! geometry (claw length and opening; see [`Gripper`]), and the arena's size against the arm
+//! (see [`Arena`]).
 //!
 //! ReachDrag-v0 is [`StartSettings::V0`] and stays bit-for-bit what it was (its random numbers
 //! are drawn as before, so its episodes and digests do not change). The other settings exist to
@@ -11,9 +12,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::params::{
-    ARM_REACH_M, CLAW_LENGTH_M, CLAW_MAX_OPENING_M, CLAW_THICKNESS_M, HANDLE_MAX_RADIUS_M,
-    HANDLE_MIN_RADIUS_M, J3_TO_PINCH_M, LINK3_TO_PALM_M, PALM_DEPTH_M, PALM_WIDTH_M,
-    TOOL_BAR_WIDTH_M,
+    ARENA_HEIGHT_M, ARENA_WIDTH_M, ARM_REACH_M, CLAW_LENGTH_M, CLAW_MAX_OPENING_M,
+    CLAW_THICKNESS_M, HANDLE_MAX_RADIUS_M, HANDLE_MIN_RADIUS_M, J3_TO_PINCH_M, LINK3_TO_PALM_M,
+    OBS_HEIGHT, OBS_METRES_PER_PIXEL, OBS_WIDTH, PALM_DEPTH_M, PALM_WIDTH_M, TOOL_BAR_WIDTH_M,
 };
 use crate::EnvError;
 
@@ -53,7 +54,83 @@ pub struct StartSettings {
     /// them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub handle_width_m: Option<f32>,
+    /// The arena's size against the arm ([`Arena`]): metres per observation pixel, in
+    /// [[`MIN_METRES_PER_PIXEL`], v0's [`OBS_METRES_PER_PIXEL`]]; `None` is v0's 2.5 cm. The
+    /// image stays 48 × 55 and the arm, tools and object keep their sizes, so a finer scale
+    /// shrinks the arena around the arm and draws the arm larger.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arena_metres_per_pixel: Option<f32>,
 }
+
+/// The finest arena scale (m per pixel): the arena is then 0.736 m × 0.848 m, the least that
+/// holds the object's start band (up to 0.48 m from the base, 0.32 m up, plus a variant
+/// gripper's growth) below its top wall and 0.12 m inside its side walls.
+pub const MIN_METRES_PER_PIXEL: f32 = 0.016;
+
+/// The arena: the walls' box around the arm, and the camera that draws it into the 48 × 55
+/// observation, one pixel per `metres_per_pixel` with a one-pixel wall all round. v0's is
+/// [`Arena::V0`] (2.5 cm per pixel: 1.15 m × 1.325 m inside, the gripper reaching 0.36 m, so
+/// the grasp's 2.25 cm of clearance falls inside one pixel). A finer scale keeps the arm's base
+/// (on the centre line, 0.32 m above the bottom wall), the target strip along the bottom, the
+/// bodies' sizes and the physics, and brings the side and top walls in: the arena's scale
+/// against the arm, which the paper leaves open. The paper's k_w is the arena's width, so an
+/// env's default shaping scale follows it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Arena {
+    /// Metres per observation pixel (and the walls' thickness).
+    pub metres_per_pixel: f32,
+}
+
+impl Arena {
+    /// ReachDrag-v0's arena: the constants of [`crate::params`].
+    pub const V0: Arena = Arena {
+        metres_per_pixel: OBS_METRES_PER_PIXEL,
+    };
+
+    /// Whether this is v0's arena.
+    pub fn is_v0(&self) -> bool {
+        *self == Arena::V0
+    }
+
+    /// The walls' thickness (m): one pixel.
+    pub fn wall_m(&self) -> f32 {
+        self.metres_per_pixel
+    }
+
+    /// The width inside the walls (m); v0's is [`ARENA_WIDTH_M`] to the bit.
+    pub fn width_m(&self) -> f32 {
+        OBS_WIDTH as f32 * self.metres_per_pixel - 2.0 * self.metres_per_pixel
+    }
+
+    /// The height inside the walls (m); v0's is [`ARENA_HEIGHT_M`] to the bit.
+    pub fn height_m(&self) -> f32 {
+        OBS_HEIGHT as f32 * self.metres_per_pixel - 2.0 * self.metres_per_pixel
+    }
+
+    /// The height dividing the arena's upper and lower halves (m; the paper's tables split on
+    /// it).
+    pub fn mid_y_m(&self) -> f32 {
+        self.height_m() / 2.0
+    }
+
+    /// Whether `p` lies inside the walls with `margin` to spare (m).
+    pub fn holds(&self, p: [f32; 2], margin: f32) -> bool {
+        p[0].abs() <= self.width_m() / 2.0 - margin
+            && p[1] >= margin
+            && p[1] <= self.height_m() - margin
+    }
+}
+
+impl Default for Arena {
+    fn default() -> Self {
+        Arena::V0
+    }
+}
+
+// v0's arena reproduces the constants exactly (the digests depend on it).
+const _: () = assert!(ARENA_WIDTH_M == OBS_WIDTH as f32 * 0.025 - 2.0 * 0.025);
+const _: () = assert!(ARENA_HEIGHT_M == OBS_HEIGHT as f32 * 0.025 - 2.0 * 0.025);
 
 /// The longest claws of a variant (m). Their tips reach `MAX_CLAW_LENGTH_M / 2` beyond the
 /// pinch point; the object starts further out by as much as the gripper's far corner grows
@@ -144,6 +221,7 @@ impl StartSettings {
         claw_length_m: None,
         claw_max_opening_m: None,
         handle_width_m: None,
+        arena_metres_per_pixel: None,
     };
 
     /// The gripper these settings build.
@@ -151,6 +229,13 @@ impl StartSettings {
         Gripper {
             claw_length_m: self.claw_length_m.unwrap_or(CLAW_LENGTH_M),
             claw_max_opening_m: self.claw_max_opening_m.unwrap_or(CLAW_MAX_OPENING_M),
+        }
+    }
+
+    /// The arena these settings build.
+    pub fn arena(&self) -> Arena {
+        Arena {
+            metres_per_pixel: self.arena_metres_per_pixel.unwrap_or(OBS_METRES_PER_PIXEL),
         }
     }
 
@@ -162,6 +247,7 @@ impl StartSettings {
             && self.arm_behind_handle_m.is_none()
             && self.gripper() == Gripper::V0
             && self.handle_width_m.is_none()
+            && self.arena().is_v0()
     }
 
     /// Whether the tool's angle is uniform, drawn as v0 draws it.
@@ -204,6 +290,13 @@ impl StartSettings {
             if !(MIN_HANDLE_WIDTH_M..=TOOL_BAR_WIDTH_M).contains(&w) {
                 return Err(EnvError::BadSetting(format!(
                     "handle_width_m must be in [{MIN_HANDLE_WIDTH_M}, {TOOL_BAR_WIDTH_M}] m, got {w}"
+                )));
+            }
+        }
+        if let Some(m) = self.arena_metres_per_pixel {
+            if !(MIN_METRES_PER_PIXEL..=OBS_METRES_PER_PIXEL).contains(&m) {
+                return Err(EnvError::BadSetting(format!(
+                    "arena_metres_per_pixel must be in [{MIN_METRES_PER_PIXEL}, {OBS_METRES_PER_PIXEL}] m per pixel, got {m}"
                 )));
             }
         }

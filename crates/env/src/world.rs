@@ -18,7 +18,7 @@
 use rapier2d::prelude::*;
 
 use crate::params::*;
-use crate::start::Gripper;
+use crate::start::{Arena, Gripper};
 use crate::tool::ToolShape;
 
 /// A point or vector in the world frame (m).
@@ -128,6 +128,7 @@ pub struct World {
     tool_spin_radius: f32,
     contacts: Contacts,
     gripper: Gripper,
+    arena: Arena,
 }
 
 fn v(p: P2) -> Vector {
@@ -200,6 +201,16 @@ impl World {
 
     /// As [`World::new`], with a variant's gripper geometry.
     pub fn with_gripper(tool_shape: &ToolShape, placement: &Placement, gripper: Gripper) -> World {
+        World::with_variant(tool_shape, placement, gripper, Arena::V0)
+    }
+
+    /// As [`World::new`], with a variant's gripper geometry and arena (its walls).
+    pub fn with_variant(
+        tool_shape: &ToolShape,
+        placement: &Placement,
+        gripper: Gripper,
+        arena: Arena,
+    ) -> World {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::ZERO;
         let ip = &mut physics.integration_parameters;
@@ -215,10 +226,14 @@ impl World {
 
         // Walls and the table: one fixed body at the origin.
         let table = physics.insert_body(RigidBodyBuilder::fixed());
-        let (hw, hh, t) = (ARENA_WIDTH_M / 2.0, ARENA_HEIGHT_M / 2.0, WALL_THICKNESS_M);
+        let (hw, hh, t) = (
+            arena.width_m() / 2.0,
+            arena.height_m() / 2.0,
+            arena.wall_m(),
+        );
         for (cx, cy, hx, hy) in [
             (0.0, -t / 2.0, hw + t, t / 2.0),
-            (0.0, ARENA_HEIGHT_M + t / 2.0, hw + t, t / 2.0),
+            (0.0, arena.height_m() + t / 2.0, hw + t, t / 2.0),
             (-hw - t / 2.0, hh, t / 2.0, hh + t),
             (hw + t / 2.0, hh, t / 2.0, hh + t),
         ] {
@@ -397,6 +412,7 @@ impl World {
             tool_spin_radius,
             contacts: Contacts::default(),
             gripper,
+            arena,
         };
         world.place_arm(placement.joints, gripper.claw_max_opening_m);
         world
@@ -625,6 +641,11 @@ impl World {
     /// The gripper's geometry.
     pub fn gripper(&self) -> Gripper {
         self.gripper
+    }
+
+    /// The arena (its walls).
+    pub fn arena(&self) -> Arena {
+        self.arena
     }
 
     /// Mean lever arm of the tool's spin friction (m).

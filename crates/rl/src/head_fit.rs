@@ -22,12 +22,14 @@ use serde::Serialize;
 use corvid_env::frame_stack::{FrameStack, PAPER_STACK};
 use corvid_env::rng::Rng;
 use corvid_env::state_obs::state_vector;
-use corvid_env::{Env, EnvError, ToolChoice, STATE_DIM, STATE_NAMES};
+use corvid_env::{Env, EnvError, ToolChoice, STATE_DIM};
 
+use crate::aux_state::{AuxTargetSet, GAP_TARGETS};
 use crate::dagger::StatePolicyTeacher;
 use crate::layers::{self, Linear};
 use crate::network::{Network, ACTION_DIM};
 use crate::normalizer::RunningNorm;
+use crate::perception::{median, state_index, ERROR_BINS};
 use crate::sac::Adam;
 use crate::trainer::TrainConfig;
 
@@ -57,6 +59,11 @@ pub struct HeadFitSettings {
     pub seed: u64,
     /// What the head reads of the frozen trunk.
     pub input: HeadInput,
+    /// The teacher labels the state with the scene as the student's perceiver reports it
+    /// (`aux_state::apply_predicted_scene`), not the true one: the labels are then the
+    /// teacher steered through the perceiver, a function of what the student's trunk sees,
+    /// rather than of a truth it sees to 1–2 cm.
+    pub perceived_labels: bool,
 }
 
 /// What the fitted head reads.
@@ -74,16 +81,26 @@ pub enum HeadInput {
     /// control, which needs no pixels — how well a head of this shape copies the teacher from
     /// the teacher's own input.
     State,
+    /// The teacher's state with the scene as the perceiver reports it
+    /// (`aux_state::apply_predicted_scene`: the tool's pose, the handle and the object
+    /// perceived; the arm, the tool's kind and every speed true), normalised by the teacher's
+    /// statistics — what the teacher steered through the perceiver reads. Against `aux` it
+    /// separates the perception's error from what the 14 scene numbers leave out; against
+    /// `state` it is the perception's cost to the copy alone.
+    PerceivedState,
 }
 
 impl HeadInput {
-    /// `trunk` or `aux`.
+    /// `trunk`, `aux`, `state` or `perceived-state`.
     pub fn parse(s: &str) -> Result<HeadInput, String> {
         match s {
             "trunk" => Ok(HeadInput::Trunk),
             "aux" => Ok(HeadInput::Aux),
             "state" => Ok(HeadInput::State),
-            other => Err(format!("expected trunk, aux or state, got {other:?}")),
+            "perceived-state" => Ok(HeadInput::PerceivedState),
+            other => Err(format!(
+                "expected trunk, aux, state or perceived-state, got {other:?}"
+            )),
         }
     }
 }
@@ -327,13 +344,10 @@ pub struct Episode {
     /// episode's states (NaN without an auxiliary head): the perception's error where the
     /// episode went.
     pub aux_mse: f32,
-}
-
-fn state_index(name: &str) -> usize {
-    STATE_NAMES
-        .iter()
-        .position(|n| *n == name)
-        .unwrap_or_else(|| panic!("{name} is not in STATE_NAMES")) // constant names, tested
+    /// Every step's true pinch-to-handle distance (m; −1 with the tool held) and the
+    /// perceiver's error on the handle-minus-pinch gap there (cm; only with the
+    /// `scene_and_pinch` targets): where near the grasp the perception goes wrong.
+    pub gap_errors: Vec<(f32, f32)>,
 }
 
 /// Runs one episode from the reset of env seed `seed`: every step the frozen `student` trunk
@@ -346,7 +360,7 @@ pub fn episode(
     teacher: &StatePolicyTeacher,
     steer: Steer,
     config: &TrainConfig,
-    input: HeadInput,
+    (input, perceived_labels): (HeadInput, bool),
     tool: ToolChoice,
     seed: u64,
     noise_seed: u64,
@@ -367,7 +381,9 @@ pub fn episode(
         grasped: false,
         closest_m: f32::INFINITY,
         aux_mse: f32::NAN,
+        gap_errors: Vec::new(),
     };
+    let gap_targets = config.aux_state_targets == AuxTargetSet::SceneAndPinch;
     let targets = student
         .aux
         .as_ref()
@@ -376,25 +392,49 @@ pub fn episode(
     loop {
         let v: [f32; STATE_DIM] = state_vector(&info);
         out.grasped |= info.grasping;
+        let gap_m = (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]]);
         if !out.grasped {
-            let gap = (v[handle[0]] - v[pinch[0]]).hypot(v[handle[1]] - v[pinch[1]]);
-            out.closest_m = out.closest_m.min(gap);
+            out.closest_m = out.closest_m.min(gap_m);
         }
         let proprio = norm.normalize(&stacked.proprio);
         let f = student.forward(&stacked.pixels, &proprio, 1);
         if let Some(t) = &targets {
-            for (p, y) in f.aux.iter().zip(t.targets(&v)) {
+            let y = t.targets(&v);
+            for (p, y) in f.aux.iter().zip(&y) {
                 aux_sq += ((p - y) as f64).powi(2);
                 aux_n += 1;
+            }
+            if gap_targets {
+                // The gap's targets are in dm.
+                let [x, z] = GAP_TARGETS;
+                let err_cm = 10.0 * (f.aux[x] - y[x]).hypot(f.aux[z] - y[z]);
+                let binned = if info.grasping { -1.0 } else { gap_m };
+                out.gap_errors.push((binned, err_cm));
             }
         }
         let features = match input {
             HeadInput::Trunk => f.head_in,
-            HeadInput::Aux => [f.aux, proprio].concat(),
+            HeadInput::Aux => [f.aux.clone(), proprio].concat(),
             HeadInput::State => teacher.norm.normalize(&v),
+            HeadInput::PerceivedState => {
+                let mut seen = v;
+                crate::aux_state::apply_predicted_scene(
+                    config.aux_state_targets,
+                    &f.aux,
+                    &mut seen,
+                );
+                teacher.norm.normalize(&seen)
+            }
+        };
+        let labelled = if perceived_labels {
+            let mut seen = v;
+            crate::aux_state::apply_predicted_scene(config.aux_state_targets, &f.aux, &mut seen);
+            seen
+        } else {
+            v
         };
         let label: [f32; ACTION_DIM] = teacher
-            .labels(&[v])
+            .labels(&[labelled])
             .try_into()
             .expect("one label of ACTION_DIM entries"); // StatePolicyTeacher::labels
         let action: Vec<f32> = match steer {
@@ -436,7 +476,7 @@ fn episodes<'a>(
     norm: &RunningNorm,
     teacher: &StatePolicyTeacher,
     config: &TrainConfig,
-    input: HeadInput,
+    input: (HeadInput, bool),
     n: usize,
     seed_base: u64,
     steer_of: impl Fn(usize) -> Steer<'a> + Sync,
@@ -491,6 +531,14 @@ pub struct RoundReport {
     pub held_out_aux_mse: f32,
     /// ... and on the head's own closed-loop episodes (NaN without an auxiliary head).
     pub closed_loop_aux_mse: f32,
+    /// The perceiver's median error on the handle-minus-pinch gap (cm) by the pinch's true
+    /// distance from the handle (`perception::ERROR_BINS`: < 3 cm, 3–10 cm, > 10 cm, held) on
+    /// the held-out teacher episodes (NaN without the `scene_and_pinch` targets) ...
+    pub held_out_gap_error_cm: [f32; 4],
+    /// ... and on the head's own closed-loop episodes ...
+    pub closed_loop_gap_error_cm: [f32; 4],
+    /// ... with the closed loop's steps in each bin.
+    pub closed_loop_gap_steps: [usize; 4],
 }
 
 /// The whole probe: round 0 on teacher episodes, then `rounds − 1` rounds each adding episodes
@@ -511,21 +559,27 @@ pub fn head_fit(
     let teacher_steer = |k: usize| Steer::Teacher {
         torque_sd: if k % 2 == 1 { s.torque_sd } else { 0.0 },
     };
-    if s.input == HeadInput::Aux && student.aux.is_none() {
-        return Err("head-fit: --input aux needs a student with an auxiliary head".into());
+    if (s.perceived_labels || matches!(s.input, HeadInput::Aux | HeadInput::PerceivedState))
+        && student.aux.is_none()
+    {
+        return Err(
+            "head-fit: --input aux and perceived-state and --perceived-labels need a student with an auxiliary head"
+                .into(),
+        );
     }
     let held_episodes = episodes(
         student,
         norm,
         teacher,
         config,
-        s.input,
+        (s.input, s.perceived_labels),
         s.held_out,
         s.seed.wrapping_add(HELD_OUT_SEEDS),
         teacher_steer,
     )
     .map_err(env_err)?;
     let held_out_aux_mse = mean_aux(&held_episodes);
+    let (held_out_gap_error_cm, _) = gap_error_bins(&held_episodes);
     let held: Vec<Sample> = held_episodes.into_iter().flat_map(|e| e.samples).collect();
     let mut data: Vec<Sample> = Vec::new();
     let input = held.first().map_or(0, |d| d.input.len());
@@ -533,30 +587,23 @@ pub fn head_fit(
     let mut reports = Vec::new();
     for round in 0..s.rounds {
         let base = s.seed.wrapping_add(TRAIN_SEEDS * (round as u64 + 1));
-        let new = if round == 0 {
-            episodes(
-                student,
-                norm,
-                teacher,
-                config,
-                s.input,
-                s.episodes,
-                base,
-                teacher_steer,
-            )
-        } else {
-            let head = fit.head.clone();
-            episodes(
-                student,
-                norm,
-                teacher,
-                config,
-                s.input,
-                s.episodes,
-                base,
-                |_| Steer::Head(&head),
-            )
-        }
+        let head = fit.head.clone();
+        let new = episodes(
+            student,
+            norm,
+            teacher,
+            config,
+            (s.input, s.perceived_labels),
+            s.episodes,
+            base,
+            |k| {
+                if round == 0 {
+                    teacher_steer(k)
+                } else {
+                    Steer::Head(&head)
+                }
+            },
+        )
         .map_err(env_err)?;
         data.extend(new.into_iter().flat_map(|e| e.samples));
         let train_mse = fit.fit(&data, s.steps, s.batch);
@@ -566,7 +613,7 @@ pub fn head_fit(
             norm,
             teacher,
             config,
-            s.input,
+            (s.input, s.perceived_labels),
             s.closed_loop,
             s.seed,
             |_| Steer::Head(&head),
@@ -576,6 +623,7 @@ pub fn head_fit(
         let mut closest: Vec<f32> = alone.iter().map(|e| e.closest_m).collect();
         closest.sort_by(f32::total_cmp);
         let own: Vec<Sample> = alone.iter().flat_map(|e| e.samples.clone()).collect();
+        let (closed_loop_gap_error_cm, closed_loop_gap_steps) = gap_error_bins(&alone);
         let report = RoundReport {
             round,
             samples: data.len(),
@@ -591,6 +639,9 @@ pub fn head_fit(
             closed_loop_mse: mse(&fit.head, &own),
             held_out_aux_mse,
             closed_loop_aux_mse: mean_aux(&alone),
+            held_out_gap_error_cm,
+            closed_loop_gap_error_cm,
+            closed_loop_gap_steps,
         };
         progress(&report);
         reports.push(report);
@@ -610,6 +661,22 @@ fn mean_aux(episodes: &[Episode]) -> f32 {
     } else {
         v.iter().sum::<f32>() / v.len() as f32
     }
+}
+
+/// The episodes' median gap errors (cm) and steps by `perception::ERROR_BINS` (NaN in an empty
+/// bin).
+fn gap_error_bins(episodes: &[Episode]) -> ([f32; 4], [usize; 4]) {
+    let mut bins: [Vec<f32>; 4] = Default::default();
+    for &(gap_m, err) in episodes.iter().flat_map(|e| &e.gap_errors) {
+        if let Some(b) = ERROR_BINS
+            .iter()
+            .position(|(lo, hi, _)| gap_m >= *lo && gap_m < *hi)
+        {
+            bins[b].push(err);
+        }
+    }
+    let steps = [0, 1, 2, 3].map(|b| bins[b].len());
+    (bins.map(|mut v| median(&mut v)), steps)
 }
 
 /// Seed offsets of the held-out episodes and of each round's training episodes (the closed
@@ -684,6 +751,7 @@ mod tests {
         let config = TrainConfig {
             workers: vec!["T".into(), "I".into()],
             aux_state_coef: 1.0,
+            aux_state_targets: AuxTargetSet::SceneAndPinch,
             ..TrainConfig::default()
         };
         let student = Network::new(config.net_config(), 1);
@@ -712,10 +780,16 @@ mod tests {
             torque_sd: 0.5,
             seed: 7,
             input: HeadInput::Trunk,
+            perceived_labels: false,
         };
         let run = || head_fit(&student, &norm, &teacher, &config, settings, |_| {}).unwrap();
         let (a, b) = (run(), run());
-        assert_eq!(a, b, "the same seed gave another report");
+        // (Compared as text: an empty bin's NaN is not equal to itself.)
+        assert_eq!(
+            format!("{a:?}"),
+            format!("{b:?}"),
+            "the same seed gave another report"
+        );
         assert_eq!(a.len(), 2);
         assert!(a[1].samples > a[0].samples, "round 1 added no samples");
         for r in &a {
@@ -727,7 +801,28 @@ mod tests {
                 r.closed_loop_aux_mse,
             ];
             assert!(figures.iter().all(|x| x.is_finite()), "{r:?}");
+            // Every closed-loop step is binned by the pinch's distance from the handle.
+            assert!(r.closed_loop_gap_steps.iter().sum::<usize>() > 0, "{r:?}");
+            assert!(
+                r.held_out_gap_error_cm.iter().any(|x| x.is_finite()),
+                "{r:?}"
+            );
         }
+        // The teacher reading the perceived scene, the head reading it too: other labels,
+        // other figures, and still repeatable.
+        let perceived = HeadFitSettings {
+            input: HeadInput::PerceivedState,
+            perceived_labels: true,
+            ..settings
+        };
+        let run_p = || head_fit(&student, &norm, &teacher, &config, perceived, |_| {}).unwrap();
+        let (p, q) = (run_p(), run_p());
+        assert_eq!(
+            format!("{p:?}"),
+            format!("{q:?}"),
+            "the same seed gave another report"
+        );
+        assert_ne!(p[0].train_mse, a[0].train_mse);
         let err = head_fit(&teacher.net, &norm, &teacher, &config, settings, |_| {}).unwrap_err();
         assert!(err.contains("pixel network"), "{err}");
         let aux = HeadFitSettings {
@@ -735,8 +830,10 @@ mod tests {
             ..settings
         };
         let blind = Network::new(TrainConfig::default().net_config(), 1);
-        let err = head_fit(&blind, &norm, &teacher, &config, aux, |_| {}).unwrap_err();
-        assert!(err.contains("auxiliary head"), "{err}");
+        for s in [aux, perceived] {
+            let err = head_fit(&blind, &norm, &teacher, &config, s, |_| {}).unwrap_err();
+            assert!(err.contains("auxiliary head"), "{err}");
+        }
     }
 
     /// The head's gradient is the loss's (finite differences on a few weights).

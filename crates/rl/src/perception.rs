@@ -91,7 +91,8 @@ pub struct Frame {
     pub gap_m: f32,
 }
 
-fn state_index(name: &str) -> usize {
+/// The index of `name` in `STATE_NAMES` (the names are constants, so a miss is a bug).
+pub(crate) fn state_index(name: &str) -> usize {
     STATE_NAMES
         .iter()
         .position(|n| *n == name)
@@ -229,7 +230,8 @@ pub const ERROR_BINS: [(f32, f32, &str); 4] = [
     (-2.0, -0.5, "held"),
 ];
 
-fn median(v: &mut [f32]) -> f32 {
+/// The upper median of `v` (sorted in place; NaN when empty).
+pub(crate) fn median(v: &mut [f32]) -> f32 {
     v.sort_by(|a, b| a.total_cmp(b));
     v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
 }

@@ -168,6 +168,13 @@ pub struct TrainConfig {
     /// the built-in tools' bars, the handle's included (m, 0.017–0.025).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_handle_width_m: Option<f32>,
+    /// An arena variant (`StartSettings::arena_metres_per_pixel`; absent for v0's 0.025): the
+    /// arena's scale, metres per observation pixel (0.016–0.025), the arm, tools and object
+    /// keeping their sizes, so a finer scale shrinks the arena around the arm and draws it
+    /// larger. The paper's k_w is the arena's width, so `reward_shaping_scale_m` must be set
+    /// with it (to the variant's width, `46 × scale`, for the paper's reward).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_arena_metres_per_pixel: Option<f32>,
     /// Initialisation of the weights: `glorot` (Glorot-uniform, zero biases; the paper says
     /// nothing) or `orthogonal` (the reference ACKTR's: orthogonal with gain √2 for the trunk
     /// and hidden layers, 0.01 for the policy's output layer, 1 for the value's).
@@ -953,6 +960,7 @@ impl Default for TrainConfig {
             env_claw_length_m: None,
             env_claw_max_opening_m: None,
             env_handle_width_m: None,
+            env_arena_metres_per_pixel: None,
             init: crate::network::Init::Glorot,
             a2c_lr: 7e-4,
             a2c_rmsprop_warm_start: false,
@@ -1284,6 +1292,13 @@ impl TrainConfig {
         self.start_settings()
             .validate()
             .map_err(|e| format!("start settings: {e}"))?;
+        if self.env_arena_metres_per_pixel.is_some() && self.reward_shaping_scale_m == task::K_W_M {
+            let width = self.start_settings().arena().width_m();
+            return Err(format!(
+                "env_arena_metres_per_pixel: set reward_shaping_scale_m too (the paper's k_w is the arena's width, {width:.4} m in this arena; the default {} m is v0's)",
+                task::K_W_M
+            ));
+        }
         let (coef, beta) = (self.dagger_imitation_coef, self.dagger_expert_action_prob);
         if !(coef.is_finite() && coef >= 0.0) {
             return Err(format!(
@@ -1656,6 +1671,7 @@ impl TrainConfig {
             claw_length_m: self.env_claw_length_m,
             claw_max_opening_m: self.env_claw_max_opening_m,
             handle_width_m: self.env_handle_width_m,
+            arena_metres_per_pixel: self.env_arena_metres_per_pixel,
         }
     }
 
@@ -3618,6 +3634,34 @@ mod tests {
             },
             "sac_bc_relabel_coef with env_claw_length_m",
         );
+    }
+
+    #[test]
+    fn an_arena_variant_needs_its_k_w_set_and_reaches_every_worker() {
+        let cfg = TrainConfig {
+            env_arena_metres_per_pixel: Some(0.02),
+            num_steps: 2,
+            workers: vec!["T".into(), "I".into()],
+            ..TrainConfig::default()
+        };
+        let err = cfg.validate().unwrap_err();
+        assert!(err.contains("reward_shaping_scale_m"), "{err}");
+        let bad = TrainConfig {
+            env_arena_metres_per_pixel: Some(0.01),
+            reward_shaping_scale_m: 0.46,
+            ..cfg.clone()
+        };
+        let err = bad.validate().unwrap_err();
+        assert!(err.contains("arena_metres_per_pixel"), "{err}");
+        let cfg = TrainConfig {
+            reward_shaping_scale_m: 0.92,
+            ..cfg
+        };
+        let t = Trainer::new(cfg).unwrap();
+        for e in t.venv.envs() {
+            assert_eq!(e.start_settings().arena().metres_per_pixel, 0.02);
+            assert_eq!(e.shaping_scale(), 0.92);
+        }
     }
 
     #[test]

@@ -128,8 +128,11 @@ class ReachDragEnv(gymnasium.Env):
             arm's base, within v0's 0.16–0.31 m), ``arm_behind_handle_m`` (start the open
             gripper aligned with the handle this far behind it), ``claw_length_m`` (0.06–0.09 m;
             req1's radius is half of it), ``claw_max_opening_m`` (0.035–0.06 m, each claw's
-            inner face from the centre line) and ``handle_width_m`` (0.017–0.025 m, the built-in
-            tools' bar width). See ``docs/ENV_NOTES.md``.
+            inner face from the centre line), ``handle_width_m`` (0.017–0.025 m, the built-in
+            tools' bar width) and ``arena_metres_per_pixel`` (0.016–0.025: the arena's scale;
+            the arm keeps its size, so a finer scale shrinks the arena around it and draws it
+            larger, and the paper's k_w, the arena's width, follows). See
+            ``docs/ENV_NOTES.md``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -164,6 +167,7 @@ class ReachDragEnv(gymnasium.Env):
                 "claw_length_m",
                 "claw_max_opening_m",
                 "handle_width_m",
+                "arena_metres_per_pixel",
             }
             unknown = set(start) - known
             if unknown:
@@ -180,6 +184,7 @@ class ReachDragEnv(gymnasium.Env):
                 opt("claw_length_m"),
                 opt("claw_max_opening_m"),
                 opt("handle_width_m"),
+                opt("arena_metres_per_pixel"),
             )
         self._seeded = False
 
