@@ -467,7 +467,8 @@ enum ProbeWhat {
         /// head's scene outputs and the proprioception), state (the true state as the
         /// teacher reads it: the control) or perceived-state (the teacher's state with the
         /// scene as the auxiliary head reports it, as the teacher steered through the
-        /// perceiver reads it).
+        /// perceiver reads it) or perceived-scene-only (that, with the tool's and the object's
+        /// speeds and the tool's kind, which the perceiver does not report, zeroed).
         #[arg(long, default_value = "trunk")]
         input: String,
         /// The teacher labels the state with the scene as the student's auxiliary head

@@ -317,12 +317,13 @@ pub(crate) fn cmd_probe_head_fit(
     let bins = |v: &[f32; 4]| v.map(|x| format!("{x:.2}")).join(" / ");
     let reports = head_fit(&net, &norm, &teacher, &cfg, settings, |r| {
         say(format!(
-            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}; perception's error on the teacher's states {:.4}, on its own {:.4}; its gap error (cm, pinch < 3 / 3-10 / > 10 cm from the handle / held) on the teacher's states {}, on its own {} ({} steps)",
+            "round {}: {} samples, train {:.4}, held out {:.4} (label variance {:.4}); the teacher's own success {:.1} %; alone from the reset: success {:.1} %, grasp {:.1} %, closest approach median {:.1} cm, error on its own states {:.4}; perception's error on the teacher's states {:.4}, on its own {:.4}; its gap error (cm, pinch < 3 / 3-10 / > 10 cm from the handle / held) on the teacher's states {}, on its own {} ({} steps)",
             r.round,
             r.samples,
             r.train_mse,
             r.held_out_mse,
             r.held_out_label_variance,
+            100.0 * r.teacher_success,
             100.0 * r.closed_loop_success,
             100.0 * r.closed_loop_grasp,
             100.0 * r.closed_loop_closest_median_m,

@@ -88,18 +88,38 @@ pub enum HeadInput {
     /// separates the perception's error from what the 14 scene numbers leave out; against
     /// `state` it is the perception's cost to the copy alone.
     PerceivedState,
+    /// [`HeadInput::PerceivedState`] with only what a pixel policy could know: the tool's and
+    /// the object's speeds and the tool's kind zeroed (the perceiver reports none of them),
+    /// the arm's entries true (functions of the proprioception: the joints, their rates, the
+    /// claws, the pinch by forward kinematics). Against `perceived-state` it measures what
+    /// those privileged entries buy the copy.
+    PerceivedSceneOnly,
 }
 
+/// The state entries [`HeadInput::PerceivedSceneOnly`] zeroes.
+const UNPERCEIVED: [&str; 9] = [
+    "tool_vx_m_s",
+    "tool_vy_m_s",
+    "tool_rate_rad_s",
+    "tool_is_T",
+    "tool_is_L_left",
+    "tool_is_L_right",
+    "tool_is_I",
+    "object_vx_m_s",
+    "object_vy_m_s",
+];
+
 impl HeadInput {
-    /// `trunk`, `aux`, `state` or `perceived-state`.
+    /// `trunk`, `aux`, `state`, `perceived-state` or `perceived-scene-only`.
     pub fn parse(s: &str) -> Result<HeadInput, String> {
         match s {
             "trunk" => Ok(HeadInput::Trunk),
             "aux" => Ok(HeadInput::Aux),
             "state" => Ok(HeadInput::State),
             "perceived-state" => Ok(HeadInput::PerceivedState),
+            "perceived-scene-only" => Ok(HeadInput::PerceivedSceneOnly),
             other => Err(format!(
-                "expected trunk, aux, state or perceived-state, got {other:?}"
+                "expected trunk, aux, state, perceived-state or perceived-scene-only, got {other:?}"
             )),
         }
     }
@@ -416,13 +436,18 @@ pub fn episode(
             HeadInput::Trunk => f.head_in,
             HeadInput::Aux => [f.aux.clone(), proprio].concat(),
             HeadInput::State => teacher.norm.normalize(&v),
-            HeadInput::PerceivedState => {
+            HeadInput::PerceivedState | HeadInput::PerceivedSceneOnly => {
                 let mut seen = v;
                 crate::aux_state::apply_predicted_scene(
                     config.aux_state_targets,
                     &f.aux,
                     &mut seen,
                 );
+                if input == HeadInput::PerceivedSceneOnly {
+                    for name in UNPERCEIVED {
+                        seen[state_index(name)] = 0.0;
+                    }
+                }
                 teacher.norm.normalize(&seen)
             }
         };
@@ -518,6 +543,9 @@ pub struct RoundReport {
     pub held_out_mse: f32,
     /// The held-out labels' variance (the error of their mean).
     pub held_out_label_variance: f32,
+    /// The teacher's own success on the unperturbed half of the held-out episodes (mean
+    /// actions; through the perceiver with `perceived_labels`).
+    pub teacher_success: f32,
     /// The head alone from the reset: success rate.
     pub closed_loop_success: f32,
     /// ... grasp rate.
@@ -559,7 +587,11 @@ pub fn head_fit(
     let teacher_steer = |k: usize| Steer::Teacher {
         torque_sd: if k % 2 == 1 { s.torque_sd } else { 0.0 },
     };
-    if (s.perceived_labels || matches!(s.input, HeadInput::Aux | HeadInput::PerceivedState))
+    if (s.perceived_labels
+        || matches!(
+            s.input,
+            HeadInput::Aux | HeadInput::PerceivedState | HeadInput::PerceivedSceneOnly
+        ))
         && student.aux.is_none()
     {
         return Err(
@@ -579,6 +611,11 @@ pub fn head_fit(
     )
     .map_err(env_err)?;
     let held_out_aux_mse = mean_aux(&held_episodes);
+    // The teacher's own success with its mean actions (the unperturbed half of the held-out
+    // episodes): what the copy copies, through the perceiver with `perceived_labels`.
+    let unperturbed: Vec<&Episode> = held_episodes.iter().step_by(2).collect();
+    let teacher_success =
+        unperturbed.iter().filter(|e| e.success).count() as f32 / unperturbed.len().max(1) as f32;
     let (held_out_gap_error_cm, _) = gap_error_bins(&held_episodes);
     let held: Vec<Sample> = held_episodes.into_iter().flat_map(|e| e.samples).collect();
     let mut data: Vec<Sample> = Vec::new();
@@ -630,6 +667,7 @@ pub fn head_fit(
             train_mse,
             held_out_mse: mse(&fit.head, &held),
             held_out_label_variance: label_variance(&held),
+            teacher_success,
             closed_loop_success: alone.iter().filter(|e| e.success).count() as f32 / n,
             closed_loop_grasp: alone.iter().filter(|e| e.grasped).count() as f32 / n,
             closed_loop_closest_median_m: closest
@@ -823,6 +861,18 @@ mod tests {
             "the same seed gave another report"
         );
         assert_ne!(p[0].train_mse, a[0].train_mse);
+        // Without the unperceived entries the head reads other inputs (and fits otherwise).
+        let scene_only = HeadFitSettings {
+            input: HeadInput::PerceivedSceneOnly,
+            ..perceived
+        };
+        let r = head_fit(&student, &norm, &teacher, &config, scene_only, |_| {}).unwrap();
+        assert_ne!(r[0].train_mse, p[0].train_mse);
+        assert_eq!(
+            HeadInput::parse("perceived-scene-only"),
+            Ok(HeadInput::PerceivedSceneOnly)
+        );
+        assert!(HeadInput::parse("pixels").is_err());
         let err = head_fit(&teacher.net, &norm, &teacher, &config, settings, |_| {}).unwrap_err();
         assert!(err.contains("pixel network"), "{err}");
         let aux = HeadFitSettings {
