@@ -44,6 +44,8 @@ fn main() {
     let tools = [ToolKind::T, ToolKind::LLeft, ToolKind::LRight, ToolKind::I];
     for seed in 0..episodes {
         let mut env = Env::new(ToolChoice::Fixed(tools[seed as usize % 4]));
+        // The checkpoint's own env (a variant's arena or gripper if it was trained in one).
+        env.set_start_settings(config.start_settings()).unwrap();
         let (obs, mut info) = env.reset(Some(1000 + seed), None).unwrap();
         let shape = env.tool_shape().unwrap().clone();
         let mut stack = FrameStack::new(PAPER_STACK);

@@ -8,10 +8,12 @@
 //! training phase since session 26 (`perception_pretrain_steps`, `corvid_rl::perception`);
 //! this example runs it alone.
 //!
-//!     RAYON_NUM_THREADS=1 cargo run --release -p corvid-rl --example perception_fit -- [TRAIN_EPISODES] [STEPS] [LR] [cosine]
+//!     RAYON_NUM_THREADS=1 cargo run --release -p corvid-rl --example perception_fit -- [TRAIN_EPISODES] [STEPS] [LR] [cosine] [arena=M]
 //!
 //! With `cosine` the learning rate falls from LR to 0 along a half cosine over the steps
-//! (without it, it stays at LR). The frames are the phase's (`perception::expert_frames` with
+//! (without it, it stays at LR). With `arena=M` the episodes run in the arena variant of M
+//! metres per pixel (`StartSettings::arena_metres_per_pixel`: the same arm and scene drawn
+//! larger), so that the errors, in metres as v0's, show what a finer pixel buys the trunk. The frames are the phase's (`perception::expert_frames` with
 //! the default config, seed 1): session 25's figures in `results/pixel_perception` were made
 //! with the example's own earlier frames (env seeds 0..TRAIN_EPISODES), so they differ in the
 //! draw, not in kind.
@@ -46,7 +48,12 @@ fn main() {
     let steps: u64 = args.get(2).map_or(3000, |a| a.parse().unwrap());
     let lr: f32 = args.get(3).map_or(3e-4, |a| a.parse().unwrap());
     let cosine = args.get(4).is_some_and(|a| a == "cosine");
+    let arena: Option<f32> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("arena="))
+        .map(|m| m.parse().expect("arena=M takes metres per pixel"));
     let config = TrainConfig {
+        env_arena_metres_per_pixel: arena,
         aux_state_coef: 1.0,
         aux_state_targets: AuxTargetSet::SceneAndPinch,
         learner: corvid_rl::trainer::Learner::A2c,
@@ -68,11 +75,12 @@ fn main() {
     )
     .unwrap();
     println!(
-        "{} training and {} held-out frames in {:.0} s; Adam lr {lr}{}, batch 32",
+        "{} training and {} held-out frames in {:.0} s; Adam lr {lr}{}, batch 32; arena {} m per pixel",
         train.len(),
         test.len(),
         t0.elapsed().as_secs_f32(),
-        if cosine { " (cosine decay)" } else { "" }
+        if cosine { " (cosine decay)" } else { "" },
+        config.start_settings().arena().metres_per_pixel
     );
     let norm = perception::proprio_norm(&train);
     let net_config = NetConfig {
