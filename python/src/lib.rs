@@ -179,6 +179,8 @@ impl RustEnv {
     /// the claws' length and largest opening and the built-in tools' bar width (m; `None` =
     /// v0's), and the arena's scale (m per observation pixel; `None` = v0's 0.025).
     #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None, arena_metres_per_pixel=None))]
+    // One argument per setting: they are Python keyword arguments, mirrored by `StartSettings`.
+    #[allow(clippy::too_many_arguments)]
     fn set_start_settings(
         &mut self,
         tool_angle_spread_rad: f32,
