@@ -57,11 +57,11 @@ fn paint(rgb: [u8; 3], alpha: f32) -> Paint<'static> {
 }
 
 /// A rectangle placed in the world: centre (m), angle (rad), half extents (m).
-struct Placed {
-    centre: P2,
-    angle: f32,
-    hx: f32,
-    hy: f32,
+pub(crate) struct Placed {
+    pub(crate) centre: P2,
+    pub(crate) angle: f32,
+    pub(crate) hx: f32,
+    pub(crate) hy: f32,
 }
 
 impl Renderer {
@@ -258,7 +258,17 @@ impl Renderer {
 
 /// The arm's rectangles (links, palm, claws) for a state, with a flag for claws.
 fn arm_parts(state: &BodyState, gripper: &Gripper) -> Vec<(Placed, bool)> {
-    let q = state.joints;
+    arm_parts_at(state.joints, state.claw_opening, gripper)
+}
+
+/// The arm's rectangles at joint angles `q` with the claws `claw_opening` apart from the centre
+/// line (the sampler checks a start pose's gripper with them): links, palm, then the claws
+/// (flagged).
+pub(crate) fn arm_parts_at(
+    q: [f32; 3],
+    claw_opening: f32,
+    gripper: &Gripper,
+) -> Vec<(Placed, bool)> {
     let mut parts = Vec::with_capacity(6);
     let mut joint = [BASE_X_M, BASE_Y_M];
     let mut angle = 0.0;
@@ -292,7 +302,7 @@ fn arm_parts(state: &BodyState, gripper: &Gripper) -> Vec<(Placed, bool)> {
         },
         false,
     ));
-    let off = state.claw_opening + CLAW_THICKNESS_M / 2.0;
+    let off = claw_opening + CLAW_THICKNESS_M / 2.0;
     for side in [1.0, -1.0] {
         parts.push((
             Placed {

@@ -5,8 +5,9 @@
 
 use crate::kinematics;
 use crate::params::*;
+use crate::render::{arm_parts_at, Placed};
 use crate::rng::Rng;
-use crate::start::{Arena, StartSettings};
+use crate::start::{Arena, Gripper, StartSettings, COVER_CLEAR_BEHIND_HANDLE_M};
 use crate::tool::ToolShape;
 use crate::world::{Placement, P2};
 
@@ -100,6 +101,59 @@ fn arm_clear_of_tool(
         })
 }
 
+/// Whether two placed rectangles overlap (separating axes: a rectangle's two edge normals each).
+fn rects_overlap(a: &Placed, b: &Placed) -> bool {
+    let axes = [
+        a.angle,
+        a.angle + std::f32::consts::FRAC_PI_2,
+        b.angle,
+        b.angle + std::f32::consts::FRAC_PI_2,
+    ];
+    axes.iter().all(|&t| {
+        let (c, s) = (t.cos(), t.sin());
+        // A rectangle's half extent along the axis, and the centres' distance along it.
+        let reach = |r: &Placed| {
+            let (dc, ds) = ((r.angle - t).cos().abs(), (r.angle - t).sin().abs());
+            r.hx * dc + r.hy * ds
+        };
+        let d = ((b.centre[0] - a.centre[0]) * c + (b.centre[1] - a.centre[1]) * s).abs();
+        d < reach(a) + reach(b)
+    })
+}
+
+/// Whether the open gripper's palm and claws at joint angles `q` keep `RESET_CLEARANCE_M` clear of
+/// the tool (each part grown by the clearance on every side, against each of the tool's
+/// rectangles). Used for starts behind the handle nearer than the covering circle allows.
+fn gripper_clear_of_tool(
+    q: [f32; 3],
+    gripper: &Gripper,
+    shape: &ToolShape,
+    origin: P2,
+    angle: f32,
+) -> bool {
+    let tool: Vec<Placed> = shape
+        .rects
+        .iter()
+        .map(|r| Placed {
+            centre: tool_to_world(origin, angle, [r.cx, r.cy]),
+            angle,
+            hx: r.hx,
+            hy: r.hy,
+        })
+        .collect();
+    // The last three parts: the palm and the two claws.
+    let parts = arm_parts_at(q, gripper.claw_max_opening_m, gripper);
+    parts[parts.len() - 3..].iter().all(|(p, _)| {
+        let grown = Placed {
+            centre: p.centre,
+            angle: p.angle,
+            hx: p.hx + RESET_CLEARANCE_M,
+            hy: p.hy + RESET_CLEARANCE_M,
+        };
+        tool.iter().all(|t| !rects_overlap(&grown, t))
+    })
+}
+
 /// Draws an initial placement for `shape` with ReachDrag-v0's start settings, consuming random
 /// numbers from `rng`. `None` only if no placement was found in `MAX_TRIES` tries (a tool too
 /// big for the arena).
@@ -167,9 +221,17 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
                 }
             }
         };
-        if distance_to_tool(shape, origin, angle, gripper_cover_centre(joints))
-            < cover_radius + RESET_CLEARANCE_M
-        {
+        let gripper_clear = match start.arm_behind_handle_m {
+            // So near the handle the covering circle would overlap the stem: the claws straddle it.
+            Some(d) if d < COVER_CLEAR_BEHIND_HANDLE_M => {
+                gripper_clear_of_tool(joints, &start.gripper(), shape, origin, angle)
+            }
+            _ => {
+                distance_to_tool(shape, origin, angle, gripper_cover_centre(joints))
+                    >= cover_radius + RESET_CLEARANCE_M
+            }
+        };
+        if !gripper_clear {
             continue;
         }
         let tool_end = tool_to_world(origin, angle, shape.end_effector);
@@ -276,6 +338,70 @@ mod tests {
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn rectangles_overlap_when_they_do_turned_or_not() {
+        let r = |x: f32, y: f32, angle: f32, hx: f32, hy: f32| Placed {
+            centre: [x, y],
+            angle,
+            hx,
+            hy,
+        };
+        let bar = r(0.0, 0.0, 0.0, 0.10, 0.0125);
+        assert!(rects_overlap(&bar, &r(0.05, 0.02, 0.0, 0.03, 0.01)));
+        assert!(!rects_overlap(&bar, &r(0.05, 0.03, 0.0, 0.03, 0.01)));
+        // Turned 45°: a square whose corner reaches the bar, and one whose corner stops short.
+        let h = 0.01;
+        let corner = h * std::f32::consts::SQRT_2;
+        let q = std::f32::consts::FRAC_PI_4;
+        assert!(rects_overlap(
+            &bar,
+            &r(0.0, 0.0125 + corner - 0.002, q, h, h)
+        ));
+        assert!(!rects_overlap(
+            &bar,
+            &r(0.0, 0.0125 + corner + 0.002, q, h, h)
+        ));
+        // Beyond the bar's end along its axis.
+        assert!(!rects_overlap(&bar, &r(0.12, 0.0, 0.3, 0.01, 0.01)));
+    }
+
+    #[test]
+    fn the_gripper_check_sees_a_claw_on_the_stem() {
+        let shape = ToolKind::I.shape();
+        let start = StartSettings {
+            arm_behind_handle_m: Some(0.06),
+            ..StartSettings::V0
+        };
+        let mut rng = Rng::new(4);
+        let p = sample_with(&mut rng, &shape, &start).expect("placement");
+        let g = start.gripper();
+        assert!(gripper_clear_of_tool(
+            p.joints,
+            &g,
+            &shape,
+            p.tool_position,
+            p.tool_angle
+        ));
+        // The tool slid 2 cm sideways puts the stem against a claw.
+        let side = [-p.tool_angle.sin(), p.tool_angle.cos()];
+        let moved = [
+            p.tool_position[0] + 0.02 * side[0],
+            p.tool_position[1] + 0.02 * side[1],
+        ];
+        assert!(!gripper_clear_of_tool(
+            p.joints,
+            &g,
+            &shape,
+            moved,
+            p.tool_angle
+        ));
+        // Turned a quarter about the handle, the stem lies across the claws.
+        let handle = tool_to_world(p.tool_position, p.tool_angle, shape.handle);
+        let turned = p.tool_angle + std::f32::consts::FRAC_PI_2;
+        let origin = tool_origin(&shape, handle, turned);
+        assert!(!gripper_clear_of_tool(p.joints, &g, &shape, origin, turned));
     }
 
     #[test]

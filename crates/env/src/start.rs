@@ -207,8 +207,15 @@ impl Gripper {
     }
 }
 
-/// The smallest `arm_behind_handle_m` (m): nearer, the open gripper would overlap the handle.
-pub const MIN_BEHIND_HANDLE_M: f32 = 0.09;
+/// The smallest `arm_behind_handle_m` (m). Down to [`COVER_CLEAR_BEHIND_HANDLE_M`] the circle
+/// covering the open gripper keeps clear of the tool; nearer, the claws straddle the stem's end
+/// and the sampler checks the palm and the claws as rectangles instead. Nearer than 4 cm the pinch
+/// would start within about a centimetre of req1 (3 cm with v0's claws).
+pub const MIN_BEHIND_HANDLE_M: f32 = 0.04;
+/// Below this `arm_behind_handle_m` (m) the sampler checks the open gripper's palm and claws
+/// against the tool as rectangles, not the circle that covers the gripper (which would overlap
+/// the stem). From it up, draws are those of the settings' first version (session 12).
+pub const COVER_CLEAR_BEHIND_HANDLE_M: f32 = 0.09;
 /// The largest `arm_behind_handle_m` (m).
 pub const MAX_BEHIND_HANDLE_M: f32 = 0.30;
 
