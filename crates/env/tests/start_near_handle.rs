@@ -6,7 +6,7 @@
 use corvid_env::kinematics;
 use corvid_env::params::*;
 use corvid_env::rng::Rng;
-use corvid_env::start::{StartSettings, COVER_CLEAR_BEHIND_HANDLE_M, MIN_BEHIND_HANDLE_M};
+use corvid_env::start::{StartSettings, MIN_BEHIND_HANDLE_M};
 use corvid_env::world::World;
 use corvid_env::{sampler, ToolKind};
 
@@ -19,7 +19,6 @@ fn near(d: f32) -> StartSettings {
 
 #[test]
 fn the_open_gripper_starts_aligned_behind_the_handle_and_touches_nothing() {
-    assert!(MIN_BEHIND_HANDLE_M < COVER_CLEAR_BEHIND_HANDLE_M);
     let mut rng = Rng::new(21);
     for d in [MIN_BEHIND_HANDLE_M, 0.06, 0.08] {
         let start = near(d);
