@@ -226,9 +226,9 @@ impl Env {
     /// Settings that fail [`StartSettings::validate`] are an error and change nothing.
     pub fn set_start_settings(&mut self, start: StartSettings) -> Result<(), EnvError> {
         start.validate()?;
+        // The renderer follows at the next reset, with the world: an episode under way keeps
+        // being drawn with the gripper and walls it is simulated with.
         self.start = start;
-        self.renderer.set_gripper(start.gripper());
-        self.renderer.set_arena(start.arena());
         Ok(())
     }
 
@@ -335,6 +335,10 @@ impl Env {
             Half::Lower
         };
         let world = World::with_variant(&shape, &placement, self.start.gripper(), arena);
+        self.renderer.set_gripper(world.gripper());
+        if self.renderer.arena() != world.arena() {
+            self.renderer.set_arena(world.arena()); // redraws the background
+        }
         let mut episode = Episode {
             world,
             tool: kind,

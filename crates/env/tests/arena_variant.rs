@@ -165,6 +165,27 @@ fn the_env_draws_the_variant_and_its_k_w_is_the_variant_arenas_width() {
 }
 
 #[test]
+fn new_settings_take_effect_at_the_next_reset_in_the_picture_too() {
+    let mut changed = Env::new(ToolChoice::Fixed(ToolKind::T));
+    let mut kept = Env::new(ToolChoice::Fixed(ToolKind::T));
+    changed.reset(Some(3), None).unwrap();
+    kept.reset(Some(3), None).unwrap();
+    // Mid-episode: the episode under way is simulated with v0's walls, so it is drawn with them.
+    changed.set_start_settings(variant()).unwrap();
+    let action = [0.3, -0.2, 0.1, 0.0];
+    let a = changed.step(&action).unwrap();
+    let b = kept.step(&action).unwrap();
+    assert_eq!(a.obs.pixels, b.obs.pixels);
+    // From the next reset on, the variant's arena is simulated and drawn.
+    let (o, info) = changed.reset(Some(3), None).unwrap();
+    assert_eq!(info.arena, variant().arena());
+    let mut fresh = Env::new(ToolChoice::Fixed(ToolKind::T));
+    fresh.set_start_settings(variant()).unwrap();
+    let (o_fresh, _) = fresh.reset(Some(3), None).unwrap();
+    assert_eq!(o.pixels, o_fresh.pixels);
+}
+
+#[test]
 fn the_scripted_expert_still_solves_the_variant() {
     let mut solved = 0;
     let mut episodes = 0;
