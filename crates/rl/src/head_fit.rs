@@ -29,7 +29,7 @@ use crate::dagger::StatePolicyTeacher;
 use crate::layers::{self, Linear};
 use crate::network::{Network, ACTION_DIM};
 use crate::normalizer::RunningNorm;
-use crate::perception::{median, state_index, ERROR_BINS};
+use crate::perception::{error_bin, median, state_index};
 use crate::sac::Adam;
 use crate::trainer::TrainConfig;
 
@@ -432,17 +432,24 @@ pub fn episode(
                 out.gap_errors.push((binned, err_cm));
             }
         }
+        // The state with the perceiver's scene in it, computed once when the input or the
+        // labels read it.
+        let perceived = (perceived_labels
+            || matches!(
+                input,
+                HeadInput::PerceivedState | HeadInput::PerceivedSceneOnly
+            ))
+        .then(|| {
+            let mut seen = v;
+            crate::aux_state::apply_predicted_scene(config.aux_state_targets, &f.aux, &mut seen);
+            seen
+        });
         let features = match input {
             HeadInput::Trunk => f.head_in,
             HeadInput::Aux => [f.aux.clone(), proprio].concat(),
             HeadInput::State => teacher.norm.normalize(&v),
             HeadInput::PerceivedState | HeadInput::PerceivedSceneOnly => {
-                let mut seen = v;
-                crate::aux_state::apply_predicted_scene(
-                    config.aux_state_targets,
-                    &f.aux,
-                    &mut seen,
-                );
+                let mut seen = perceived.expect("computed for these inputs");
                 if input == HeadInput::PerceivedSceneOnly {
                     for name in UNPERCEIVED {
                         seen[state_index(name)] = 0.0;
@@ -452,9 +459,7 @@ pub fn episode(
             }
         };
         let labelled = if perceived_labels {
-            let mut seen = v;
-            crate::aux_state::apply_predicted_scene(config.aux_state_targets, &f.aux, &mut seen);
-            seen
+            perceived.expect("computed for perceived labels")
         } else {
             v
         };
@@ -706,10 +711,7 @@ fn mean_aux(episodes: &[Episode]) -> f32 {
 fn gap_error_bins(episodes: &[Episode]) -> ([f32; 4], [usize; 4]) {
     let mut bins: [Vec<f32>; 4] = Default::default();
     for &(gap_m, err) in episodes.iter().flat_map(|e| &e.gap_errors) {
-        if let Some(b) = ERROR_BINS
-            .iter()
-            .position(|(lo, hi, _)| gap_m >= *lo && gap_m < *hi)
-        {
+        if let Some(b) = error_bin(gap_m) {
             bins[b].push(err);
         }
     }

@@ -230,6 +230,14 @@ pub const ERROR_BINS: [(f32, f32, &str); 4] = [
     (-2.0, -0.5, "held"),
 ];
 
+/// The bin of [`ERROR_BINS`] that a pinch-to-handle distance `gap_m` falls in (`None` between
+/// the held marker and 0).
+pub(crate) fn error_bin(gap_m: f32) -> Option<usize> {
+    ERROR_BINS
+        .iter()
+        .position(|(lo, hi, _)| gap_m >= *lo && gap_m < *hi)
+}
+
 /// The upper median of `v` (sorted in place; NaN when empty).
 pub(crate) fn median(v: &mut [f32]) -> f32 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -266,10 +274,7 @@ pub fn perception_errors(
             for j in 0..k {
                 sum += ((f.aux[i * k + j] - frame.targets[j]) as f64).powi(2);
             }
-            let Some(bin) = ERROR_BINS
-                .iter()
-                .position(|(lo, hi, _)| frame.gap_m >= *lo && frame.gap_m < *hi)
-            else {
+            let Some(bin) = error_bin(frame.gap_m) else {
                 continue;
             };
             let (p, t) = (&f.aux[i * k..(i + 1) * k], &frame.targets);
