@@ -12,6 +12,10 @@ pub(crate) struct ExpertVariant {
     /// I.i.d. Gaussian noise of this standard deviation on each joint command (action units,
     /// before the env's clip to [−1, 1]); 0 = none. The gripper's command is left alone.
     pub torque_noise: f32,
+    /// I.i.d. Gaussian noise of this standard deviation on the gripper's command (the claws
+    /// close while it is > 0; the expert's is ±1, the extreme of the paper's tanh-bounded mean),
+    /// from the same step as the joints' noise; 0 = none.
+    pub claw_noise: f32,
     /// With noise: the expert plays noiselessly until this many steps before its own success
     /// in the same episode, then noisily (the reverse curriculum's start at k = this); an
     /// episode the noiseless expert fails is left out, as the curriculum leaves it out.
@@ -32,10 +36,11 @@ fn noisy_expert_episode(
     seed: u64,
     expert: expert::Expert,
     noise: f32,
+    claw_noise: f32,
     from_step: u32,
     hold_steps: u32,
 ) -> std::result::Result<(expert::EpisodeResult, Vec<[f32; 4]>), corvid_env::EnvError> {
-    if noise == 0.0 && hold_steps <= 1 {
+    if noise == 0.0 && claw_noise == 0.0 && hold_steps <= 1 {
         return expert::run_controller(env, seed, expert);
     }
     let mut expert = expert;
@@ -52,6 +57,10 @@ fn noisy_expert_episode(
             if (info.step - from_step) % hold_steps.max(1) == 0 {
                 for a in &mut action[..3] {
                     *a += noise * corvid_rl::policy::standard_normal(&mut rng);
+                }
+                if claw_noise > 0.0 {
+                    // Drawn after the joints' so that --torque-noise alone draws as before.
+                    action[3] += claw_noise * corvid_rl::policy::standard_normal(&mut rng);
                 }
                 held = action;
             }
@@ -147,6 +156,12 @@ pub(crate) fn cmd_expert(
             variant.follows_arm_rad
         );
     }
+    if !(variant.claw_noise.is_finite() && variant.claw_noise >= 0.0) {
+        bail!(
+            "--claw-noise must be a number ≥ 0 (0 = none), got {}",
+            variant.claw_noise
+        );
+    }
     if !(variant.torque_noise.is_finite() && variant.torque_noise >= 0.0) {
         bail!(
             "--torque-noise must be a number ≥ 0 (0 = none), got {}",
@@ -180,6 +195,7 @@ pub(crate) fn cmd_expert(
                     seed + k,
                     variant.expert(),
                     variant.torque_noise,
+                    variant.claw_noise,
                     from_step,
                     variant.hold_steps,
                 )
@@ -234,6 +250,7 @@ pub(crate) fn cmd_expert(
                 "gain_scale": variant.gain_scale,
                 "follows_arm_rad": variant.follows_arm_rad,
                 "torque_noise": variant.torque_noise,
+                "claw_noise": variant.claw_noise,
                 "noise_before_success": variant.noise_before_success,
                 "hold_steps": variant.hold_steps,
                 "stateless_insert": variant.stateless_insert,
@@ -252,8 +269,16 @@ mod tests {
     fn the_noisy_expert_is_the_expert_without_noise_and_holds_its_commands() {
         let run = |noise: f32, from_step: u32, hold: u32| {
             let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
-            noisy_expert_episode(&mut env, 4, expert::Expert::new(), noise, from_step, hold)
-                .unwrap()
+            noisy_expert_episode(
+                &mut env,
+                4,
+                expert::Expert::new(),
+                noise,
+                0.0,
+                from_step,
+                hold,
+            )
+            .unwrap()
         };
         let mut env = Env::new(ToolChoice::Fixed(ToolKind::T));
         let (clean, clean_actions) =
@@ -276,6 +301,47 @@ mod tests {
                 assert_eq!(pair[0], pair[1], "step {}", 10 + k + 1);
             }
         }
+    }
+
+    #[test]
+    fn claw_noise_touches_only_the_gripper_and_leaves_the_joints_noise_as_it_was() {
+        let run = |noise: f32, claw: f32| {
+            let mut env = Env::new(ToolChoice::Fixed(ToolKind::I));
+            noisy_expert_episode(&mut env, 2, expert::Expert::new(), noise, claw, 0, 1).unwrap()
+        };
+        let mut env = Env::new(ToolChoice::Fixed(ToolKind::I));
+        let (clean, clean_actions) =
+            expert::run_controller(&mut env, 2, expert::Expert::new()).unwrap();
+        assert!(clean.success);
+        // The gripper's noisy command: the joints' commands agree with the expert's until the
+        // episodes part (the first step whose gripper command flips sign), and some flip.
+        let (_, claw_only) = run(0.0, 1.0);
+        let parted = claw_only
+            .iter()
+            .zip(&clean_actions)
+            .position(|(a, c)| a[3].signum() != c[3].signum())
+            .expect("σ = 1 on a ±1 command flips some step's sign");
+        assert_eq!(
+            claw_only[..parted]
+                .iter()
+                .map(|a| &a[..3])
+                .collect::<Vec<_>>(),
+            clean_actions[..parted]
+                .iter()
+                .map(|a| &a[..3])
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(
+            run(0.0, 1.0).1,
+            claw_only,
+            "the same seed, the same episode"
+        );
+        // The joints' noise draws first: with the gripper's noise beside it, the joints' first
+        // command is the one the joints' noise alone gives.
+        let (_, joints) = run(0.3, 0.0);
+        let (_, both) = run(0.3, 1.0);
+        assert_eq!(joints[0][..3], both[0][..3]);
+        assert!(joints[..50].iter().zip(&both).any(|(a, b)| a[3] != b[3]));
     }
 
     #[test]

@@ -60,6 +60,11 @@ enum Command {
         /// (action units; a Gaussian policy's exploration around the expert's actions); 0 = none.
         #[arg(long, default_value_t = 0.0)]
         torque_noise: f32,
+        /// I.i.d. Gaussian noise of this standard deviation on the expert's gripper command (±1;
+        /// the claws close while it is > 0): what a Gaussian policy whose mean is the expert's,
+        /// at the tanh-bounded mean's extreme, does to the grasp; 0 = none.
+        #[arg(long, default_value_t = 0.0)]
+        claw_noise: f32,
         /// Noiseless, and every step's command, until K steps before the expert's own success,
         /// then --torque-noise and --hold-steps (the reverse curriculum's start at k = K);
         /// episodes the noiseless expert fails are left out.
@@ -607,6 +612,7 @@ fn run(cli: Cli) -> Result<()> {
             gain_scale,
             follows_arm_rad,
             torque_noise,
+            claw_noise,
             noise_before_success,
             hold_steps,
             stateless_insert,
@@ -616,6 +622,7 @@ fn run(cli: Cli) -> Result<()> {
                 gain_scale,
                 follows_arm_rad,
                 torque_noise,
+                claw_noise,
                 noise_before_success,
                 hold_steps,
                 stateless_insert,
