@@ -62,7 +62,10 @@ fn analysis_commands_reject_bad_input_clearly() {
         ],
         "nonexistent",
     );
-    fails_with(&["expert", "--claw-noise=-1", "--episodes", "1"], "--claw-noise");
+    fails_with(
+        &["expert", "--claw-noise=-1", "--episodes", "1"],
+        "--claw-noise",
+    );
     fails_with(&["analyze", "--traces", e], "no trace files");
     fails_with(&["plot", "--run-dir", e, "--out", o], "metrics.csv");
     fails_with(
