@@ -177,8 +177,9 @@ impl RustEnv {
     /// angle), the handle's distance from the base [min, max] (m), and the distance behind the
     /// handle at which the open gripper starts aligned with it (m; `None` = v0's upright arm),
     /// the claws' length and largest opening and the built-in tools' bar width (m; `None` =
-    /// v0's), and the arena's scale (m per observation pixel; `None` = v0's 0.025).
-    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None, arena_metres_per_pixel=None))]
+    /// v0's), the arena's scale (m per observation pixel; `None` = v0's 0.025), and how far
+    /// the aligned start pose is blended towards the upright one (0–1; `None` = 0).
+    #[pyo3(signature = (tool_angle_spread_rad, handle_radius_m, arm_behind_handle_m=None, claw_length_m=None, claw_max_opening_m=None, handle_width_m=None, arena_metres_per_pixel=None, arm_upright_blend=None))]
     // One argument per setting: they are Python keyword arguments, mirrored by `StartSettings`.
     #[allow(clippy::too_many_arguments)]
     fn set_start_settings(
@@ -190,6 +191,7 @@ impl RustEnv {
         claw_max_opening_m: Option<f32>,
         handle_width_m: Option<f32>,
         arena_metres_per_pixel: Option<f32>,
+        arm_upright_blend: Option<f32>,
     ) -> PyResult<()> {
         let start = corvid_env::start::StartSettings {
             tool_angle_spread_rad,
@@ -199,6 +201,7 @@ impl RustEnv {
             claw_max_opening_m,
             handle_width_m,
             arena_metres_per_pixel,
+            arm_upright_blend,
         };
         self.env.set_start_settings(start).map_err(err)?;
         self.replay.start = (!start.is_v0()).then_some(start);

@@ -310,9 +310,13 @@ struct StartArgs {
     #[arg(long, value_delimiter = ',')]
     handle_radius: Option<Vec<f32>>,
     /// Start-state variant: start the open gripper aligned with the handle's grasp axis, its
-    /// pinch point this far behind the handle (m, 0.09 to 0.30); v0's arm starts upright.
+    /// pinch point this far behind the handle (m, 0.04 to 0.30); v0's arm starts upright.
     #[arg(long)]
     arm_behind_handle: Option<f32>,
+    /// Start-state variant, with --arm-behind-handle: the arm starts this fraction of the way,
+    /// joint by joint, from that aligned pose to v0's upright one (0 to 1; 0 by default).
+    #[arg(long)]
+    arm_upright_blend: Option<f32>,
     /// Gripper variant: the claws' length (m, 0.06 to 0.09; req1's radius is half of it);
     /// v0's 0.06 by default. The pinch point stays 8 cm ahead of the last joint.
     #[arg(long)]
@@ -348,8 +352,9 @@ impl StartArgs {
         s.claw_max_opening_m = self.claw_opening;
         s.handle_width_m = self.handle_width;
         s.arena_metres_per_pixel = self.metres_per_pixel;
+        s.arm_upright_blend = self.arm_upright_blend;
         s.validate().context(
-            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --claw-length / --claw-opening / --handle-width / --metres-per-pixel",
+            "--tool-angle-spread / --handle-radius / --arm-behind-handle / --arm-upright-blend / --claw-length / --claw-opening / --handle-width / --metres-per-pixel",
         )?;
         Ok(s)
     }

@@ -64,7 +64,13 @@ pub(crate) fn cmd_probe_grasp(
                     start.handle_radius_m[0],
                     start.handle_radius_m[1],
                     match start.arm_behind_handle_m {
-                        Some(d) => format!(", gripper {d:.2} m behind the handle"),
+                        Some(d) => format!(
+                            ", gripper {d:.2} m behind the handle{}",
+                            match start.arm_upright_blend {
+                                Some(b) => format!(", blended {b:.2} of the way to upright"),
+                                None => String::new(),
+                            }
+                        ),
                         None => String::new(),
                     },
                     g.claw_length_m,

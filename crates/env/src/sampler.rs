@@ -214,11 +214,20 @@ pub fn sample_with(rng: &mut Rng, shape: &ToolShape, start: &StartSettings) -> O
             None => upright,
             Some(d) => {
                 let pinch = [handle[0] - d * angle.cos(), handle[1] - d * angle.sin()];
-                match kinematics::inverse_with_margin(pinch, angle, upright, GRASP_JOINT_MARGIN_RAD)
-                {
-                    Some(q) if arm_clear_of_tool(q, shape, origin, angle, &arena) => q,
-                    _ => continue,
+                let aligned =
+                    kinematics::inverse_with_margin(pinch, angle, upright, GRASP_JOINT_MARGIN_RAD);
+                let q = match (aligned, start.arm_upright_blend) {
+                    (None, _) => continue,
+                    (Some(q), None) => q,
+                    // Joint by joint towards upright; both ends lie within the joints' limits.
+                    (Some(q), Some(b)) => {
+                        std::array::from_fn(|j| (1.0 - b) * q[j] + b * upright[j])
+                    }
+                };
+                if !arm_clear_of_tool(q, shape, origin, angle, &arena) {
+                    continue;
                 }
+                q
             }
         };
         let gripper_clear = match start.arm_behind_handle_m {

@@ -60,6 +60,15 @@ pub struct StartSettings {
     /// shrinks the arena around the arm and draws the arm larger.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arena_metres_per_pixel: Option<f32>,
+    /// With `arm_behind_handle_m`: the arm starts this fraction of the way, joint by joint,
+    /// from that aligned pose to v0's upright one (0 = the aligned pose, 1 = upright; `None`
+    /// = 0), the arm and gripper still clear of the tool. A path of start poses from the
+    /// near-handle start, which the paper's exploration can learn from, back to v0's, for a
+    /// start-pose curriculum. The tool's and the object's draws are those of
+    /// `arm_behind_handle_m` (a placement whose blended pose would touch the tool is drawn
+    /// again).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm_upright_blend: Option<f32>,
 }
 
 /// The finest arena scale (m per pixel): the arena is then 0.736 m × 0.848 m, the least that
@@ -229,6 +238,7 @@ impl StartSettings {
         claw_max_opening_m: None,
         handle_width_m: None,
         arena_metres_per_pixel: None,
+        arm_upright_blend: None,
     };
 
     /// The gripper these settings build.
@@ -252,6 +262,7 @@ impl StartSettings {
         self.uniform_angle()
             && self.handle_radius_m == Self::V0.handle_radius_m
             && self.arm_behind_handle_m.is_none()
+            && self.arm_upright_blend.is_none()
             && self.gripper() == Gripper::V0
             && self.handle_width_m.is_none()
             && self.arena().is_v0()
@@ -284,6 +295,18 @@ impl StartSettings {
                 return Err(EnvError::BadSetting(format!(
                     "arm_behind_handle_m must be in [{MIN_BEHIND_HANDLE_M}, {MAX_BEHIND_HANDLE_M}] m, got {d}"
                 )));
+            }
+        }
+        if let Some(b) = self.arm_upright_blend {
+            if !(0.0..=1.0).contains(&b) {
+                return Err(EnvError::BadSetting(format!(
+                    "arm_upright_blend must be in [0, 1] (0 = the pose arm_behind_handle_m names, 1 = upright), got {b}"
+                )));
+            }
+            if self.arm_behind_handle_m.is_none() {
+                return Err(EnvError::BadSetting(
+                    "arm_upright_blend blends the pose arm_behind_handle_m names with the upright one: set arm_behind_handle_m too".into(),
+                ));
             }
         }
         if let Some(l) = self.claw_length_m {

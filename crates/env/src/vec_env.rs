@@ -62,7 +62,47 @@ pub struct EpisodeLog {
     /// placements; the expert's failures are the hardest ones.
     #[serde(default)]
     pub drawn_from_reset: bool,
+    /// The start settings this episode was reset with, when a [`StartMix`] drew them (`None`:
+    /// the env's own, and in older checkpoints). [`VecEnv::restore`] replays with them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<crate::start::StartSettings>,
+    /// A [`StartMix`] drew its variant for this episode (false: its base, or no mix).
+    #[serde(default)]
+    pub start_variant: bool,
 }
+
+/// A training aid, not the paper's (off unless set): each episode's start settings are drawn
+/// from two, `variant` with probability `variant_share` and `base` otherwise — a start-pose
+/// curriculum's current rung beside the run's own start (`corvid_rl::start_curriculum`). The
+/// draw comes from a generator seeded by the episode's own generator (as [`ExpertStarts`]'s),
+/// so it is as deterministic as the placement, and the env's stream of generators is unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StartMix {
+    /// The run's own start settings (drawn with probability 1 − `variant_share`).
+    pub base: crate::start::StartSettings,
+    /// The other start settings.
+    pub variant: crate::start::StartSettings,
+    /// The share of episodes that start with `variant`, in [0, 1].
+    pub variant_share: f32,
+}
+
+impl StartMix {
+    /// Checks the share and both settings; the message names what is wrong.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        if !(0.0..=1.0).contains(&self.variant_share) {
+            return Err(EnvError::BadSetting(format!(
+                "start mix variant_share must be in [0, 1], got {}",
+                self.variant_share
+            )));
+        }
+        self.base.validate()?;
+        self.variant.validate()
+    }
+}
+
+/// Mixed into the episode's generator to draw a [`StartMix`]'s choice (any constant other
+/// than [`EXPERT_START_SALT`]).
+const START_MIX_SALT: u64 = 0x57A2_7B1E_0DD5_F00D;
 
 /// A training aid, off unless set (not the paper's): some episodes begin with the scripted
 /// expert playing the approach, and the learner takes over shortly before the expert would
@@ -151,6 +191,7 @@ pub struct VecEnv {
     stacks: Vec<FrameStack>,
     logs: Vec<EpisodeLog>,
     expert_starts: ExpertStarts,
+    start_mix: Option<StartMix>,
     action_repeat: u32,
 }
 
@@ -171,9 +212,12 @@ impl VecEnv {
                     expert_steps: 0,
                     grasp_anchored: false,
                     drawn_from_reset: true,
+                    start: None,
+                    start_variant: false,
                 })
                 .collect(),
             expert_starts: ExpertStarts::default(),
+            start_mix: None,
             action_repeat: 1,
         }
     }
@@ -207,6 +251,23 @@ impl VecEnv {
     /// The expert-start setting.
     pub fn expert_starts(&self) -> ExpertStarts {
         self.expert_starts
+    }
+
+    /// Draws each episode's start settings from `mix` from every env's next reset on (see
+    /// [`StartMix`]); `None` turns it off, every env going back to the last mix's base.
+    pub fn set_start_mix(&mut self, mix: Option<StartMix>) -> Result<(), EnvError> {
+        if let Some(m) = &mix {
+            m.validate()?;
+        } else if let Some(old) = self.start_mix {
+            self.set_start_settings(old.base)?;
+        }
+        self.start_mix = mix;
+        Ok(())
+    }
+
+    /// The start-mix setting.
+    pub fn start_mix(&self) -> Option<StartMix> {
+        self.start_mix
     }
 
     /// Sets what every env's observations carry (see [`Env::set_obs_mode`]); with
@@ -287,6 +348,7 @@ impl VecEnv {
     /// env's own stream.
     pub fn reset(&mut self, seed: u64) -> Result<Vec<(Stacked, Info)>, EnvError> {
         let starts = self.expert_starts;
+        let mix = self.start_mix;
         self.envs
             .par_iter_mut()
             .zip(self.stacks.par_iter_mut())
@@ -295,7 +357,7 @@ impl VecEnv {
             .map(|(i, ((env, stack), log))| {
                 let s = seed.wrapping_add(i as u64);
                 env.set_rng(Rng::new(s));
-                start_episode(env, stack, log, &starts)
+                start_episode(env, stack, log, &starts, mix.as_ref())
             })
             .collect()
     }
@@ -303,6 +365,7 @@ impl VecEnv {
     /// Steps every env with its action (`actions.len()` must equal [`VecEnv::len`]).
     pub fn step(&mut self, actions: &[[f32; 4]]) -> Result<Vec<VecStep>, EnvError> {
         let starts = self.expert_starts;
+        let mix = self.start_mix;
         let repeat = self.action_repeat;
         if actions.len() != self.envs.len() {
             return Err(EnvError::BadAction(format!(
@@ -316,7 +379,9 @@ impl VecEnv {
             .zip(self.stacks.par_iter_mut())
             .zip(self.logs.par_iter_mut())
             .zip(actions.par_iter())
-            .map(|(((env, stack), log), action)| step_one(env, stack, log, action, &starts, repeat))
+            .map(|(((env, stack), log), action)| {
+                step_one(env, stack, log, action, &starts, mix.as_ref(), repeat)
+            })
             .collect()
     }
 
@@ -335,6 +400,9 @@ fn replay(
     log: &EpisodeLog,
     mut each: impl FnMut(&Stacked),
 ) -> Result<(Stacked, Info), EnvError> {
+    if let Some(start) = log.start {
+        env.set_start_settings(start)?;
+    }
     env.set_rng(log.rng_at_reset.clone());
     let (obs, mut info) = env.reset(None, None)?;
     let mut stacked = stack.reset(&obs);
@@ -382,6 +450,7 @@ fn step_one(
     log: &mut EpisodeLog,
     action: &[f32; 4],
     starts: &ExpertStarts,
+    mix: Option<&StartMix>,
     repeat: u32,
 ) -> Result<VecStep, EnvError> {
     let (mut reward, mut paper_reward) = (0.0, 0.0);
@@ -400,7 +469,7 @@ fn step_one(
         let ended = step.terminated || step.truncated;
         if ended || env_steps >= repeat {
             let (obs, final_obs) = if ended {
-                let (first, _) = start_episode(env, stack, log, starts)?;
+                let (first, _) = start_episode(env, stack, log, starts, mix)?;
                 (first, Some(stacked))
             } else {
                 (stacked, None)
@@ -422,19 +491,32 @@ fn step_one(
 }
 
 /// Starts `env`'s next episode from its generator's current state, with the expert's approach
-/// first if `starts` draws an expert start (see [`ExpertStarts`]); rewrites `log` and `stack`.
+/// first if `starts` draws an expert start (see [`ExpertStarts`]) and with the start settings
+/// `mix` draws, if any (see [`StartMix`]); rewrites `log` and `stack`.
 /// Returns the stacked observation and info the learner acts on first.
 fn start_episode(
     env: &mut Env,
     stack: &mut FrameStack,
     log: &mut EpisodeLog,
     starts: &ExpertStarts,
+    mix: Option<&StartMix>,
 ) -> Result<(Stacked, Info), EnvError> {
     log.rng_at_reset = env.rng().clone();
     log.actions.clear();
     log.expert_steps = 0;
     log.grasp_anchored = false;
     log.drawn_from_reset = true;
+    log.start = None;
+    log.start_variant = false;
+    if let Some(m) = mix {
+        let mut draw = log.rng_at_reset.clone();
+        let mut draw = Rng::new(draw.next_u64() ^ START_MIX_SALT);
+        let variant = draw.unit() < m.variant_share;
+        let start = if variant { m.variant } else { m.base };
+        env.set_start_settings(start)?;
+        log.start = Some(start);
+        log.start_variant = variant;
+    }
     let (obs, info) = env.reset(None, None)?;
     let first = (stack.reset(&obs), info);
     if starts.probability <= 0.0 {

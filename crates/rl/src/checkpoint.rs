@@ -107,6 +107,13 @@ struct EnvState {
     /// checkpoints: false, so it does not count towards a curriculum's graduation).
     #[serde(default)]
     drawn_from_reset: bool,
+    /// The unfinished episode's start settings when a start curriculum drew them (absent
+    /// otherwise, and in older checkpoints: the run's own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    start: Option<corvid_env::start::StartSettings>,
+    /// ... and whether they were the curriculum's rung, not the run's own start.
+    #[serde(default)]
+    start_variant: bool,
     tool: Option<ToolKind>,
 }
 
@@ -125,6 +132,9 @@ struct StateJson {
     /// The reverse curriculum's state (runs without one, and checkpoints before it: none).
     #[serde(default)]
     curriculum: Option<crate::curriculum::Curriculum>,
+    /// The start-pose curriculum's state (runs without one, and checkpoints before it: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    start_curriculum: Option<crate::start_curriculum::StartCurriculum>,
     /// DAgger's experts, one per worker, mid-episode (runs without DAgger: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     experts: Option<Vec<corvid_env::expert::Expert>>,
@@ -559,6 +569,7 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
         kfac_stats_seen,
         kfac_stat_batches,
         curriculum: trainer.curriculum.clone(),
+        start_curriculum: trainer.start_curriculum.clone(),
         experts: trainer
             .config
             .dagger()
@@ -582,6 +593,8 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 expert_steps: log.expert_steps,
                 grasp_anchored: log.grasp_anchored,
                 drawn_from_reset: log.drawn_from_reset,
+                start: log.start,
+                start_variant: log.start_variant,
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -769,11 +782,13 @@ fn read_norm(
 /// What a run with `init_checkpoint` starts from: the network, the proprioception normaliser
 /// and a state policy's state normaliser of the checkpoint `path` names (a checkpoint folder or
 /// a run folder's latest). Its network settings must be `net_config`; the message names the
-/// path.
+/// path. With `std_from_head` the checkpoint's σ may come from the paper's head where this run
+/// has a state-independent log-std (`TrainConfig::init_std_from_head`), nothing else differing.
 #[allow(clippy::type_complexity)]
 pub fn load_init(
     path: &Path,
     net_config: crate::network::NetConfig,
+    std_from_head: bool,
 ) -> Result<
     (
         crate::network::Network,
@@ -786,19 +801,30 @@ pub fn load_init(
     let dir = resolve(path).map_err(bad)?;
     let (cfg, mut net, norm) = load_policy(&dir).map_err(bad)?;
     // The action repeat is how the policy is run, not its network: a warm start may change it.
+    let saved = cfg.net_config();
+    if std_from_head && (saved.state_independent_std || !net_config.state_independent_std) {
+        return Err(format!(
+            "init_checkpoint {}: init_std_from_head needs a checkpoint with the σ head (state_independent_std = false) and a run with a log-std; the checkpoint has state_independent_std = {}",
+            dir.display(),
+            saved.state_independent_std
+        ));
+    }
     let same_network = crate::network::NetConfig {
         action_repeat: net_config.action_repeat,
-        ..cfg.net_config()
-    } == net_config;
+        state_independent_std: net_config.state_independent_std,
+        ..saved
+    } == net_config
+        && (std_from_head || saved.state_independent_std == net_config.state_independent_std);
     if !same_network {
         return Err(format!(
             "init_checkpoint {}: its network settings are not this run's ({:?}, this run {:?})",
             dir.display(),
-            cfg.net_config(),
+            saved,
             net_config
         ));
     }
     net.config.action_repeat = net_config.action_repeat;
+    net.config.state_independent_std = net_config.state_independent_std;
     let state = load_state_norm(&dir).map_err(bad)?;
     Ok((net, norm, state))
 }
@@ -982,6 +1008,8 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
             expert_steps: e.expert_steps,
             grasp_anchored: e.grasp_anchored,
             drawn_from_reset: e.drawn_from_reset,
+            start: e.start,
+            start_variant: e.start_variant,
         });
     }
     let tools = cfg
@@ -1010,6 +1038,20 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
                 .unwrap_or_else(|| crate::curriculum::Curriculum::new(cfg.curriculum_config())),
         );
     }
+    if cfg.start_curriculum {
+        let c = json.start_curriculum.clone().ok_or_else(|| {
+            corrupt(
+                &dir.join("state.json"),
+                "a start curriculum's checkpoint without its state".to_string(),
+            )
+        })?;
+        t.venv
+            .set_start_mix(Some(
+                c.mix(cfg.upright_start_settings(), cfg.start_settings()),
+            ))
+            .map_err(|e| corrupt(dir, e.to_string()))?;
+        t.start_curriculum = Some(c);
+    }
     let starts = match &t.curriculum {
         Some(c) => c.expert_starts(),
         None => cfg.expert_starts(),
@@ -1028,6 +1070,7 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.episode_expert_start[i] = json.envs[i].expert_steps > 0;
         t.episode_grasp_anchored[i] = json.envs[i].grasp_anchored;
         t.episode_drawn_from_reset[i] = json.envs[i].drawn_from_reset;
+        t.episode_start_blend[i] = crate::trainer::start_blend_of(&t.venv.logs()[i]);
     }
     if cfg.dagger() {
         let json_path = dir.join("state.json");
@@ -1203,6 +1246,10 @@ mod tests {
             m.sac_q_mean,
             m.sac_demo_filter_share,
             m.sac_relabel_share,
+            m.start_blend,
+            m.start_variant_rate,
+            m.grasp_rate_start_variant,
+            m.success_rate_start_variant,
             m.policy_loss,
             m.value_loss,
             m.entropy,
@@ -1623,6 +1670,67 @@ mod tests {
     }
 
     #[test]
+    fn a_resumed_start_curriculum_continues_exactly() {
+        // Every episode starts at the rung (reset share 0); the window is preloaded with three
+        // grasps so the first rung's episodes move it (3 of 6 ≥ 0.5) whatever the policy does.
+        // The run is saved after the move: the rung, its outcomes, the envs' start mix and each
+        // unfinished episode's start must travel with the checkpoint.
+        let cfg = TrainConfig {
+            num_steps: 100,
+            workers: ["T", "I", "L_left", "L_right"].map(String::from).to_vec(),
+            learner: crate::trainer::Learner::A2c,
+            start_arm_behind_handle_m: Some(0.06),
+            start_curriculum: true,
+            start_curriculum_blend_step: 0.5,
+            start_curriculum_window_episodes: 6,
+            start_curriculum_advance_threshold: 0.5,
+            start_curriculum_retreat_threshold: 0.0,
+            start_curriculum_reset_share: 0.0,
+            ..Default::default()
+        };
+        let preload = |t: &mut Trainer| {
+            t.start_curriculum.as_mut().unwrap().outcomes = [true, true, true].into();
+        };
+        let dir = std::env::temp_dir().join(format!("corvid-ckpt-start-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let mut straight = Trainer::new(cfg.clone()).unwrap();
+        preload(&mut straight);
+        let rows: Vec<_> = (0..12).map(|_| straight.update().unwrap()).collect();
+        let blends: Vec<f32> = rows.iter().map(|m| m.start_blend).collect();
+        assert_eq!(blends[0], 0.0, "{blends:?}");
+        assert!(
+            blends.iter().any(|b| *b >= 0.5),
+            "the rung moved towards upright: {blends:?}"
+        );
+        let moved_at = blends.iter().position(|b| *b >= 0.5).unwrap();
+        assert!(moved_at < 7, "the move comes before the save: {blends:?}");
+        for m in rows.iter().filter(|m| m.episodes > 0) {
+            // Every finished episode started at a rung: none counts as from the reset.
+            assert_eq!(m.start_variant_rate, 1.0, "{m:?}");
+            assert!(m.grasp_rate_start_variant.is_finite());
+            assert!(m.grasp_rate_from_reset.is_nan());
+        }
+        assert!(rows.iter().any(|m| m.episodes > 0));
+        let want: Vec<_> = rows.iter().map(key).collect();
+        let mut first = Trainer::new(cfg).unwrap();
+        preload(&mut first);
+        for _ in 0..7 {
+            first.update().unwrap();
+        }
+        let saved = save(&first, &dir).unwrap();
+        drop(first);
+        let mut resumed = load(&saved).unwrap();
+        assert_eq!(resumed.start_curriculum.as_ref().unwrap().blend, 0.5);
+        assert_eq!(
+            resumed.venv.start_mix().unwrap().variant.arm_upright_blend,
+            Some(0.5)
+        );
+        let got: Vec<_> = (0..5).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[7..], &got[..]);
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn a_curriculum_with_a_grasp_share_draws_both_starts_and_resumes_exactly() {
         // Half the expert starts hand over before the expert's grasp; whether the unfinished
         // episodes are such starts must travel with the checkpoint (the frontier ignores them).
@@ -1822,6 +1930,86 @@ mod tests {
         .expect("refused")
         .to_string();
         assert!(err.contains("not this run's"), "{err}");
+        let _ = fs::remove_dir_all(&root);
+    }
+
+    /// `init_std_from_head`: a policy with the paper's σ head warm-starts a run with a
+    /// state-independent log-std: every weight is the checkpoint's, σ starts at
+    /// `log_std_init`, the run trains and resumes exactly; without the option, or from a
+    /// checkpoint that already has a log-std, it is refused by name.
+    #[test]
+    fn a_sigma_head_checkpoint_warm_starts_a_log_std_run() {
+        let root =
+            std::env::temp_dir().join(format!("corvid-std-from-head-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        let cfg = TrainConfig {
+            num_steps: 20,
+            workers: vec!["T".into(), "I".into()],
+            critic_sees_state: true,
+            actor_sees_state: true,
+            ..Default::default()
+        };
+        assert!(!cfg.state_independent_std);
+        let mut source = Trainer::new(cfg.clone()).unwrap();
+        source.update().unwrap();
+        save(&source, &root.join("head")).unwrap();
+        let switched = TrainConfig {
+            init_checkpoint: Some(root.join("head").display().to_string()),
+            init_std_from_head: true,
+            state_independent_std: true,
+            kfac_precondition_log_std: true,
+            log_std_bounded: true,
+            log_std_init: -0.5,
+            ..cfg.clone()
+        };
+        let warm = Trainer::new(switched.clone()).unwrap();
+        for ((name, got), (_, want)) in warm.net.params().into_iter().zip(source.net.params()) {
+            if name == "policy.log_std" {
+                assert!(got.iter().all(|&l| l == -0.5), "{got:?}");
+            } else {
+                assert_eq!(got, want, "{name}");
+            }
+        }
+        assert!(warm.net.config.state_independent_std);
+        // It trains, and a resume of it continues exactly.
+        let mut straight = Trainer::new(switched.clone()).unwrap();
+        let want: Vec<_> = (0..3).map(|_| key(&straight.update().unwrap())).collect();
+        let mut first = Trainer::new(switched.clone()).unwrap();
+        first.update().unwrap();
+        let saved = save(&first, &root.join("switched")).unwrap();
+        let mut resumed = load(&saved).unwrap();
+        let got: Vec<_> = (0..2).map(|_| key(&resumed.update().unwrap())).collect();
+        assert_eq!(&want[1..], &got[..]);
+        // Without the option the σ head does not fit a log-std run.
+        let err = Trainer::new(TrainConfig {
+            init_std_from_head: false,
+            ..switched.clone()
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("not this run's"), "{err}");
+        // The option needs a checkpoint with the head: a log-std checkpoint is refused.
+        let err = Trainer::new(TrainConfig {
+            init_checkpoint: Some(saved.display().to_string()),
+            ..switched.clone()
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("init_std_from_head"), "{err}");
+        // And it needs a run with a log-std.
+        let err = Trainer::new(TrainConfig {
+            state_independent_std: false,
+            kfac_precondition_log_std: false,
+            log_std_bounded: false,
+            log_std_init: 0.0,
+            ..switched
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(err.contains("init_std_from_head"), "{err}");
         let _ = fs::remove_dir_all(&root);
     }
 

@@ -428,6 +428,9 @@ impl DaggerDataset {
                 expert_steps: 0,
                 grasp_anchored: false,
                 drawn_from_reset: true,
+                // DAgger does not combine with a start curriculum: the run's own settings.
+                start: None,
+                start_variant: false,
             };
             let obs = replay_observations(
                 tool,

@@ -25,6 +25,7 @@ pub mod ppo;
 pub mod rmsprop;
 pub mod run;
 pub mod sac;
+pub mod start_curriculum;
 pub mod state_input;
 pub mod tensorboard;
 pub mod trainer;

@@ -27,7 +27,7 @@ use crate::trainer::{Metrics, TrainConfig, Trainer};
 pub const KEEP_CHECKPOINTS: usize = 3;
 
 /// The columns of `metrics.csv` (and the TensorBoard tags), in order.
-pub const METRIC_COLUMNS: [&str; 35] = [
+pub const METRIC_COLUMNS: [&str; 39] = [
     "update",
     "global_step",
     "mean_episode_reward",
@@ -63,6 +63,10 @@ pub const METRIC_COLUMNS: [&str; 35] = [
     "sac_q_mean",
     "sac_demo_filter_share",
     "sac_relabel_share",
+    "start_blend",
+    "start_variant_rate",
+    "grasp_rate_start_variant",
+    "success_rate_start_variant",
 ];
 
 /// The only column that differs between a run and its resumed twin (wall clock).
@@ -386,7 +390,7 @@ fn check_every(checkpoint_every: u64) -> Result<(), RunError> {
 }
 
 /// A row's values in [`METRIC_COLUMNS`] order.
-pub fn metric_values(m: &Metrics) -> [f64; 35] {
+pub fn metric_values(m: &Metrics) -> [f64; 39] {
     [
         m.update as f64,
         m.global_step as f64,
@@ -423,6 +427,10 @@ pub fn metric_values(m: &Metrics) -> [f64; 35] {
         m.sac_q_mean as f64,
         m.sac_demo_filter_share as f64,
         m.sac_relabel_share as f64,
+        m.start_blend as f64,
+        m.start_variant_rate as f64,
+        m.grasp_rate_start_variant as f64,
+        m.success_rate_start_variant as f64,
     ]
 }
 
@@ -465,6 +473,10 @@ pub fn metric_row(m: &Metrics) -> String {
         f(m.sac_q_mean),
         f(m.sac_demo_filter_share),
         f(m.sac_relabel_share),
+        f(m.start_blend),
+        f(m.start_variant_rate),
+        f(m.grasp_rate_start_variant),
+        f(m.success_rate_start_variant),
     ]
     .join(",")
 }

@@ -156,6 +156,10 @@ pub struct TrainConfig {
     /// handle, along its grasp axis, at which the open gripper starts aligned with it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_arm_behind_handle_m: Option<f32>,
+    /// ... blended this fraction of the way, joint by joint, towards v0's upright pose
+    /// (`StartSettings::arm_upright_blend`; absent = 0, the aligned pose).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_arm_upright_blend: Option<f32>,
     /// A variant's gripper (`StartSettings::claw_length_m`; absent for v0's 6 cm): the claws'
     /// length (m), req1's radius being half of it ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -494,6 +498,33 @@ pub struct TrainConfig {
     /// as the success rate from it holds. `metrics.csv` logs `curriculum_k`.
     #[serde(default)]
     pub curriculum: bool,
+    /// A training aid, not the paper's (off = `false`): the start-pose curriculum
+    /// (`crate::start_curriculum`). Needs `start_arm_behind_handle_m`: episodes start with the
+    /// arm blended `start_arm_upright_blend` (the first rung) of the way from that near-handle
+    /// pose to v0's upright one, the rung moving towards upright as the rung's grasp (or
+    /// success) rate holds, while `start_curriculum_reset_share` of the episodes start from
+    /// v0's upright arm (the run's other start settings kept); past blend 1 only that start
+    /// remains. `metrics.csv` logs `start_blend` and the rates by start.
+    #[serde(default)]
+    pub start_curriculum: bool,
+    /// How far the rung moves on an advance (and back on a retreat), in (0, 1].
+    #[serde(default = "start_curriculum_default_step")]
+    pub start_curriculum_blend_step: f32,
+    /// Episodes of the current rung its rate is measured over.
+    #[serde(default = "start_curriculum_default_window")]
+    pub start_curriculum_window_episodes: u32,
+    /// Rate over the window that moves the rung towards upright.
+    #[serde(default = "start_curriculum_default_advance")]
+    pub start_curriculum_advance_threshold: f32,
+    /// Rate over the window below which the rung moves back.
+    #[serde(default = "start_curriculum_default_retreat")]
+    pub start_curriculum_retreat_threshold: f32,
+    /// Share of episodes that always start from the upright arm, in [0, 1).
+    #[serde(default = "start_curriculum_default_reset_share")]
+    pub start_curriculum_reset_share: f32,
+    /// What the rung's rate counts: "grasp" (req2 at some step; the default) or "success".
+    #[serde(default)]
+    pub start_curriculum_measure: crate::start_curriculum::StartMeasure,
     /// The first frontier (steps before the expert's success).
     #[serde(default = "curriculum_default_k")]
     pub curriculum_start_k: u32,
@@ -633,6 +664,16 @@ pub struct TrainConfig {
     /// own checkpoint replaces it: keep that checkpoint as it is.
     #[serde(default)]
     pub init_checkpoint: Option<String>,
+    /// With `init_checkpoint` and `state_independent_std`: the checkpoint may be a policy
+    /// with the paper's σ head (`state_independent_std = false`, all else as this run's).
+    /// Its network loads unchanged and σ becomes this run's state-independent log-std at
+    /// `log_std_init` (0 = σ 1, the head's ceiling, where the paper's entropy bonus holds
+    /// every run of its recipe: so the switch leaves the policy as it was). Why: at that
+    /// ceiling the head's tanh is saturated and σ cannot fall even with the bonus off
+    /// (results/acktr_paper_near_handle_entropy0_from6000_seed1); a log-std keeps its
+    /// gradient. Off (the default), the network settings must match exactly.
+    #[serde(default)]
+    pub init_std_from_head: bool,
     /// The dataset keeps, of each episode, the observations of its first
     /// `dagger_replay_keep_first` steps and then of one step in `dagger_replay_keep_every`
     /// (1 = every step, as before), so the same capacity holds that many times more episodes
@@ -899,6 +940,21 @@ fn curriculum_default_max_k() -> u32 {
 fn curriculum_default_grasp_rewind() -> u32 {
     20
 }
+fn start_curriculum_default_step() -> f32 {
+    0.1
+}
+fn start_curriculum_default_window() -> u32 {
+    200
+}
+fn start_curriculum_default_advance() -> f32 {
+    0.1
+}
+fn start_curriculum_default_retreat() -> f32 {
+    0.02
+}
+fn start_curriculum_default_reset_share() -> f32 {
+    0.25
+}
 
 fn one_step() -> u32 {
     1
@@ -957,6 +1013,7 @@ impl Default for TrainConfig {
             start_tool_angle_spread_rad: v0_tool_angle_spread(),
             start_handle_radius_m: v0_handle_radius(),
             start_arm_behind_handle_m: None,
+            start_arm_upright_blend: None,
             env_claw_length_m: None,
             env_claw_max_opening_m: None,
             env_handle_width_m: None,
@@ -1018,6 +1075,13 @@ impl Default for TrainConfig {
             curriculum_grasp_share: 0.0,
             curriculum_grasp_max_rewind_steps: curriculum_default_grasp_rewind(),
             curriculum_graduation_reset_success: 0.0,
+            start_curriculum: false,
+            start_curriculum_blend_step: start_curriculum_default_step(),
+            start_curriculum_window_episodes: start_curriculum_default_window(),
+            start_curriculum_advance_threshold: start_curriculum_default_advance(),
+            start_curriculum_retreat_threshold: start_curriculum_default_retreat(),
+            start_curriculum_reset_share: start_curriculum_default_reset_share(),
+            start_curriculum_measure: crate::start_curriculum::StartMeasure::Grasp,
             dagger_imitation_coef: 0.0,
             dagger_expert_action_prob: dagger_default_expert_action_prob(),
             dagger_expert_action_decay_updates: 0,
@@ -1031,6 +1095,7 @@ impl Default for TrainConfig {
             dagger_teacher_action_noise: 0.0,
             dagger_teacher_checkpoint: None,
             init_checkpoint: None,
+            init_std_from_head: false,
             dagger_replay_steps: dagger_default_replay_steps(),
             dagger_replay_batch: dagger_default_replay_batch(),
             dagger_replay_keep_every: 1,
@@ -1292,6 +1357,15 @@ impl TrainConfig {
         self.start_settings()
             .validate()
             .map_err(|e| format!("start settings: {e}"))?;
+        if self.start_curriculum {
+            if self.start_arm_behind_handle_m.is_none() {
+                return Err("start_curriculum walks the start pose from the near-handle one to upright: set start_arm_behind_handle_m".into());
+            }
+            if self.curriculum || self.dagger() {
+                return Err("start_curriculum does not combine with the reverse curriculum (curriculum) or DAgger".into());
+            }
+            self.start_curriculum_config().validate()?;
+        }
         if self.env_arena_metres_per_pixel.is_some() && self.reward_shaping_scale_m == task::K_W_M {
             let width = self.start_settings().arena().width_m();
             return Err(format!(
@@ -1575,6 +1649,11 @@ impl TrainConfig {
                 "log_std_init must lie in [ln 0.05, ln 1] = [-3.0, 0] with log_std_bounded, got {l0}"
             ));
         }
+        if self.init_std_from_head
+            && (self.init_checkpoint.is_none() || !self.state_independent_std)
+        {
+            return Err("init_std_from_head turns the σ head of the policy init_checkpoint loads into a state-independent log-std: it needs init_checkpoint and state_independent_std = true".into());
+        }
         if !self.state_independent_std {
             for (name, on) in [
                 ("kfac_precondition_log_std", self.kfac_precondition_log_std),
@@ -1672,6 +1751,7 @@ impl TrainConfig {
             claw_max_opening_m: self.env_claw_max_opening_m,
             handle_width_m: self.env_handle_width_m,
             arena_metres_per_pixel: self.env_arena_metres_per_pixel,
+            arm_upright_blend: self.start_arm_upright_blend,
         }
     }
 
@@ -1702,6 +1782,28 @@ impl TrainConfig {
             bc_q_filter: self.sac_bc_q_filter,
             relabel_coef: self.sac_bc_relabel_coef,
             relabel_reads_truth: self.sac_bc_relabel_true_state,
+        }
+    }
+
+    /// The start-pose curriculum's settings.
+    pub fn start_curriculum_config(&self) -> crate::start_curriculum::StartCurriculumConfig {
+        crate::start_curriculum::StartCurriculumConfig {
+            first_blend: self.start_arm_upright_blend.unwrap_or(0.0),
+            blend_step: self.start_curriculum_blend_step,
+            window_episodes: self.start_curriculum_window_episodes,
+            advance_threshold: self.start_curriculum_advance_threshold,
+            retreat_threshold: self.start_curriculum_retreat_threshold,
+            reset_share: self.start_curriculum_reset_share,
+            measure: self.start_curriculum_measure,
+        }
+    }
+
+    /// The start the start-pose curriculum graduates to: these settings with v0's upright arm.
+    pub fn upright_start_settings(&self) -> StartSettings {
+        StartSettings {
+            arm_behind_handle_m: None,
+            arm_upright_blend: None,
+            ..self.start_settings()
         }
     }
 
@@ -1811,6 +1913,17 @@ pub struct Metrics {
     /// stateless insertion's domain, over the update's gradient steps (NaN without it). Their
     /// ‖μ − a_T‖²/4 is `imitation_replay_mse`.
     pub sac_relabel_share: f32,
+    /// The start curriculum's rung after this update (the blend towards upright; 1 + its step
+    /// once only the upright start remains; NaN without it).
+    pub start_blend: f32,
+    /// The share of this update's finished episodes that started at a rung (NaN without the
+    /// start curriculum; `grasp_rate_from_reset` and `success_rate_from_reset` then count the
+    /// upright starts only).
+    pub start_variant_rate: f32,
+    /// The grasp rate of those rung episodes (NaN without any) ...
+    pub grasp_rate_start_variant: f32,
+    /// ... and their success rate.
+    pub success_rate_start_variant: f32,
     /// Where this update's time went (ms).
     #[serde(skip)]
     pub phases_ms: Phases,
@@ -1883,6 +1996,9 @@ pub struct Trainer {
     /// Whether each worker's current episode was drawn to start from the reset
     /// (`EpisodeLog::drawn_from_reset`).
     pub(crate) episode_drawn_from_reset: Vec<bool>,
+    /// With the start curriculum: each worker's current episode's rung (`None`: it started
+    /// from the upright arm).
+    pub(crate) episode_start_blend: Vec<Option<f32>>,
     /// Each worker's unfinished return under the paper's reward.
     pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
@@ -1897,6 +2013,8 @@ pub struct Trainer {
     patch_buffer: Vec<f32>,
     /// The reverse curriculum's state (with `config.curriculum`).
     pub curriculum: Option<Curriculum>,
+    /// The start-pose curriculum's state (with `config.start_curriculum`).
+    pub start_curriculum: Option<crate::start_curriculum::StartCurriculum>,
     /// DAgger: each worker's teacher, following the worker's current episode (fresh at each
     /// reset; unused without DAgger).
     pub(crate) teachers: Vec<Teacher>,
@@ -1950,7 +2068,17 @@ struct Finished {
     grasp_anchored: bool,
     /// Drawn to start from the reset (not an expert start whose expert failed).
     drawn_from_reset: bool,
+    /// The start curriculum's rung it started at (`None`: not a rung's episode).
+    start_blend: Option<f32>,
     tool: Option<ToolKind>,
+}
+
+/// An episode's start-curriculum rung, from its log (`None` unless the mix drew the rung).
+pub(crate) fn start_blend_of(log: &corvid_env::vec_env::EpisodeLog) -> Option<f32> {
+    match (log.start_variant, log.start) {
+        (true, Some(s)) => Some(s.arm_upright_blend.unwrap_or(0.0)),
+        _ => None,
+    }
 }
 
 impl Trainer {
@@ -1983,10 +2111,17 @@ impl Trainer {
         let mut norm = RunningNorm::new(PROPRIO_IN);
         let mut critic_norm = StateNorm::new(config.state_insertion_features);
         if let Some(path) = &config.init_checkpoint {
-            let (init, proprio, state) =
-                crate::checkpoint::load_init(std::path::Path::new(path), config.net_config())
-                    .map_err(EnvError::BadSetting)?;
+            let (init, proprio, state) = crate::checkpoint::load_init(
+                std::path::Path::new(path),
+                config.net_config(),
+                config.init_std_from_head,
+            )
+            .map_err(EnvError::BadSetting)?;
             net = init;
+            if config.init_std_from_head {
+                // The head's σ half is no longer read; σ starts where log_std_init says.
+                net.log_std.fill(config.log_std_init);
+            }
             norm = proprio;
             if let Some(state) = state {
                 critic_norm = state;
@@ -2039,7 +2174,16 @@ impl Trainer {
             Some(c) => c.expert_starts(),
             None => config.expert_starts(),
         })?;
+        let start_curriculum = config.start_curriculum.then(|| {
+            crate::start_curriculum::StartCurriculum::new(config.start_curriculum_config())
+        });
+        if let Some(c) = &start_curriculum {
+            venv.set_start_mix(Some(
+                c.mix(config.upright_start_settings(), config.start_settings()),
+            ))?;
+        }
         let first = venv.reset(config.seed.wrapping_mul(1000))?;
+        let episode_start_blend = venv.logs().iter().map(start_blend_of).collect();
         let episode_expert_start = venv.logs().iter().map(|l| l.expert_steps > 0).collect();
         let episode_grasp_anchored = venv.logs().iter().map(|l| l.grasp_anchored).collect();
         let episode_drawn_from_reset = venv.logs().iter().map(|l| l.drawn_from_reset).collect();
@@ -2078,6 +2222,7 @@ impl Trainer {
             episode_expert_start,
             episode_grasp_anchored,
             episode_drawn_from_reset,
+            episode_start_blend,
             episode_return_paper: vec![0.0; n],
             config,
             net,
@@ -2094,6 +2239,7 @@ impl Trainer {
             perceiver,
             perceived_carry: None,
             curriculum,
+            start_curriculum,
             teachers: vec![Teacher::new(config_teacher); n],
             state_teacher,
             dagger_dataset: (config_replay > 0)
@@ -2316,6 +2462,23 @@ impl Trainer {
             }
             if moved {
                 self.venv.set_expert_starts(c.expert_starts())?;
+            }
+        }
+        if let Some(c) = &mut self.start_curriculum {
+            let mut moved = false;
+            for e in finished {
+                if let Some(b) = e.start_blend {
+                    if c.is_current(b) {
+                        moved |= c.record(e.grasped, e.success);
+                    }
+                }
+            }
+            if moved {
+                let mix = c.mix(
+                    self.config.upright_start_settings(),
+                    self.config.start_settings(),
+                );
+                self.venv.set_start_mix(Some(mix))?;
             }
         }
         Ok(())
@@ -2632,11 +2795,13 @@ impl Trainer {
                         expert_start: self.episode_expert_start[i],
                         grasp_anchored: self.episode_grasp_anchored[i],
                         drawn_from_reset: self.episode_drawn_from_reset[i],
+                        start_blend: self.episode_start_blend[i],
                         tool: self.tools[i],
                     });
                     self.episode_expert_start[i] = self.venv.logs()[i].expert_steps > 0;
                     self.episode_grasp_anchored[i] = self.venv.logs()[i].grasp_anchored;
                     self.episode_drawn_from_reset[i] = self.venv.logs()[i].drawn_from_reset;
+                    self.episode_start_blend[i] = start_blend_of(&self.venv.logs()[i]);
                     self.episode_return[i] = 0.0;
                     self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
@@ -2793,6 +2958,8 @@ impl Trainer {
             )
         };
         let all = |_: &Finished| true;
+        // From the reset: not handed over by the expert, nor at a start curriculum's rung.
+        let from_reset = |e: &Finished| !e.expert_start && e.start_blend.is_none();
         let rate = |pred: &dyn Fn(&Finished) -> bool| share(pred, &|e| e.success);
         let p = report.phases_ms;
         Metrics {
@@ -2824,8 +2991,19 @@ impl Trainer {
             success_rate_expert_start: share(&|e| e.expert_start && !e.grasp_anchored, &|e| {
                 e.success
             }),
-            grasp_rate_from_reset: share(&|e| !e.expert_start, &|e| e.grasped),
-            success_rate_from_reset: share(&|e| !e.expert_start, &|e| e.success),
+            grasp_rate_from_reset: share(&from_reset, &|e| e.grasped),
+            success_rate_from_reset: share(&from_reset, &|e| e.success),
+            start_blend: self
+                .start_curriculum
+                .as_ref()
+                .map_or(f32::NAN, |c| c.position()),
+            start_variant_rate: if self.start_curriculum.is_some() {
+                share(&all, &|e| e.start_blend.is_some())
+            } else {
+                f32::NAN
+            },
+            grasp_rate_start_variant: share(&|e| e.start_blend.is_some(), &|e| e.grasped),
+            success_rate_start_variant: share(&|e| e.start_blend.is_some(), &|e| e.success),
             curriculum_k: match &self.curriculum {
                 Some(c) if c.reset_only => 0.0,
                 Some(c) => c.k as f32,

@@ -131,7 +131,9 @@ class ReachDragEnv(gymnasium.Env):
             inner face from the centre line), ``handle_width_m`` (0.017–0.025 m, the built-in
             tools' bar width) and ``arena_metres_per_pixel`` (0.016–0.025: the arena's scale;
             the arm keeps its size, so a finer scale shrinks the arena around it and draws it
-            larger, and the paper's k_w, the arena's width, follows). See
+            larger, and the paper's k_w, the arena's width, follows), ``arm_upright_blend``
+            (0–1, with ``arm_behind_handle_m``: the start pose that fraction of the way, joint
+            by joint, from the aligned pose to v0's upright one). See
             ``docs/ENV_NOTES.md``.
     """
 
@@ -168,6 +170,7 @@ class ReachDragEnv(gymnasium.Env):
                 "claw_max_opening_m",
                 "handle_width_m",
                 "arena_metres_per_pixel",
+                "arm_upright_blend",
             }
             unknown = set(start) - known
             if unknown:
@@ -185,6 +188,7 @@ class ReachDragEnv(gymnasium.Env):
                 opt("claw_max_opening_m"),
                 opt("handle_width_m"),
                 opt("arena_metres_per_pixel"),
+                opt("arm_upright_blend"),
             )
         self._seeded = False
 
