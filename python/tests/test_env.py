@@ -129,6 +129,16 @@ def test_start_settings_change_the_starts_pickle_and_reject_bad_input():
         corvid.ReachDragEnv(start={"handle_radius_m": (0.3, 0.2)})
     with pytest.raises(ValueError, match="arm_behind_handle_m"):
         corvid.ReachDragEnv(start={"arm_behind_handle_m": 0.01})
+    # The aligned pose blended halfway to upright is a third start; a blend needs the aligned one.
+    half = corvid.ReachDragEnv(
+        tool="T", obs_mode="state", start={"arm_behind_handle_m": 0.14, "arm_upright_blend": 0.5}
+    )
+    s3 = half.reset(seed=5)[0]
+    assert not np.array_equal(s3, s1) and not np.array_equal(s3, s0)
+    with pytest.raises(ValueError, match="arm_upright_blend"):
+        corvid.ReachDragEnv(start={"arm_upright_blend": 0.5})
+    with pytest.raises(ValueError, match="arm_upright_blend"):
+        corvid.ReachDragEnv(start={"arm_behind_handle_m": 0.14, "arm_upright_blend": 1.5})
 
 
 def test_a_gripper_variant_draws_its_claws_and_rejects_bad_geometry():

@@ -54,9 +54,16 @@ def test_a_failed_trial_restores_to_the_rows_of_an_unbroken_one(tmp_path):
         assert a == b
         for r in results:
             assert r.metrics["update"] == 7.0 and r.checkpoint is not None
-        # Tune saw the failed trial's updates 4 and 5 twice: it failed after 5 and went on from
-        # the checkpoint of update 3 (not from scratch, not from 5).
-        seen = sorted(list(r.metrics_dataframe["update"]) for r in results)
-        assert seen == [[1, 2, 3, 4, 5, 4, 5, 6, 7], [1, 2, 3, 4, 5, 6, 7]], seen
+        # The failed trial went on from the checkpoint of update 3 (not from scratch, not from
+        # 5): what Tune reported after the restore is updates 4 to 7. Of the first attempt's
+        # rows Tune's dataframe keeps a prefix of 1-5: all five normally, but under load Ray
+        # 2.61 was once seen to keep only 1-2; so only a prefix is asserted there.
+        seen = [list(r.metrics_dataframe["update"]) for r in results]
+        unbroken = [1, 2, 3, 4, 5, 6, 7]
+        assert seen.count(unbroken) == 1, seen  # a restore from update 5 would match it
+        failed = seen[1 - seen.index(unbroken)]
+        assert failed[-4:] == [4, 5, 6, 7], seen
+        first_attempt = failed[:-4]
+        assert len(first_attempt) >= 2 and first_attempt == [1, 2, 3, 4, 5][: len(first_attempt)], seen
     finally:
         ray.shutdown()
