@@ -507,7 +507,9 @@ pub struct TrainConfig {
     /// remains. `metrics.csv` logs `start_blend` and the rates by start.
     #[serde(default)]
     pub start_curriculum: bool,
-    /// How far the rung moves on an advance (and back on a retreat), in (0, 1].
+    /// How far the rung moves on an advance (and back on a retreat), in (0, 1]. Default 0.02:
+    /// random exploration's grasp rate falls from 8.7 % to 0.3 % between blends 0.06 and 0.1
+    /// (docs/ENV_NOTES.md), and rungs of 0.1 lost the grasp at the first move.
     #[serde(default = "start_curriculum_default_step")]
     pub start_curriculum_blend_step: f32,
     /// Episodes of the current rung its rate is measured over.
@@ -941,7 +943,7 @@ fn curriculum_default_grasp_rewind() -> u32 {
     20
 }
 fn start_curriculum_default_step() -> f32 {
-    0.1
+    0.02
 }
 fn start_curriculum_default_window() -> u32 {
     200
