@@ -66,8 +66,9 @@ pub struct EpisodeLog {
     /// the env's own, and in older checkpoints). [`VecEnv::restore`] replays with them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start: Option<crate::start::StartSettings>,
-    /// A [`StartMix`] drew its variant for this episode (false: its base, or no mix).
-    #[serde(default)]
+    /// A [`StartMix`] drew its variant for this episode (false: its base, or no mix; written
+    /// only when true).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub start_variant: bool,
 }
 

@@ -111,9 +111,14 @@ struct EnvState {
     /// otherwise, and in older checkpoints: the run's own).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     start: Option<corvid_env::start::StartSettings>,
-    /// ... and whether they were the curriculum's rung, not the run's own start.
-    #[serde(default)]
+    /// ... and whether they were the curriculum's rung, not the run's own start (written
+    /// only when true, so a run without the curriculum writes what it wrote before).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     start_variant: bool,
+    /// With the start curriculum: its move count when the unfinished episode started (absent
+    /// in checkpoints of session 32: the current count, so the episode counts for the rung).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    start_moves: Option<u64>,
     tool: Option<ToolKind>,
 }
 
@@ -595,6 +600,10 @@ pub fn save(trainer: &Trainer, run_dir: &Path) -> Result<PathBuf, CheckpointErro
                 drawn_from_reset: log.drawn_from_reset,
                 start: log.start,
                 start_variant: log.start_variant,
+                start_moves: trainer
+                    .start_curriculum
+                    .as_ref()
+                    .map(|_| trainer.episode_start_moves[i]),
                 tool: trainer.tools[i],
             })
             .collect(),
@@ -1039,12 +1048,13 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         );
     }
     if cfg.start_curriculum {
-        let c = json.start_curriculum.clone().ok_or_else(|| {
+        let mut c = json.start_curriculum.clone().ok_or_else(|| {
             corrupt(
                 &dir.join("state.json"),
                 "a start curriculum's checkpoint without its state".to_string(),
             )
         })?;
+        c.recover_rung();
         t.venv
             .set_start_mix(Some(
                 c.mix(cfg.upright_start_settings(), cfg.start_settings()),
@@ -1071,6 +1081,9 @@ pub fn load(dir: &Path) -> Result<Trainer, CheckpointError> {
         t.episode_grasp_anchored[i] = json.envs[i].grasp_anchored;
         t.episode_drawn_from_reset[i] = json.envs[i].drawn_from_reset;
         t.episode_start_blend[i] = crate::trainer::start_blend_of(&t.venv.logs()[i]);
+        if let Some(c) = &t.start_curriculum {
+            t.episode_start_moves[i] = json.envs[i].start_moves.unwrap_or(c.moves);
+        }
     }
     if cfg.dagger() {
         let json_path = dir.join("state.json");
@@ -1673,8 +1686,12 @@ mod tests {
     fn a_resumed_start_curriculum_continues_exactly() {
         // Every episode starts at the rung (reset share 0); the window is preloaded with three
         // grasps so the first rung's episodes move it (3 of 6 ≥ 0.5) whatever the policy does.
-        // The run is saved after the move: the rung, its outcomes, the envs' start mix and each
-        // unfinished episode's start must travel with the checkpoint.
+        // Episodes last 500 steps (nothing succeeds): the first ones end in update 5 and move
+        // the rung to 0.5, the second ones (begun at rung 0 before the move) end in update 10
+        // without counting, and the third ones start at 0.5. The run is saved after update 11,
+        // with every unfinished episode at 0.5: the rung, its move count, the envs' start mix
+        // and each unfinished episode's start must travel with the checkpoint, and the replay
+        // must use the episode's own start.
         let cfg = TrainConfig {
             num_steps: 100,
             workers: ["T", "I", "L_left", "L_right"].map(String::from).to_vec(),
@@ -1695,7 +1712,7 @@ mod tests {
         let _ = fs::remove_dir_all(&dir);
         let mut straight = Trainer::new(cfg.clone()).unwrap();
         preload(&mut straight);
-        let rows: Vec<_> = (0..12).map(|_| straight.update().unwrap()).collect();
+        let rows: Vec<_> = (0..16).map(|_| straight.update().unwrap()).collect();
         let blends: Vec<f32> = rows.iter().map(|m| m.start_blend).collect();
         assert_eq!(blends[0], 0.0, "{blends:?}");
         assert!(
@@ -1714,9 +1731,17 @@ mod tests {
         let want: Vec<_> = rows.iter().map(key).collect();
         let mut first = Trainer::new(cfg).unwrap();
         preload(&mut first);
-        for _ in 0..7 {
+        for _ in 0..11 {
             first.update().unwrap();
         }
+        assert!(
+            first
+                .venv
+                .logs()
+                .iter()
+                .all(|l| l.start_variant && l.start.unwrap().arm_upright_blend == Some(0.5)),
+            "every unfinished episode started at the moved rung"
+        );
         let saved = save(&first, &dir).unwrap();
         drop(first);
         let mut resumed = load(&saved).unwrap();
@@ -1725,8 +1750,9 @@ mod tests {
             resumed.venv.start_mix().unwrap().variant.arm_upright_blend,
             Some(0.5)
         );
+        assert_eq!(resumed.start_curriculum.as_ref().unwrap().moves, 1);
         let got: Vec<_> = (0..5).map(|_| key(&resumed.update().unwrap())).collect();
-        assert_eq!(&want[7..], &got[..]);
+        assert_eq!(&want[11..], &got[..]);
         let _ = fs::remove_dir_all(&dir);
     }
 

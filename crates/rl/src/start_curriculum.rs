@@ -94,12 +94,26 @@ impl StartCurriculumConfig {
 pub struct StartCurriculum {
     /// Its settings.
     pub config: StartCurriculumConfig,
-    /// The current rung: the start pose this fraction of the way to upright.
+    /// The current rung's index: 0 is `first_blend`, each one `blend_step` further, the last
+    /// one upright (absent in checkpoints of session 32: recovered from `blend` on load).
+    #[serde(default = "unknown_rung")]
+    pub rung: u32,
+    /// The current rung: the start pose this fraction of the way to upright
+    /// (`blend_at(rung)`, computed from the index so that steps do not accumulate rounding).
     pub blend: f32,
     /// Outcomes (by `measure`) of the current rung's latest episodes, oldest first.
     pub outcomes: VecDeque<bool>,
     /// The last phase: every episode from the run's own start.
     pub reset_only: bool,
+    /// How many times the rung has moved: an episode counts for the rung only if it started
+    /// after the latest move (a rung left and come back to is judged afresh). Absent in
+    /// checkpoints of session 32: 0.
+    #[serde(default)]
+    pub moves: u64,
+}
+
+fn unknown_rung() -> u32 {
+    u32::MAX
 }
 
 impl StartCurriculum {
@@ -107,9 +121,46 @@ impl StartCurriculum {
     pub fn new(config: StartCurriculumConfig) -> StartCurriculum {
         StartCurriculum {
             config,
+            rung: 0,
             blend: config.first_blend,
             outcomes: VecDeque::new(),
             reset_only: false,
+            moves: 0,
+        }
+    }
+
+    /// The index of the last rung, the upright pose (blend 1).
+    pub fn last_rung(&self) -> u32 {
+        let c = self.config;
+        // The tolerance keeps e.g. (1 − 0) / 0.02 = 50 from rounding up to 51.
+        ((1.0 - f64::from(c.first_blend)) / f64::from(c.blend_step) - 1e-4)
+            .ceil()
+            .max(0.0) as u32
+    }
+
+    /// The blend of rung `r`.
+    pub fn blend_at(&self, r: u32) -> f32 {
+        if r >= self.last_rung() {
+            1.0
+        } else {
+            let b = f64::from(self.config.first_blend)
+                + f64::from(r) * f64::from(self.config.blend_step);
+            // To a millionth: the config's decimal steps (0.02) give their decimal rungs (0.1),
+            // not the f32 neighbour that 5 × 0.02f32 ties between.
+            ((b * 1e6).round() / 1e6) as f32
+        }
+    }
+
+    /// After loading a checkpoint written before `rung` existed: the index nearest its blend,
+    /// and the blend recomputed from it.
+    pub fn recover_rung(&mut self) {
+        if self.rung == u32::MAX {
+            let c = self.config;
+            let r = ((f64::from(self.blend) - f64::from(c.first_blend)) / f64::from(c.blend_step))
+                .round()
+                .max(0.0) as u32;
+            self.rung = r.min(self.last_rung());
+            self.blend = self.blend_at(self.rung);
         }
     }
 
@@ -138,9 +189,10 @@ impl StartCurriculum {
         self.outcomes.iter().filter(|s| **s).count() as f32 / self.outcomes.len() as f32
     }
 
-    /// Whether an episode that started at `blend` belongs to the current rung.
-    pub fn is_current(&self, blend: f32) -> bool {
-        !self.reset_only && blend == self.blend
+    /// Whether an episode that started when the rung had moved `moves` times belongs to the
+    /// current rung.
+    pub fn is_current(&self, moves: u64) -> bool {
+        !self.reset_only && moves == self.moves
     }
 
     /// Folds in a finished episode of the current rung (`grasped`, `success`); returns whether
@@ -162,16 +214,18 @@ impl StartCurriculum {
         }
         let c = self.config;
         if rate >= c.advance_threshold {
-            if self.blend >= 1.0 {
+            if self.rung >= self.last_rung() {
                 self.reset_only = true;
             } else {
-                self.blend = (self.blend + c.blend_step).min(1.0);
+                self.rung += 1;
             }
-        } else if rate < c.retreat_threshold && self.blend > c.first_blend {
-            self.blend = (self.blend - c.blend_step).max(c.first_blend);
+        } else if rate < c.retreat_threshold && self.rung > 0 {
+            self.rung -= 1;
         } else {
             return false;
         }
+        self.blend = self.blend_at(self.rung);
+        self.moves += 1;
         // A new rung is judged on its own episodes.
         self.outcomes.clear();
         true
@@ -236,7 +290,7 @@ mod tests {
         assert_eq!(c.position(), 1.5);
         let mix = c.mix(StartSettings::V0, StartSettings::V0);
         assert_eq!(mix.variant_share, 0.0, "the last phase is the reset alone");
-        assert!(!c.record(true, true) && !c.is_current(1.0));
+        assert!(!c.record(true, true) && !c.is_current(c.moves));
     }
 
     #[test]
@@ -318,5 +372,40 @@ mod tests {
             let err = bad.validate().unwrap_err();
             assert!(err.contains(name), "{err}");
         }
+    }
+
+    #[test]
+    fn rungs_of_a_fiftieth_reach_upright_exactly_and_old_episodes_do_not_count() {
+        let mut c = StartCurriculum::new(StartCurriculumConfig {
+            blend_step: 0.02,
+            window_episodes: 1,
+            advance_threshold: 0.5,
+            retreat_threshold: 0.0,
+            ..config()
+        });
+        assert_eq!(c.last_rung(), 50);
+        let started_at_first = c.moves;
+        assert!(c.is_current(started_at_first));
+        for k in 1..=50u32 {
+            assert!(c.record(true, false));
+            assert_eq!(c.rung, k);
+        }
+        // Fifty steps of 0.02 added in f32 would end at 0.99999958, one rung short.
+        assert_eq!(c.blend, 1.0);
+        assert_eq!(c.blend_at(5), 0.1);
+        assert!(
+            !c.is_current(started_at_first),
+            "an episode of an earlier rung"
+        );
+        assert!(c.record(true, false) && c.reset_only);
+        // A checkpoint from before the index: the rung is recovered from the blend.
+        let mut old = StartCurriculum::new(StartCurriculumConfig {
+            blend_step: 0.02,
+            ..config()
+        });
+        old.rung = u32::MAX;
+        old.blend = 0.099999994;
+        old.recover_rung();
+        assert_eq!((old.rung, old.blend), (5, 0.1));
     }
 }

@@ -1356,10 +1356,21 @@ impl TrainConfig {
                 self.curriculum_grasp_share
             ));
         }
+        if let Some(b) = self.start_arm_upright_blend {
+            if !(0.0..=1.0).contains(&b) {
+                return Err(format!("start_arm_upright_blend must be in [0, 1] (0 = the pose start_arm_behind_handle_m names, 1 = upright), got {b}"));
+            }
+            if self.start_arm_behind_handle_m.is_none() {
+                return Err("start_arm_upright_blend blends the pose start_arm_behind_handle_m names with the upright one: set start_arm_behind_handle_m too".into());
+            }
+        }
         self.start_settings()
             .validate()
             .map_err(|e| format!("start settings: {e}"))?;
         if self.start_curriculum {
+            if self.expert_start_probability > 0.0 {
+                return Err(format!("start_curriculum judges a rung by the policy's own grasps: expert_start_probability must be 0 with it, got {}", self.expert_start_probability));
+            }
             if self.start_arm_behind_handle_m.is_none() {
                 return Err("start_curriculum walks the start pose from the near-handle one to upright: set start_arm_behind_handle_m".into());
             }
@@ -2001,6 +2012,8 @@ pub struct Trainer {
     /// With the start curriculum: each worker's current episode's rung (`None`: it started
     /// from the upright arm).
     pub(crate) episode_start_blend: Vec<Option<f32>>,
+    /// ... and the schedule's move count then (`StartCurriculum::is_current`).
+    pub(crate) episode_start_moves: Vec<u64>,
     /// Each worker's unfinished return under the paper's reward.
     pub(crate) episode_return_paper: Vec<f32>,
     pub(crate) tools: Vec<Option<ToolKind>>,
@@ -2072,6 +2085,8 @@ struct Finished {
     drawn_from_reset: bool,
     /// The start curriculum's rung it started at (`None`: not a rung's episode).
     start_blend: Option<f32>,
+    /// The start curriculum's move count when it started.
+    start_moves: u64,
     tool: Option<ToolKind>,
 }
 
@@ -2225,6 +2240,7 @@ impl Trainer {
             episode_grasp_anchored,
             episode_drawn_from_reset,
             episode_start_blend,
+            episode_start_moves: vec![0; n],
             episode_return_paper: vec![0.0; n],
             config,
             net,
@@ -2469,10 +2485,10 @@ impl Trainer {
         if let Some(c) = &mut self.start_curriculum {
             let mut moved = false;
             for e in finished {
-                if let Some(b) = e.start_blend {
-                    if c.is_current(b) {
-                        moved |= c.record(e.grasped, e.success);
-                    }
+                // A rung's own episodes only: not the upright starts, nor one begun before
+                // the rung's latest move.
+                if e.start_blend.is_some() && c.is_current(e.start_moves) {
+                    moved |= c.record(e.grasped, e.success);
                 }
             }
             if moved {
@@ -2798,12 +2814,15 @@ impl Trainer {
                         grasp_anchored: self.episode_grasp_anchored[i],
                         drawn_from_reset: self.episode_drawn_from_reset[i],
                         start_blend: self.episode_start_blend[i],
+                        start_moves: self.episode_start_moves[i],
                         tool: self.tools[i],
                     });
                     self.episode_expert_start[i] = self.venv.logs()[i].expert_steps > 0;
                     self.episode_grasp_anchored[i] = self.venv.logs()[i].grasp_anchored;
                     self.episode_drawn_from_reset[i] = self.venv.logs()[i].drawn_from_reset;
                     self.episode_start_blend[i] = start_blend_of(&self.venv.logs()[i]);
+                    self.episode_start_moves[i] =
+                        self.start_curriculum.as_ref().map_or(0, |c| c.moves);
                     self.episode_return[i] = 0.0;
                     self.episode_return_paper[i] = 0.0;
                     self.episode_grasped[i] = false;
@@ -3515,6 +3534,88 @@ mod tests {
             let e = bad.validate().unwrap_err();
             assert!(e.contains(what), "{e}");
         }
+    }
+
+    #[test]
+    fn bad_start_curriculum_settings_are_refused_by_name() {
+        let near = |cfg: TrainConfig| TrainConfig {
+            start_arm_behind_handle_m: Some(0.06),
+            ..cfg
+        };
+        let on = |cfg: TrainConfig| TrainConfig {
+            start_curriculum: true,
+            ..near(cfg)
+        };
+        for (bad, what) in [
+            (
+                TrainConfig {
+                    start_arm_upright_blend: Some(0.5),
+                    ..Default::default()
+                },
+                "start_arm_upright_blend blends the pose start_arm_behind_handle_m",
+            ),
+            (
+                near(TrainConfig {
+                    start_arm_upright_blend: Some(f32::NAN),
+                    ..Default::default()
+                }),
+                "start_arm_upright_blend must be in [0, 1]",
+            ),
+            (
+                TrainConfig {
+                    start_curriculum: true,
+                    ..Default::default()
+                },
+                "set start_arm_behind_handle_m",
+            ),
+            (
+                on(TrainConfig {
+                    expert_start_probability: 0.5,
+                    ..Default::default()
+                }),
+                "expert_start_probability must be 0",
+            ),
+            (
+                on(TrainConfig {
+                    start_curriculum_blend_step: 0.0,
+                    ..Default::default()
+                }),
+                "start_curriculum_blend_step",
+            ),
+            (
+                on(TrainConfig {
+                    start_curriculum_reset_share: 1.0,
+                    ..Default::default()
+                }),
+                "start_curriculum_reset_share",
+            ),
+            (
+                on(TrainConfig {
+                    start_curriculum_window_episodes: 0,
+                    ..Default::default()
+                }),
+                "start_curriculum_window_episodes",
+            ),
+            (
+                on(TrainConfig {
+                    start_curriculum_retreat_threshold: 0.5,
+                    start_curriculum_advance_threshold: 0.2,
+                    ..Default::default()
+                }),
+                "retreat (0.5) < advance (0.2)",
+            ),
+            (
+                TrainConfig {
+                    init_std_from_head: true,
+                    ..Default::default()
+                },
+                "init_std_from_head",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(what), "{e}");
+        }
+        assert!(on(TrainConfig::default()).validate().is_ok());
     }
 
     #[test]
